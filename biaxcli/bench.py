@@ -1,0 +1,120 @@
+"""Engine benchmark: nanoseconds per particle-step on a dense assembly (``biax bench``).
+
+The scene is either synthetic (a hexagonal lattice of disks whose radii are drawn so that about
+four of the six lattice neighbours overlap) or a packing file (CSV with columns x, y, r), with
+four walls on the bounding box.  The same scene and parameters can be run in another DEM code.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import resource
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .engine import Particles, Simulation, Walls
+
+
+def synthetic_packing(n: int, radius: float = 1e-3, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """About ``n`` disks on a hexagonal lattice of spacing 2*radius, radii U[0.982, 1.026]*radius,
+    so that about 4 of the 6 lattice neighbours of a disk overlap it (4 contacts per disk).
+
+    Returns positions [n, 2] (m) and radii [n] (m), in row order (spatially coherent).
+    """
+    rng = np.random.default_rng(seed)
+    a = 2.0 * radius
+    cols = max(int(round(np.sqrt(n * np.sqrt(3) / 2))), 1)
+    rows = int(np.ceil(n / cols))
+    jj, ii = np.divmod(np.arange(rows * cols), cols)
+    x = ii * a + 0.5 * a * (jj % 2) + radius
+    y = jj * a * np.sqrt(3) / 2 + radius
+    pos = np.column_stack([x, y])[:n]
+    r = radius * rng.uniform(0.982, 1.026, size=pos.shape[0])
+    return pos, r
+
+
+def read_packing(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
+    """Read a CSV with a header naming columns x, y, r (m). Rows that do not parse are errors."""
+    rows = []
+    with open(path, newline="") as fh:
+        reader = csv.DictReader(fh)
+        missing = {"x", "y", "r"} - set(reader.fieldnames or [])
+        if missing:
+            raise ValueError(f"{path}: missing column(s) {sorted(missing)}; the header must name x, y, r")
+        for lineno, row in enumerate(reader, start=2):
+            try:
+                rows.append((float(row["x"]), float(row["y"]), float(row["r"])))
+            except (TypeError, ValueError):
+                raise ValueError(f"{path}:{lineno}: cannot read x, y, r from {row}") from None
+    arr = np.array(rows, dtype=np.float64).reshape(-1, 3)
+    if arr.shape[0] == 0:
+        raise ValueError(f"{path}: no particles")
+    if not np.all(np.isfinite(arr)) or not np.all(arr[:, 2] > 0):
+        raise ValueError(f"{path}: every x, y must be finite and every r > 0")
+    return arr[:, :2].copy(), arr[:, 2].copy()
+
+
+def write_packing(path: str | Path, positions: np.ndarray, radius: np.ndarray) -> None:
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["x", "y", "r"])
+        for (x, y), r in zip(positions, radius):
+            w.writerow([repr(float(x)), repr(float(y)), repr(float(r))])
+
+
+def box_walls(positions: np.ndarray, radius: np.ndarray, kn: float, ks: float, mu: float) -> Walls:
+    """Four walls on the bounding box of the disks (normals pointing inwards)."""
+    x0 = float((positions[:, 0] - radius).min())
+    x1 = float((positions[:, 0] + radius).max())
+    y0 = float((positions[:, 1] - radius).min())
+    y1 = float((positions[:, 1] + radius).max())
+    w = Walls()
+    w.add("bottom", (0.0, y0), (0.0, 1.0), kn=kn, ks=ks, mu=mu)
+    w.add("top", (0.0, y1), (0.0, -1.0), kn=kn, ks=ks, mu=mu)
+    w.add("left", (x0, 0.0), (1.0, 0.0), kn=kn, ks=ks, mu=mu)
+    w.add("right", (x1, 0.0), (-1.0, 0.0), kn=kn, ks=ks, mu=mu)
+    return w
+
+
+def run_bench(*, particles: int = 20_000, packing: str | None = None, steps: int = 3000, repeats: int = 5,
+              kn: float = 1e6, ks: float = 1e6, mu: float = 0.5, density: float = 2630.0,
+              dt: float | None = 2e-6, damping: float = 0.0, threads: int | None = None, seed: int = 0) -> dict:
+    """Time ``repeats`` runs of ``steps`` steps after a JIT warm-up; returns the figures as a dict."""
+    import numba
+
+    if threads is not None:
+        numba.set_num_threads(int(threads))
+    if packing:
+        pos, r = read_packing(packing)
+    else:
+        pos, r = synthetic_packing(particles, seed=seed)
+    p = Particles.from_arrays(pos, r, density=density, kn=kn, ks=ks, mu=mu)
+    sim = Simulation(p, box_walls(pos, r, kn, ks, mu), local_damping=damping, timestep=dt)
+    sim.run(20)  # compile and settle the first contacts
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        sim.run(steps)
+        times.append(time.perf_counter() - t0)
+    med = float(np.median(times))
+    n = p.n
+    return {
+        "particles": n,
+        "steps": steps,
+        "repeats": repeats,
+        "threads": numba.get_num_threads(),
+        "contacts_per_particle": sim.coordination(),
+        "candidates_per_particle": sim.contacts.n_pairs / n,
+        "rebuilds": sim.rebuilds,
+        "ns_per_particle_step": med / (steps * n) * 1e9,
+        "ns_per_particle_step_all": [t / (steps * n) * 1e9 for t in times],
+        "dt": sim.dt,
+        "peak_memory_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
+    }
+
+
+def main_json(**kw) -> str:
+    return json.dumps(run_bench(**kw))

@@ -1,0 +1,15 @@
+"""`biax` entry point: registers the commands of the other modules in this package."""
+
+from __future__ import annotations
+
+import typer
+
+app = typer.Typer(add_completion=False, no_args_is_help=True,
+                  help="biax: DEM biaxial compression test with flexible membranes.")
+
+from . import bench_cmd  # noqa: E402
+
+bench_cmd.register(app)
+
+if __name__ == "__main__":  # pragma: no cover
+    app()

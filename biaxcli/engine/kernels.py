@@ -1,0 +1,322 @@
+"""numba kernels of one DEM step: contact forces, wall forces, motion.
+
+Order of events in one step (time t -> t + dt), see ARCHITECTURE.md:
+
+1. ``ball_ball_forces``: for every candidate pair, overlap (Eq. 2), normal (Eq. 1), contact
+   point (Eq. 3), normal force from the secant stiffness (Eq. 10, Eq. 12), incremental shear
+   force (Eq. 11, Eq. 13) from the relative velocity at t - dt/2, Coulomb limit, optional
+   viscous dashpots.  Parallel over pairs; each pair writes only its own slots.
+2. ``ball_wall_forces``: the same law between particles and walls (wall stiffness in series
+   with the ball's); serial, since the candidates are few, and it sums the force on each wall.
+3. ``gather_and_integrate``: each particle sums its pair and wall forces (in a fixed order, so
+   results do not depend on the thread count), adds external force and gravity, applies PFC
+   local damping, and advances velocity (Eq. 7) and position (Eq. 8).  Parallel over particles.
+4. walls translate by ``velocity * dt``.
+
+All arrays are those of :mod:`biaxcli.engine.state`.  ``energy`` is a [4] float64 accumulator:
+``[friction slip, local damping, viscous damping, boundary work]`` in J.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+#: fastmath flags that keep NaN/inf semantics (blow-up detection relies on them)
+FAST = {"contract", "arcp", "nsz"}
+
+#: columns of the per-pair output buffer ``pair_out [m, 5]`` and ``wall_out [k, 4]``
+OUT_FX, OUT_FY, OUT_TQI, OUT_TQJ, OUT_FN = 0, 1, 2, 3, 4
+WOUT_FX, WOUT_FY, WOUT_TQ, WOUT_FN = 0, 1, 2, 3
+#: columns of the per-pair parameter buffer ``pair_par [m, 3]``
+PAR_KN, PAR_KS, PAR_MU = 0, 1, 2
+
+E_FRICTION = 0
+E_LOCAL_DAMPING = 1
+E_VISCOUS = 2
+E_BOUNDARY_WORK = 3
+
+
+@njit(cache=True, inline="always")
+def effective_overlap(overlap, vn, dt):
+    """Overlap that makes the step's impulse exact across contact onset and release.
+
+    Central differences apply F(t) over the window (t - dt/2, t + dt/2).  Where the contact opens
+    or closes inside that window the integrand has a kink and the midpoint value is wrong by
+    O(dt); assuming the overlap changes linearly at the rate -vn over the window, the exact mean
+    of max(U, 0) is (U + h)^2 / (4 h) with h = |vn| dt / 2, for |U| < h.  Elsewhere it is U (or
+    0).  This cuts the restitution error of a collision by ~50x at the same step (see
+    docs/engine.md); in a static packing (vn = 0) it changes nothing.
+    """
+    h = 0.5 * abs(vn) * dt
+    if overlap >= h:
+        return overlap
+    if overlap <= -h:
+        return 0.0
+    return (overlap + h) * (overlap + h) / (4.0 * h)
+
+
+@njit(cache=True, inline="always")
+def _shear_update(fs_old, ks, mu, fn, du, cs, vt):
+    """Incremental shear force (Eq. 11) with the Coulomb limit |Fs| <= mu Fn.
+
+    Returns (spring shear force to store, total shear force, slip dissipation, dashpot power).
+    ``du`` is the tangential displacement increment of j relative to i (m); the dashpot
+    ``cs`` (N s/m) acts only while the contact sticks, as in PFC.
+    """
+    fs_new = fs_old - ks * du
+    limit = mu * fn
+    slip = 0.0
+    sliding = False
+    if abs(fs_new) > limit:
+        fs_new = math.copysign(limit, fs_new)
+        sliding = True
+        # work put in by the tangential motion minus the change of stored shear energy
+        stored = (fs_new * fs_new - fs_old * fs_old) / (2.0 * ks) if ks > 0.0 else 0.0
+        slip = -0.5 * (fs_old + fs_new) * du - stored
+    fd = 0.0
+    if cs > 0.0 and not sliding:
+        fd = -cs * vt
+    return fs_new, fs_new + fd, slip, fd * vt
+
+
+@njit(parallel=True, cache=True, fastmath=FAST)
+def ball_ball_forces(pos, vel, omega, radius, mass, row_ptr, pair_j, pair_par, fs, pair_out, dt, visc_ratio):
+    """Forces of every candidate pair at time t; parallel over the rows (particles i).
+
+    Shapes: pos, vel [n, 2]; omega, radius, mass [n]; row_ptr [n+1]; pair_j, fs [m];
+    pair_par [m, 3] = (Kn Eq. 12, ks Eq. 13, mu); writes fs (history) and pair_out [m, 5] =
+    (force on j x, y in N; moment on i, on j in N m; normal force in N).
+    Returns (slip dissipation, viscous dissipation) of this step in J.
+    """
+    n = row_ptr.shape[0] - 1
+    slip_total = 0.0
+    visc_total = 0.0
+    for i in prange(n):
+        xi = pos[i, 0]
+        yi = pos[i, 1]
+        ri = radius[i]
+        vxi = vel[i, 0]
+        vyi = vel[i, 1]
+        wi = omega[i]
+        for k in range(row_ptr[i], row_ptr[i + 1]):
+            j = pair_j[k]
+            dx = pos[j, 0] - xi
+            dy = pos[j, 1] - yi
+            rsum = ri + radius[j]
+            d = math.sqrt(dx * dx + dy * dy)
+            overlap = rsum - d  # Eq. 2
+            dvx = vel[j, 0] - vxi
+            dvy = vel[j, 1] - vyi
+            if d > 0.0:
+                inv = 1.0 / d
+                nx = dx * inv  # Eq. 1
+                ny = dy * inv
+            else:
+                nx = 1.0
+                ny = 0.0
+            vn = dvx * nx + dvy * ny
+            u = effective_overlap(overlap, vn, dt)
+            if u <= 0.0:
+                fs[k] = 0.0
+                for q in range(5):
+                    pair_out[k, q] = 0.0
+                continue
+            arm_i = ri - 0.5 * overlap  # Eq. 3: contact point at x_i + arm_i n
+            arm_j = radius[j] - 0.5 * overlap
+            tx = -ny
+            ty = nx
+            vt = dvx * tx + dvy * ty - omega[j] * arm_j - wi * arm_i
+            kn = pair_par[k, PAR_KN]
+            ks = pair_par[k, PAR_KS]
+            fn = kn * u  # Eq. 10
+            cs = 0.0
+            fnd = 0.0
+            if visc_ratio > 0.0:
+                meff = mass[i] * mass[j] / (mass[i] + mass[j])
+                fnd = -2.0 * visc_ratio * math.sqrt(meff * kn) * vn
+                if fn + fnd < 0.0:  # a dashpot never pulls the disks together
+                    fnd = -fn
+                cs = 2.0 * visc_ratio * math.sqrt(meff * ks)
+                visc_total += -fnd * vn * dt
+            fs_store, fs_tot, slip, pd = _shear_update(fs[k], ks, pair_par[k, PAR_MU], fn, vt * dt, cs, vt)
+            fs[k] = fs_store
+            slip_total += slip
+            visc_total += -pd * dt
+            fnt = fn + fnd
+            pair_out[k, OUT_FX] = fnt * nx + fs_tot * tx
+            pair_out[k, OUT_FY] = fnt * ny + fs_tot * ty
+            pair_out[k, OUT_TQI] = -arm_i * fs_tot
+            pair_out[k, OUT_TQJ] = -arm_j * fs_tot
+            pair_out[k, OUT_FN] = fn
+    return slip_total, visc_total
+
+
+@njit(cache=True)
+def ball_wall_forces(pos, vel, omega, radius, mass, wall_p, wall_w, wall_par, wall_fs, wall_out,
+                     w_point, w_normal, w_vel, w_force, dt, visc_ratio, energy):
+    """Forces between particles and walls at time t (Eqs. 1-3 and 10-13, ball-wall case).
+
+    The overlap is ``r - d`` with d the signed distance of the centre from the wall line.
+    ``wall_par [k, 3]`` = (Kn, ks, mu).  Writes ``wall_out [k, 4]`` = (force on the particle x, y
+    in N, its moment in N m, normal force in N), the shear history, and sums the force on each wall into ``w_force`` [w, 2].  Adds slip, viscous and wall work
+    to ``energy``.
+    """
+    w_force[:, :] = 0.0
+    for c in range(wall_p.shape[0]):
+        p = wall_p[c]
+        w = wall_w[c]
+        nx = w_normal[w, 0]
+        ny = w_normal[w, 1]
+        d = (pos[p, 0] - w_point[w, 0]) * nx + (pos[p, 1] - w_point[w, 1]) * ny
+        overlap = radius[p] - d
+        dvx = vel[p, 0] - w_vel[w, 0]
+        dvy = vel[p, 1] - w_vel[w, 1]
+        vn = dvx * nx + dvy * ny
+        u = effective_overlap(overlap, vn, dt)
+        if u <= 0.0:
+            wall_fs[c] = 0.0
+            for q in range(4):
+                wall_out[c, q] = 0.0
+            continue
+        arm = radius[p] - 0.5 * overlap
+        tx = -ny
+        ty = nx
+        vt = dvx * tx + dvy * ty - omega[p] * arm
+        kn = wall_par[c, PAR_KN]
+        ks = wall_par[c, PAR_KS]
+        fn = kn * u
+        cs = 0.0
+        fnd = 0.0
+        if visc_ratio > 0.0:
+            fnd = -2.0 * visc_ratio * math.sqrt(mass[p] * kn) * vn
+            if fn + fnd < 0.0:
+                fnd = -fn
+            cs = 2.0 * visc_ratio * math.sqrt(mass[p] * ks)
+            energy[E_VISCOUS] += -fnd * vn * dt
+        fs_store, fs_tot, slip, pd = _shear_update(wall_fs[c], ks, wall_par[c, PAR_MU], fn, vt * dt, cs, vt)
+        wall_fs[c] = fs_store
+        energy[E_FRICTION] += slip
+        energy[E_VISCOUS] += -pd * dt
+        fnt = fn + fnd
+        fx = fnt * nx + fs_tot * tx
+        fy = fnt * ny + fs_tot * ty
+        wall_out[c, WOUT_FX] = fx
+        wall_out[c, WOUT_FY] = fy
+        wall_out[c, WOUT_TQ] = -arm * fs_tot
+        wall_out[c, WOUT_FN] = fn
+        w_force[w, 0] -= fx
+        w_force[w, 1] -= fy
+        energy[E_BOUNDARY_WORK] += (fx * w_vel[w, 0] + fy * w_vel[w, 1]) * dt
+
+
+@njit(parallel=True, cache=True, fastmath=FAST)
+def gather_and_integrate(pos, vel, omega, theta, mass, inertia, force, moment, ext_force, fixed,
+                         row_ptr, col_ptr, col_pair, pair_out, wall_ptr, wall_out, gx, gy, alpha, dt, ref_pos):
+    """Sum forces per particle, damp, and advance by one central-difference step (Eqs. 4-8).
+
+    Local damping (PFC): each degree of freedom's force F becomes F - alpha |F| sign(v).
+    Fixed components (``fixed`` bits 1, 2, 4) keep their velocity.  Returns
+    (local damping dissipation J, boundary work J, largest displacement since ``ref_pos`` m).
+    """
+    n = pos.shape[0]
+    damp_total = 0.0
+    work_total = 0.0
+    max_disp2 = 0.0
+    for p in prange(n):
+        fxp = ext_force[p, 0] + mass[p] * gx
+        fyp = ext_force[p, 1] + mass[p] * gy
+        mp = 0.0
+        for k in range(row_ptr[p], row_ptr[p + 1]):
+            fxp -= pair_out[k, OUT_FX]
+            fyp -= pair_out[k, OUT_FY]
+            mp += pair_out[k, OUT_TQI]
+        for c in range(col_ptr[p], col_ptr[p + 1]):
+            k = col_pair[c]
+            fxp += pair_out[k, OUT_FX]
+            fyp += pair_out[k, OUT_FY]
+            mp += pair_out[k, OUT_TQJ]
+        for c in range(wall_ptr[p], wall_ptr[p + 1]):
+            fxp += wall_out[c, WOUT_FX]
+            fyp += wall_out[c, WOUT_FY]
+            mp += wall_out[c, WOUT_TQ]
+        force[p, 0] = fxp
+        force[p, 1] = fyp
+        moment[p] = mp
+        fl = fixed[p]
+        # x
+        v0 = vel[p, 0]
+        if fl & 1:
+            work_total += -(fxp - ext_force[p, 0] - mass[p] * gx) * v0 * dt
+        else:
+            fd = fxp - alpha * abs(fxp) * np.sign(v0)
+            v1 = v0 + fd / mass[p] * dt  # Eq. 7
+            vm = 0.5 * (v0 + v1)
+            damp_total += (fd - fxp) * -vm * dt
+            work_total += (ext_force[p, 0] + mass[p] * gx) * vm * dt
+            vel[p, 0] = v1
+        # y
+        v0 = vel[p, 1]
+        if fl & 2:
+            work_total += -(fyp - ext_force[p, 1] - mass[p] * gy) * v0 * dt
+        else:
+            fd = fyp - alpha * abs(fyp) * np.sign(v0)
+            v1 = v0 + fd / mass[p] * dt
+            vm = 0.5 * (v0 + v1)
+            damp_total += (fd - fyp) * -vm * dt
+            work_total += (ext_force[p, 1] + mass[p] * gy) * vm * dt
+            vel[p, 1] = v1
+        # rotation
+        w0 = omega[p]
+        if fl & 4:
+            work_total += -mp * w0 * dt
+        else:
+            md = mp - alpha * abs(mp) * np.sign(w0)
+            w1 = w0 + md / inertia[p] * dt
+            damp_total += (md - mp) * -0.5 * (w0 + w1) * dt
+            omega[p] = w1
+        pos[p, 0] += vel[p, 0] * dt  # Eq. 8
+        pos[p, 1] += vel[p, 1] * dt
+        theta[p] += omega[p] * dt
+        ddx = pos[p, 0] - ref_pos[p, 0]
+        ddy = pos[p, 1] - ref_pos[p, 1]
+        max_disp2 = max(max_disp2, ddx * ddx + ddy * ddy)
+    return damp_total, work_total, math.sqrt(max_disp2)
+
+
+@njit(cache=True)
+def run_steps(nsteps, pos, vel, omega, theta, radius, mass, inertia, force, moment, ext_force, fixed,
+              row_ptr, pair_j, col_ptr, col_pair, pair_par, fs, pair_out,
+              wall_p, wall_w, wall_ptr, wall_par, wall_fs, wall_out,
+              w_point, w_normal, w_vel, w_force, ref_pos, ref_wall,
+              gx, gy, alpha, visc_ratio, dt, skin, energy):
+    """Advance up to ``nsteps`` steps; stop early when the neighbour list must be rebuilt.
+
+    The list stays valid while no particle has moved more than skin/2 and no particle plus wall
+    displacement exceeds the skin since the last rebuild.  Returns the number of steps done.
+    """
+    nw = w_point.shape[0]
+    for s in range(nsteps):
+        slip, visc = ball_ball_forces(pos, vel, omega, radius, mass, row_ptr, pair_j, pair_par, fs, pair_out,
+                                      dt, visc_ratio)
+        energy[E_FRICTION] += slip
+        energy[E_VISCOUS] += visc
+        ball_wall_forces(pos, vel, omega, radius, mass, wall_p, wall_w, wall_par, wall_fs, wall_out,
+                         w_point, w_normal, w_vel, w_force, dt, visc_ratio, energy)
+        damp, work, max_p = gather_and_integrate(pos, vel, omega, theta, mass, inertia, force, moment,
+                                                 ext_force, fixed, row_ptr, col_ptr, col_pair, pair_out,
+                                                 wall_ptr, wall_out, gx, gy, alpha, dt, ref_pos)
+        energy[E_LOCAL_DAMPING] += damp
+        energy[E_BOUNDARY_WORK] += work
+        max_w = 0.0
+        for w in range(nw):
+            w_point[w, 0] += w_vel[w, 0] * dt
+            w_point[w, 1] += w_vel[w, 1] * dt
+            ddx = w_point[w, 0] - ref_wall[w, 0]
+            ddy = w_point[w, 1] - ref_wall[w, 1]
+            max_w = max(max_w, math.sqrt(ddx * ddx + ddy * ddy))
+        if 2.0 * max_p > skin or max_p + max_w > skin:
+            return s + 1
+    return nsteps

@@ -1,0 +1,124 @@
+"""Measurements of an assembly: stress, equilibrium, coordination, energies.
+
+These run every K steps (not in the per-step path) and are vectorised numpy over contacts.
+Stresses are reported compression positive, as the paper's targets (sigma_x^t = 1e6 Pa);
+strains elsewhere in biax follow the paper's (PFC's) convention, negative in compression.
+Forces are those of the last step (evaluated at the positions before its move), as in PFC.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .state import Contacts, Particles, Walls
+
+
+def pair_geometry(particles: Particles, c: Contacts):
+    """Unit normals [m, 2] (Eq. 1, from i to j) and overlaps [m] (Eq. 2, m) of all candidate pairs."""
+    d = particles.positions[c.pair_j] - particles.positions[c.pair_i]
+    dist = np.hypot(d[:, 0], d[:, 1])
+    safe = np.where(dist > 0, dist, 1.0)
+    return d / safe[:, None], particles.radius[c.pair_i] + particles.radius[c.pair_j] - dist
+
+
+def wall_overlaps(particles: Particles, walls: Walls, c: Contacts) -> np.ndarray:
+    """Overlap r - d (Eq. 2, ball-wall case), m, of every ball-wall candidate."""
+    p, w = c.wall_p, c.wall_w
+    d = np.einsum("ka,ka->k", particles.positions[p] - walls.point[w], walls.normal[w])
+    return particles.radius[p] - d
+
+
+def region_mask(particles: Particles, region) -> tuple[np.ndarray, float]:
+    """Particles whose centres lie in ``region = (x0, x1, y0, y1)`` (m) and the region's area (m^2)."""
+    x0, x1, y0, y1 = region
+    pos = particles.positions
+    inside = (pos[:, 0] >= x0) & (pos[:, 0] <= x1) & (pos[:, 1] >= y0) & (pos[:, 1] <= y1)
+    return inside, (x1 - x0) * (y1 - y0)
+
+
+def extent(particles: Particles):
+    """Bounding box (x0, x1, y0, y1) of the disks, m."""
+    pos, r = particles.positions, particles.radius
+    return (float((pos[:, 0] - r).min()), float((pos[:, 0] + r).max()),
+            float((pos[:, 1] - r).min()), float((pos[:, 1] + r).max()))
+
+
+def contact_dyads(particles: Particles, walls: Walls, c: Contacts):
+    """Per-particle sums of (x_c - x_p) (x) f_p over its contacts: [n, 2, 2], N m.
+
+    ``x_c`` is the contact point of Eq. (3); ball-ball and ball-wall contacts both count.
+    Summing these over a region and dividing by its volume gives the Love-Weber stress.
+    """
+    n = particles.n
+    out = np.zeros((n, 2, 2))
+    r = particles.radius
+    nrm, overlap = pair_geometry(particles, c)
+    f = np.column_stack([c.fx, c.fy])  # force on j
+    arm_i = (r[c.pair_i] - 0.5 * overlap)[:, None] * nrm
+    arm_j = -(r[c.pair_j] - 0.5 * overlap)[:, None] * nrm
+    np.add.at(out, c.pair_i, arm_i[:, :, None] * -f[:, None, :])
+    np.add.at(out, c.pair_j, arm_j[:, :, None] * f[:, None, :])
+    if c.n_wall:
+        ov = wall_overlaps(particles, walls, c)
+        arm = -(r[c.wall_p] - 0.5 * ov)[:, None] * walls.normal[c.wall_w]
+        fw = np.column_stack([c.wall_fx, c.wall_fy])
+        np.add.at(out, c.wall_p, arm[:, :, None] * fw[:, None, :])
+    return out
+
+
+def love_weber_stress(particles: Particles, walls: Walls, c: Contacts, thickness: float = 1.0,
+                      region=None) -> np.ndarray:
+    """Average stress tensor [2, 2], Pa, compression positive, of the particles whose centres lie
+    in ``region = (x0, x1, y0, y1)`` (m), default the disks' extent:
+
+        sigma_ab = -1 / (A t) * sum_p sum_c (x_c - x_p)_a f_b   (Love-Weber; symmetrised)
+    """
+    region = extent(particles) if region is None else region
+    inside, area = region_mask(particles, region)
+    s = contact_dyads(particles, walls, c)[inside].sum(axis=0)
+    sigma = -s / (area * thickness)
+    return 0.5 * (sigma + sigma.T)
+
+
+def unbalanced_ratio(particles: Particles, c: Contacts) -> float:
+    """Mean resultant force on the free particles over the mean normal contact force (PFC's
+    measure of equilibrium); 0 when there is no contact force."""
+    free = (particles.fixed & 3) == 0
+    fnet = np.hypot(particles.force[free, 0], particles.force[free, 1])
+    fc = np.concatenate([c.fn[c.fn > 0], c.wall_fn[c.wall_fn > 0]])
+    if fc.size == 0 or fnet.size == 0:
+        return 0.0
+    return float(fnet.mean() / fc.mean())
+
+
+def coordination_number(particles: Particles, c: Contacts, with_walls: bool = True) -> float:
+    """Mean number of contacts per particle: (2 N_ball-ball + N_ball-wall) / n."""
+    if particles.n == 0:
+        return 0.0
+    z = 2.0 * np.count_nonzero(c.fn > 0)
+    if with_walls:
+        z += np.count_nonzero(c.wall_fn > 0)
+    return float(z / particles.n)
+
+
+def kinetic_energy(particles: Particles) -> float:
+    """Translational plus rotational kinetic energy, J (half-step velocities)."""
+    v2 = (particles.velocities**2).sum(axis=1)
+    return float(0.5 * (particles.mass * v2).sum() + 0.5 * (particles.inertia * particles.omega**2).sum())
+
+
+def elastic_energy(particles: Particles, walls: Walls, c: Contacts) -> float:
+    """Energy stored in the contact springs, J: Kn U^2 / 2 + Fs^2 / (2 ks), U from the current
+    positions and Fs the stored shear force."""
+    _, overlap = pair_geometry(particles, c)
+    on = overlap > 0
+    e = 0.5 * (c.pair_kn[on] * overlap[on] ** 2).sum()
+    sh = c.pair_ks > 0
+    e += (c.fs[sh] ** 2 / (2.0 * c.pair_ks[sh])).sum()
+    if c.n_wall:
+        ov = wall_overlaps(particles, walls, c)
+        on = ov > 0
+        e += 0.5 * (c.wall_kn[on] * ov[on] ** 2).sum()
+        sh = c.wall_ks > 0
+        e += (c.wall_fs[sh] ** 2 / (2.0 * c.wall_ks[sh])).sum()
+    return float(e)

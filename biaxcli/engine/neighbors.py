@@ -1,0 +1,301 @@
+"""Verlet neighbour list built with a cell grid; contact history carried across rebuilds.
+
+A pair (i, j), i < j, is a candidate when ``|x_j - x_i| < r_i + r_j + skin``; a particle and a
+wall when the signed distance of the centre is below ``r + skin``.  Cells are squares of side
+``2 r_max + skin`` so that all candidates of a particle lie in its own and the 8 neighbouring
+cells.  Cost: O(n) per rebuild (counting sort into cells, then a fixed stencil), parallel over
+particles, and the pair order (i, then increasing j) does not depend on the thread count.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+from .state import Contacts, Particles, Walls
+
+
+@njit(cache=True)
+def _cell_sort(pos, cell_size, max_cells):
+    """Counting sort of particles into a grid of square cells.
+
+    Returns (x0, y0, size, nx, ny, cell_start [nx*ny+1], cell_items [n]).  The cell side is
+    enlarged when the bounding box would need more than ``max_cells`` cells (scattered particles).
+    """
+    n = pos.shape[0]
+    x0 = pos[0, 0]
+    x1 = x0
+    y0 = pos[0, 1]
+    y1 = y0
+    for p in range(n):
+        x0 = min(x0, pos[p, 0])
+        x1 = max(x1, pos[p, 0])
+        y0 = min(y0, pos[p, 1])
+        y1 = max(y1, pos[p, 1])
+    size = cell_size
+    while True:
+        nx = int((x1 - x0) / size) + 1
+        ny = int((y1 - y0) / size) + 1
+        if nx * ny <= max_cells:
+            break
+        size *= 1.5
+    counts = np.zeros(nx * ny + 1, dtype=np.int64)
+    cell_of = np.empty(n, dtype=np.int64)
+    for p in range(n):
+        cx = min(int((pos[p, 0] - x0) / size), nx - 1)
+        cy = min(int((pos[p, 1] - y0) / size), ny - 1)
+        c = cy * nx + cx
+        cell_of[p] = c
+        counts[c + 1] += 1
+    for c in range(nx * ny):
+        counts[c + 1] += counts[c]
+    fill = counts[:-1].copy()
+    items = np.empty(n, dtype=np.int64)
+    for p in range(n):
+        c = cell_of[p]
+        items[fill[c]] = p
+        fill[c] += 1
+    return x0, y0, size, nx, ny, counts, items
+
+
+@njit(parallel=True, cache=True)
+def _scan_pairs(pos, radius, skin, x0, y0, size, nx, ny, cell_start, items, row_ptr, pair_j, write):
+    """Candidates j > i of every particle i over the 3x3 cell stencil.
+
+    First pass (``write`` False): returns the [n] int64 counts.  Second pass (``write`` True):
+    also writes row i into ``pair_j[row_ptr[i]:row_ptr[i+1]]``, sorted by j.
+    """
+    n = pos.shape[0]
+    counts = np.zeros(n, dtype=np.int64)
+    for i in prange(n):
+        cx = min(int((pos[i, 0] - x0) / size), nx - 1)
+        cy = min(int((pos[i, 1] - y0) / size), ny - 1)
+        c = 0
+        for oy in range(-1, 2):
+            yy = cy + oy
+            if yy < 0 or yy >= ny:
+                continue
+            for ox in range(-1, 2):
+                xx = cx + ox
+                if xx < 0 or xx >= nx:
+                    continue
+                cell = yy * nx + xx
+                for a in range(cell_start[cell], cell_start[cell + 1]):
+                    j = items[a]
+                    if j <= i:
+                        continue
+                    dx = pos[j, 0] - pos[i, 0]
+                    dy = pos[j, 1] - pos[i, 1]
+                    cut = radius[i] + radius[j] + skin
+                    if dx * dx + dy * dy < cut * cut:
+                        if write:
+                            pair_j[row_ptr[i] + c] = j
+                        c += 1
+        counts[i] = c
+        if write:  # insertion sort of the row by j (rows are short)
+            lo = row_ptr[i]
+            for a in range(lo + 1, lo + c):
+                v = pair_j[a]
+                b = a - 1
+                while b >= lo and pair_j[b] > v:
+                    pair_j[b + 1] = pair_j[b]
+                    b -= 1
+                pair_j[b + 1] = v
+    return counts
+
+
+@njit(parallel=True, cache=True)
+def _match_pairs(old_ptr, old_j, new_ptr, new_j):
+    """Index in the old list of every new pair, or -1 (rows sorted by j: a merge per row)."""
+    n = new_ptr.shape[0] - 1
+    out = np.full(new_j.shape[0], -1, dtype=np.int64)
+    for i in prange(n):
+        a = old_ptr[i]
+        a_end = old_ptr[i + 1]
+        for k in range(new_ptr[i], new_ptr[i + 1]):
+            j = new_j[k]
+            while a < a_end and old_j[a] < j:
+                a += 1
+            if a < a_end and old_j[a] == j:
+                out[k] = a
+    return out
+
+
+@njit(cache=True)
+def _columns(n, pair_j):
+    """CSR of the pairs by their j particle: (col_ptr [n+1], col_pair [m]), k increasing."""
+    m = pair_j.shape[0]
+    col_ptr = np.zeros(n + 1, dtype=np.int64)
+    for k in range(m):
+        col_ptr[pair_j[k] + 1] += 1
+    for p in range(n):
+        col_ptr[p + 1] += col_ptr[p]
+    fill = col_ptr[:-1].copy()
+    col_pair = np.empty(m, dtype=np.int64)
+    for k in range(m):
+        j = pair_j[k]
+        col_pair[fill[j]] = k
+        fill[j] += 1
+    return col_ptr, col_pair
+
+
+@njit(cache=True)
+def _wall_candidates(pos, radius, skin, w_point, w_normal, w_active):
+    """Ball-wall candidates ordered by particle then wall: (wall_ptr [n+1], wall_p, wall_w)."""
+    n = pos.shape[0]
+    nw = w_point.shape[0]
+    ptr = np.zeros(n + 1, dtype=np.int64)
+    for p in range(n):
+        c = 0
+        for w in range(nw):
+            if w_active[w] == 0:
+                continue
+            d = (pos[p, 0] - w_point[w, 0]) * w_normal[w, 0] + (pos[p, 1] - w_point[w, 1]) * w_normal[w, 1]
+            if d < radius[p] + skin:
+                c += 1
+        ptr[p + 1] = ptr[p] + c
+    wp = np.empty(ptr[n], dtype=np.int64)
+    ww = np.empty(ptr[n], dtype=np.int64)
+    k = 0
+    for p in range(n):
+        for w in range(nw):
+            if w_active[w] == 0:
+                continue
+            d = (pos[p, 0] - w_point[w, 0]) * w_normal[w, 0] + (pos[p, 1] - w_point[w, 1]) * w_normal[w, 1]
+            if d < radius[p] + skin:
+                wp[k] = p
+                ww[k] = w
+                k += 1
+    return ptr, wp, ww
+
+
+@njit(cache=True)
+def _match_walls(old_p, old_w, new_p, new_w):
+    """Index in the old ball-wall list of every new candidate, or -1 (both sorted by p, w)."""
+    out = np.full(new_p.shape[0], -1, dtype=np.int64)
+    a = 0
+    na = old_p.shape[0]
+    for k in range(new_p.shape[0]):
+        while a < na and (old_p[a] < new_p[k] or (old_p[a] == new_p[k] and old_w[a] < new_w[k])):
+            a += 1
+        if a < na and old_p[a] == new_p[k] and old_w[a] == new_w[k]:
+            out[k] = a
+    return out
+
+
+@njit(parallel=True, cache=True)
+def _gather_rows(old, index, out):
+    for k in prange(index.shape[0]):
+        a = index[k]
+        if a >= 0:
+            for q in range(out.shape[1]):
+                out[k, q] = old[a, q]
+
+
+def _carried(old: np.ndarray, index: np.ndarray, width: int = 0) -> np.ndarray:
+    """Rows of ``old`` at ``index`` ([m] or [m, width]; zero where the index is -1)."""
+    out = np.zeros((index.shape[0], max(width, 1)))
+    if old.shape[0]:
+        _gather_rows(old.reshape(old.shape[0], -1), index, out)
+    return out if width else out[:, 0].copy()
+
+
+@njit(cache=True, inline="always")
+def series(a, b):
+    """Series combination a b / (a + b) of two stiffnesses (Eqs. 12-13); 0 where both are 0."""
+    s = a + b
+    return a * b / s if s > 0.0 else 0.0
+
+
+@njit(parallel=True, cache=True)
+def _fill_parameters(a, b, kn_a, ks_a, mu_a, kn_b, ks_b, mu_b, out):
+    for k in prange(a.shape[0]):
+        i = a[k]
+        j = b[k]
+        out[k, 0] = series(kn_a[i], kn_b[j])
+        out[k, 1] = series(ks_a[i], ks_b[j])
+        out[k, 2] = min(mu_a[i], mu_b[j])
+
+
+def pair_parameters(particles: Particles, walls: Walls, c: Contacts) -> None:
+    """Fill the per-candidate stiffness and friction arrays from the particles and walls.
+
+    Ball-ball: Kn (Eq. 12), ks (Eq. 13), mu = min(mu_i, mu_j).  Ball-wall: the same series law
+    with the wall's own kn, ks and the smaller of the two friction coefficients.
+    """
+    p = particles
+    c.pair_par = np.empty((c.n_pairs, 3))
+    _fill_parameters(c.pair_i, c.pair_j, p.kn, p.ks, p.mu, p.kn, p.ks, p.mu, c.pair_par)
+    c.wall_par = np.empty((c.n_wall, 3))
+    if c.n_wall:
+        _fill_parameters(c.wall_p, c.wall_w, p.kn, p.ks, p.mu, walls.kn, walls.ks, walls.mu, c.wall_par)
+
+
+def build_contacts(particles: Particles, walls: Walls, skin: float, previous: Contacts | None = None) -> Contacts:
+    """Build the candidate lists for the current positions, carrying history from ``previous``.
+
+    The previous list must refer to the same particles (same indices); pairs that are no longer
+    candidates lose their history, new pairs start with zero shear force.
+    """
+    pos, radius = particles.positions, particles.radius
+    n = particles.n
+    nw = walls.count
+    if n == 0:
+        return contacts_from_arrays(particles, walls, {name: np.zeros(0) for name in PRIMARY_FIELDS}
+                                    | {"ref_wall_points": walls.point.copy()})
+    cell = 2.0 * float(radius.max()) + skin
+    x0, y0, size, gx, gy, cell_start, items = _cell_sort(pos, cell, max(4 * n, 16))
+    empty = np.zeros(1, dtype=np.int64)
+    counts = _scan_pairs(pos, radius, skin, x0, y0, size, gx, gy, cell_start, items, empty, empty, False)
+    row_ptr = np.zeros(n + 1, dtype=np.int64)
+    np.cumsum(counts, out=row_ptr[1:])
+    m = int(row_ptr[-1])
+    pair_j = np.empty(m, dtype=np.int64)
+    _scan_pairs(pos, radius, skin, x0, y0, size, gx, gy, cell_start, items, row_ptr, pair_j, True)
+    pair_i = np.repeat(np.arange(n, dtype=np.int64), counts)
+    col_ptr, col_pair = _columns(n, pair_j)
+    wall_ptr, wall_p, wall_w = _wall_candidates(pos, radius, skin, walls.point, walls.normal,
+                                                walls.active if nw else np.zeros(0, dtype=np.uint8))
+    k = wall_p.shape[0]
+    if previous is not None and previous.row_ptr.shape[0] == n + 1:
+        pidx = _match_pairs(previous.row_ptr, previous.pair_j, row_ptr, pair_j)
+        widx = _match_walls(previous.wall_p, previous.wall_w, wall_p, wall_w)
+        fs, pair_out = _carried(previous.fs, pidx), _carried(previous.pair_out, pidx, 5)
+        wall_fs, wall_out = _carried(previous.wall_fs, widx), _carried(previous.wall_out, widx, 4)
+    else:
+        fs, pair_out, wall_fs, wall_out = np.zeros(m), np.zeros((m, 5)), np.zeros(k), np.zeros((k, 4))
+    # history and last forces are carried, so measurements right after a rebuild stay valid
+    c = Contacts(pair_i=pair_i, pair_j=pair_j, row_ptr=row_ptr, col_ptr=col_ptr, col_pair=col_pair,
+                 pair_par=np.zeros((m, 3)), fs=fs, pair_out=pair_out, wall_p=wall_p, wall_w=wall_w,
+                 wall_ptr=wall_ptr, wall_par=np.zeros((k, 3)), wall_fs=wall_fs, wall_out=wall_out,
+                 ref_positions=pos.copy(), ref_wall_points=walls.point.copy())
+    pair_parameters(particles, walls, c)
+    return c
+
+
+#: Contacts fields that are state (stored in checkpoints); the others are derived from them.
+PRIMARY_FIELDS = ("pair_i", "pair_j", "fs", "pair_out", "wall_p", "wall_w", "wall_fs", "wall_out",
+                  "ref_positions", "ref_wall_points")
+
+
+def contacts_from_arrays(particles: Particles, walls: Walls, stored: dict) -> Contacts:
+    """Rebuild the full candidate structure from its PRIMARY_FIELDS (e.g. a checkpoint), exactly."""
+    n = particles.n
+    pair_i = np.asarray(stored["pair_i"], dtype=np.int64).reshape(-1)
+    pair_j = np.asarray(stored["pair_j"], dtype=np.int64).reshape(-1)
+    wall_p = np.asarray(stored["wall_p"], dtype=np.int64).reshape(-1)
+    m, k = pair_j.shape[0], wall_p.shape[0]
+    row_ptr = np.zeros(n + 1, dtype=np.int64)
+    np.cumsum(np.bincount(pair_i, minlength=n), out=row_ptr[1:])
+    wall_ptr = np.zeros(n + 1, dtype=np.int64)
+    np.cumsum(np.bincount(wall_p, minlength=n), out=wall_ptr[1:])
+    col_ptr, col_pair = _columns(n, pair_j)
+    f64 = lambda name, shape: np.array(stored[name], dtype=np.float64).reshape(shape)
+    c = Contacts(pair_i=pair_i, pair_j=pair_j, row_ptr=row_ptr, col_ptr=col_ptr, col_pair=col_pair,
+                 pair_par=np.zeros((m, 3)), fs=f64("fs", (m,)), pair_out=f64("pair_out", (m, 5)),
+                 wall_p=wall_p, wall_w=np.asarray(stored["wall_w"], dtype=np.int64).reshape(-1),
+                 wall_ptr=wall_ptr, wall_par=np.zeros((k, 3)), wall_fs=f64("wall_fs", (k,)),
+                 wall_out=f64("wall_out", (k, 4)), ref_positions=f64("ref_positions", (n, 2)),
+                 ref_wall_points=f64("ref_wall_points", (-1, 2)))
+    pair_parameters(particles, walls, c)
+    return c

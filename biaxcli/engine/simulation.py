@@ -1,0 +1,186 @@
+"""The scriptable engine: a :class:`Simulation` owns particles, walls and contacts and steps them.
+
+Example::
+
+    from biaxcli.engine import Particles, Walls, Simulation
+    p = Particles.from_arrays(xy, r, density=2630.0, kn=1e8, ks=1e8, mu=0.5)
+    w = Walls(); w.add("bottom", (0, 0), (0, 1), kn=1e8)
+    sim = Simulation(p, w, local_damping=0.7, gravity=(0.0, -9.81))
+    sim.run(10_000)
+    sim.particles.force, sim.stress((0, 1, 0, 1)), sim.unbalanced_ratio()
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from . import kernels, measure
+from .neighbors import build_contacts, pair_parameters
+from .state import Contacts, Particles, Walls
+
+
+@njit(cache=True)
+def _critical_timestep(mass, inertia, radius, kn, ks, pair_i, pair_j, pair_par, wall_p, wall_par):
+    n = mass.shape[0]
+    kt = np.zeros(n)
+    kr = np.zeros(n)
+    for k in range(pair_i.shape[0]):
+        both = pair_par[k, 0] + pair_par[k, 1]
+        kt[pair_i[k]] += both
+        kt[pair_j[k]] += both
+        kr[pair_i[k]] += pair_par[k, 1]
+        kr[pair_j[k]] += pair_par[k, 1]
+    for c in range(wall_p.shape[0]):
+        kt[wall_p[c]] += wall_par[c, 0] + wall_par[c, 1]
+        kr[wall_p[c]] += wall_par[c, 1]
+    best = np.inf
+    for p in range(n):
+        t = kt[p]
+        r = kr[p]
+        if t == 0.0:
+            t = kn[p] + ks[p]
+            r = ks[p]
+        best = min(best, math.sqrt(mass[p] / t))
+        if r > 0.0:
+            best = min(best, math.sqrt(inertia[p] / (r * radius[p] ** 2)))
+    return best
+
+
+def critical_timestep(particles: Particles, contacts: Contacts) -> float:
+    """Critical time step of Eq. (9), s: min over particles of sqrt(m / k_t) and sqrt(I / k_r).
+
+    ``k_t`` sums ``Kn + ks`` over the particle's candidate contacts (ball-ball and ball-wall),
+    so that a contact which forms before the next rebuild is already covered; ``k_r`` sums
+    ``ks r^2``.  A particle without candidates uses its own ``kn + ks`` (the series stiffness of
+    any future contact is below it).
+    """
+    p, c = particles, contacts
+    if p.n == 0:
+        return math.inf
+    return float(_critical_timestep(p.mass, p.inertia, p.radius, p.kn, p.ks, c.pair_i, c.pair_j, c.pair_par,
+                                    c.wall_p, c.wall_par))
+
+
+class Simulation:
+    """Steps an assembly of disks with walls (Eqs. 1-13).
+
+    Parameters
+    ----------
+    particles, walls : the state; the simulation works on them in place.
+    local_damping : PFC local damping coefficient alpha (0 conserves energy), default 0.7.
+    viscous_damping : contact dashpots as a fraction of critical damping, default 0.
+    gravity : (gx, gy), m/s^2.
+    timestep_factor : safety factor on the critical step of Eq. (9).
+    timestep : a fixed step in s; overrides the factor when given.
+    skin : Verlet skin in m; default 0.2 x mean radius.
+    thickness : out-of-plane thickness t (m), used by the stress measurements.
+    """
+
+    def __init__(self, particles: Particles, walls: Walls | None = None, *, local_damping: float = 0.7,
+                 viscous_damping: float = 0.0, gravity=(0.0, 0.0), timestep_factor: float = 0.3,
+                 timestep: float | None = None, skin: float | None = None, thickness: float = 1.0):
+        self.particles = particles
+        self.walls = walls if walls is not None else Walls()
+        self.local_damping = float(local_damping)
+        self.viscous_damping = float(viscous_damping)
+        self.gravity = (float(gravity[0]), float(gravity[1]))
+        self.timestep_factor = float(timestep_factor)
+        self.fixed_timestep = None if timestep is None else float(timestep)
+        mean_r = float(particles.radius.mean()) if particles.n else 1.0
+        self.skin = float(skin) if skin is not None else 0.2 * mean_r
+        self.thickness = float(thickness)
+        self.step_count = 0
+        self.time = 0.0
+        self.rebuilds = 0
+        #: [friction slip, local damping, viscous damping, boundary work], J, accumulated
+        self.energy = np.zeros(4)
+        self.contacts: Contacts | None = None
+        self.dt = math.nan
+        self.rebuild()
+
+    # -- neighbour list and time step -------------------------------------------------------
+    def rebuild(self) -> None:
+        """Rebuild the candidate list (keeping contact history) and refresh the time step."""
+        self.contacts = build_contacts(self.particles, self.walls, self.skin, self.contacts)
+        self.rebuilds += 1
+        self._refresh_timestep()
+
+    def _refresh_timestep(self) -> None:
+        if self.fixed_timestep is not None:
+            self.dt = self.fixed_timestep
+        else:
+            self.dt = self.timestep_factor * critical_timestep(self.particles, self.contacts)
+
+    def properties_changed(self) -> None:
+        """Call after changing kn, ks, mu of particles or walls: refreshes Eqs. 12-13 and dt."""
+        pair_parameters(self.particles, self.walls, self.contacts)
+        self._refresh_timestep()
+
+    def walls_changed(self) -> None:
+        """Call after adding walls or switching ``walls.active``: rebuilds the wall candidates."""
+        self.rebuild()
+
+    # -- stepping ---------------------------------------------------------------------------
+    def run(self, nsteps: int) -> None:
+        """Advance ``nsteps`` steps of size ``dt``, rebuilding the neighbour list when needed."""
+        p, w = self.particles, self.walls
+        left = int(nsteps)
+        while left > 0:
+            c = self.contacts
+            done = kernels.run_steps(
+                left, p.positions, p.velocities, p.omega, p.theta, p.radius, p.mass, p.inertia,
+                p.force, p.moment, p.external_force, p.fixed,
+                c.row_ptr, c.pair_j, c.col_ptr, c.col_pair, c.pair_par, c.fs, c.pair_out,
+                c.wall_p, c.wall_w, c.wall_ptr, c.wall_par, c.wall_fs, c.wall_out,
+                w.point, w.normal, w.velocity, w.force, c.ref_positions, c.ref_wall_points,
+                self.gravity[0], self.gravity[1], self.local_damping, self.viscous_damping,
+                self.dt, self.skin, self.energy)
+            self.step_count += done
+            self.time += done * self.dt
+            left -= done
+            if left > 0 or self._list_stale():
+                self.rebuild()
+
+    def _list_stale(self) -> bool:
+        c = self.contacts
+        if self.particles.n == 0:
+            return False
+        dp = float(np.sqrt(((self.particles.positions - c.ref_positions) ** 2).sum(axis=1).max()))
+        dw = float(np.sqrt(((self.walls.point - c.ref_wall_points) ** 2).sum(axis=1).max())) if self.walls.count else 0.0
+        return 2 * dp > self.skin or dp + dw > self.skin
+
+    # -- measurements -----------------------------------------------------------------------
+    def stress(self, region=None) -> np.ndarray:
+        """Love-Weber average stress [2, 2] (Pa, compression positive) of a rectangle
+        ``(x0, x1, y0, y1)`` (m); default: the bounding box of the particles' extent."""
+        return measure.love_weber_stress(self.particles, self.walls, self.contacts, self.thickness, region)
+
+    def unbalanced_ratio(self) -> float:
+        return measure.unbalanced_ratio(self.particles, self.contacts)
+
+    def coordination(self) -> float:
+        return measure.coordination_number(self.particles, self.contacts)
+
+    def kinetic_energy(self) -> float:
+        return measure.kinetic_energy(self.particles)
+
+    def elastic_energy(self) -> float:
+        return measure.elastic_energy(self.particles, self.walls, self.contacts)
+
+    def energy_balance(self) -> dict:
+        """Energy accounts in J.  ``total`` = kinetic + elastic + dissipated - boundary work is
+        constant in exact arithmetic; its drift measures the integration error."""
+        kin = self.kinetic_energy()
+        el = self.elastic_energy()
+        fr, ld, vd, bw = (float(x) for x in self.energy)
+        return {"kinetic": kin, "elastic": el, "friction": fr, "local_damping": ld, "viscous_damping": vd,
+                "boundary_work": bw, "total": kin + el + fr + ld + vd - bw}
+
+    def contact_forces(self) -> dict:
+        """Active ball-ball contacts: i, j [c] int64, normal force fn [c] (N), force on j [c, 2] (N)."""
+        c = self.contacts
+        on = c.fn > 0
+        return {"i": c.pair_i[on], "j": c.pair_j[on], "fn": c.fn[on], "force": np.column_stack([c.fx[on], c.fy[on]])}
