@@ -7,9 +7,12 @@ import typer
 app = typer.Typer(add_completion=False, no_args_is_help=True,
                   help="biax: DEM biaxial compression test with flexible membranes.")
 
-from . import bench_cmd  # noqa: E402
+from . import bench_cmd, run_cmd  # noqa: E402
+from . import config_cmd  # noqa: E402
 
+run_cmd.register(app)
 bench_cmd.register(app)
+config_cmd.register(app)
 
 if __name__ == "__main__":  # pragma: no cover
     app()

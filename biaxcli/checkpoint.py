@@ -1,0 +1,685 @@
+"""The run file: one HDF5 file per run (``run.h5``) with the config, checkpoints, histories and
+stage status.  The layout is documented in ``docs/checkpoint-schema.md``.
+
+Layout (schema 1)::
+
+    /                       attrs: format="biax-run", schema_version, biax_version, created
+    /config                 attr toml: the resolved config text
+    /checkpoints            attr next_index: the counter of the next checkpoint
+      /<NNNN>_<stage>_<tag> one checkpoint, <tag> = "end" or "step<step_count:09d>"
+        attrs: stage, label ("end" | "partial"), step_count, time, dt, rebuilds, local_damping,
+               viscous_damping, gravity [2], timestep_factor, fixed_timestep (nan = none), skin,
+               thickness, saved, rng_state (JSON, optional), sha256
+        energy [4]
+        particles/<field>   every field of Particles
+        walls/<field>       every array field of Walls, plus names (variable-length str)
+        contacts/<field>    every field of neighbors.PRIMARY_FIELDS
+        stage_state/        arrays as datasets, scalars / strings / None as attrs
+    /history/<stage>/<series>   resizable float64 [rows]; a stage's series have equal length
+    /stages/<stage>         attrs: completed, steps, wall_time, and summary numbers
+
+Atomic writes
+-------------
+Every write builds the new file at ``<name>.tmp`` next to the run file, fsyncs it and then
+``os.replace``-s it onto the run file, so a crash leaves either the old or the new file, never a
+half-written one.  The new file is a full copy of the old one (a plain file copy, or an HDF5
+object copy that leaves out pruned checkpoints, so that their space is reclaimed).  Copying the
+whole file on every write costs O(file size); that is fine for the run sizes of now, and the API
+(functions taking the run path, never an open file) lets a later version switch to in-place
+writes with a journal without changing callers.  Batch history rows: one ``append_history`` call
+with many rows costs one copy.
+
+Errors in the file (missing, not HDF5, truncated, foreign, newer schema, checksum mismatch) raise
+:class:`CheckpointError` with a one-line message; wrong arguments raise ``ValueError`` /
+``TypeError``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import datetime
+import hashlib
+import json
+import math
+import os
+import re
+import shutil
+from pathlib import Path
+from typing import Any, Iterator
+
+import h5py
+import numpy as np
+
+SCHEMA_VERSION = 1
+FORMAT = "biax-run"
+
+#: label of the checkpoint written when a stage ends / mid-stage
+END = "end"
+PARTIAL = "partial"
+
+#: simulation parameters stored as checkpoint attrs (besides the counters)
+SIM_PARAMETERS = ("local_damping", "viscous_damping", "gravity", "timestep_factor", "fixed_timestep",
+                  "skin", "thickness")
+
+_NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
+
+
+class CheckpointError(Exception):
+    """A run file that cannot be read or written as asked; the message is one line."""
+
+
+# -- helpers ------------------------------------------------------------------------------------
+def _one_line(exc: BaseException) -> str:
+    text = " ".join(str(exc).split())
+    return text or type(exc).__name__
+
+
+def _now() -> str:
+    return datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
+
+
+def _check_name(kind: str, name: str) -> str:
+    if not isinstance(name, str) or not _NAME_RE.match(name):
+        raise ValueError(f"invalid {kind} name {name!r}: use letters, digits, '_', '-', '.', "
+                         "starting with a letter or digit")
+    return name
+
+
+def _py(value: Any) -> Any:
+    """An attr value as read by h5py, as a plain Python value (arrays stay arrays)."""
+    if isinstance(value, h5py.Empty):
+        return None
+    if isinstance(value, bytes):
+        return value.decode("utf-8")
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
+
+
+def _tmp_path(path: Path) -> Path:
+    return path.with_name(path.name + ".tmp")
+
+
+# -- checksum -----------------------------------------------------------------------------------
+def _canon_attr(value: Any) -> str:
+    """Canonical text of an attr value for the checksum (stable across numpy versions)."""
+    if isinstance(value, h5py.Empty):
+        return "None"
+    if isinstance(value, bytes):
+        value = value.decode("utf-8")
+    if isinstance(value, str):
+        return repr(value)
+    if isinstance(value, np.ndarray):
+        return repr((value.dtype.str, value.shape, value.tolist()))
+    if isinstance(value, np.generic):
+        return repr((value.dtype.str, value.item()))
+    return repr(value)
+
+
+def _dataset_bytes(ds: h5py.Dataset) -> tuple[str, bytes]:
+    if h5py.check_string_dtype(ds.dtype) is not None:
+        data = ds.asstr()[()]
+        items = [data] if isinstance(data, str) else np.asarray(data, dtype=object).reshape(-1).tolist()
+        return "str", json.dumps(items).encode("utf-8")
+    a = np.ascontiguousarray(ds[()])
+    if a.dtype.byteorder == ">":
+        a = a.astype(a.dtype.newbyteorder("<"))
+    return a.dtype.str, a.tobytes()
+
+
+def checkpoint_digest(group: h5py.Group) -> str:
+    """SHA-256 (hex) of a checkpoint group, as stored in its ``sha256`` attr.
+
+    Objects are visited in sorted order of their path relative to the group (the group itself,
+    path "", first).  For each dataset: ``b"D\\0" + path + b"\\0" + dtype + b"\\0" + repr(shape)
+    + b"\\0"`` then the raw little-endian C-order bytes (dtype is numpy's ``dtype.str``, e.g.
+    ``<f8``; variable-length string datasets use dtype ``str`` and the UTF-8 JSON list of the
+    strings as bytes).  Then, for each attr of the object in sorted name order (skipping
+    ``sha256`` of the group itself): ``b"A\\0" + path + b"\\0" + name + b"\\0" + canon(value) +
+    b"\\0"`` where canon is ``repr(str)`` for strings, ``repr((dtype.str, value.item()))`` for
+    numpy scalars, ``repr((dtype.str, shape, value.tolist()))`` for arrays, ``"None"`` for empty
+    attrs.
+    """
+    paths: list[str] = []
+    group.visit(paths.append)
+    h = hashlib.sha256()
+    for rel in [""] + sorted(paths):
+        obj = group if rel == "" else group[rel]
+        key = rel.encode("utf-8")
+        if isinstance(obj, h5py.Dataset):
+            dtype, data = _dataset_bytes(obj)
+            h.update(b"D\0" + key + b"\0" + dtype.encode() + b"\0" + repr(tuple(obj.shape)).encode() + b"\0")
+            h.update(data)
+        for name in sorted(obj.attrs.keys()):
+            if rel == "" and name == "sha256":
+                continue
+            h.update(b"A\0" + key + b"\0" + name.encode("utf-8") + b"\0"
+                     + _canon_attr(obj.attrs[name]).encode("utf-8") + b"\0")
+    return h.hexdigest()
+
+
+def _verify(group: h5py.Group, path: Path) -> None:
+    stored = group.attrs.get("sha256")
+    name = group.name.rsplit("/", 1)[-1]
+    if stored is None:
+        raise CheckpointError(f"{path}: checkpoint {name}: no sha256 attr (checksum mismatch)")
+    if _py(stored) != checkpoint_digest(group):
+        raise CheckpointError(f"{path}: checkpoint {name}: checksum mismatch (the file is corrupted)")
+
+
+# -- opening and atomic rewriting ---------------------------------------------------------------
+def _validate_root(f: h5py.File, path: Path) -> None:
+    fmt = _py(f.attrs.get("format"))
+    if fmt != FORMAT:
+        what = "no 'format' attr" if fmt is None else f"format {fmt!r}"
+        raise CheckpointError(f"{path}: not a biax run file (an HDF5 file with {what}, expected {FORMAT!r})")
+    version = _py(f.attrs.get("schema_version"))
+    try:
+        version = int(version)
+    except (TypeError, ValueError):
+        raise CheckpointError(f"{path}: biax run file with an invalid schema_version {version!r}") from None
+    if version > SCHEMA_VERSION:
+        raise CheckpointError(f"{path}: written by a newer biax: schema {version} > {SCHEMA_VERSION}; upgrade biax")
+    if version < 1:
+        raise CheckpointError(f"{path}: unsupported schema_version {version}")
+
+
+@contextlib.contextmanager
+def _reading(path) -> Iterator[h5py.File]:
+    """Open a run file read-only, validated; file errors inside become CheckpointError."""
+    path = Path(path)
+    if not path.exists():
+        raise CheckpointError(f"{path}: no such run file")
+    if not path.is_file():
+        raise CheckpointError(f"{path}: not a file")
+    try:
+        f = h5py.File(path, "r")
+    except OSError as exc:
+        raise CheckpointError(f"{path}: cannot open as HDF5 (not an HDF5 file, truncated or corrupted): "
+                              f"{_one_line(exc)}") from None
+    try:
+        _validate_root(f, path)
+        yield f
+    except CheckpointError:
+        raise
+    except (OSError, KeyError, RuntimeError) as exc:
+        raise CheckpointError(f"{path}: damaged run file: {_one_line(exc)}") from None
+    finally:
+        with contextlib.suppress(Exception):
+            f.close()
+
+
+def _copy_tree(src: h5py.Group, dst: h5py.Group, drop: set[str]) -> None:
+    """Copy attrs and children of ``src`` into ``dst``, leaving out the absolute paths ``drop``."""
+    for name, value in src.attrs.items():
+        dst.attrs[name] = value
+    for name in src:
+        child = src[name]
+        full = child.name
+        if full in drop:
+            continue
+        if isinstance(child, h5py.Group) and any(d.startswith(full + "/") for d in drop):
+            sub = dst.create_group(name, track_order=True)
+            _copy_tree(child, sub, drop)
+        else:
+            src.copy(child, dst, name=name)
+
+
+def _fsync_dir(directory: Path) -> None:
+    try:
+        fd = os.open(directory, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+@contextlib.contextmanager
+def _rewrite(path, *, drop: tuple[str, ...] = (), new: bool = False) -> Iterator[h5py.File]:
+    """Yield a writable copy of the run file at ``<path>.tmp``; on success it replaces the file.
+
+    ``new``: start from an empty file (create_run).  ``drop``: absolute object paths to leave out
+    (the copy is then an HDF5 object copy, which reclaims their space).  On any exception the
+    temporary file is removed and the run file is left untouched.
+    """
+    path = Path(path)
+    tmp = _tmp_path(path)
+    if not new:
+        with _reading(path):  # validates; raises CheckpointError for bad files
+            pass
+    f = None
+    try:
+        try:
+            if new:
+                f = h5py.File(tmp, "w")
+            elif drop:
+                f = h5py.File(tmp, "w")
+                with h5py.File(path, "r") as src:
+                    _copy_tree(src, f, set(drop))
+            else:
+                shutil.copyfile(path, tmp)
+                f = h5py.File(tmp, "r+")
+            yield f
+            f.close()
+            f = None
+            fd = os.open(tmp, os.O_RDONLY)
+            try:
+                os.fsync(fd)
+            finally:
+                os.close(fd)
+            os.replace(tmp, path)
+            _fsync_dir(path.parent if str(path.parent) else Path("."))
+        except (OSError, RuntimeError) as exc:
+            raise CheckpointError(f"{path}: write failed: {_one_line(exc)}") from exc
+    except BaseException:
+        if f is not None:
+            with contextlib.suppress(Exception):
+                f.close()
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        raise
+
+
+# -- run file -----------------------------------------------------------------------------------
+def create_run(path, config_toml: str, *, overwrite: bool = False) -> None:
+    """Create a new run file holding the resolved config text; refuses to replace an existing
+    file unless ``overwrite``."""
+    from . import __version__
+
+    path = Path(path)
+    if not isinstance(config_toml, str):
+        raise TypeError(f"config_toml must be str, got {type(config_toml).__name__}")
+    if path.exists() and not overwrite:
+        raise CheckpointError(f"{path}: exists already; pass overwrite=True to replace it")
+    if path.is_dir():
+        raise CheckpointError(f"{path}: is a directory")
+    with _rewrite(path, new=True) as f:
+        f.attrs["format"] = FORMAT
+        f.attrs["schema_version"] = np.int64(SCHEMA_VERSION)
+        f.attrs["biax_version"] = str(__version__)
+        f.attrs["created"] = _now()
+        f.create_group("config").attrs["toml"] = config_toml
+        f.create_group("checkpoints").attrs["next_index"] = np.int64(0)
+        f.create_group("history", track_order=True)
+        f.create_group("stages", track_order=True)
+
+
+def read_config_toml(path) -> str:
+    """The config text stored by :func:`create_run`."""
+    with _reading(path) as f:
+        return str(_py(f["config"].attrs["toml"]))
+
+
+# -- checkpoints --------------------------------------------------------------------------------
+def _stage_state_items(stage_state: dict) -> list[tuple[str, str, Any]]:
+    """Validate a flat stage-state dict: [(key, "attr" | "dataset", value)]."""
+    if stage_state is None:
+        return []
+    if not isinstance(stage_state, dict):
+        raise TypeError(f"stage_state must be a dict, got {type(stage_state).__name__}")
+    out = []
+    for key, value in stage_state.items():
+        if not isinstance(key, str) or not key or "/" in key or key in (".", ".."):
+            raise ValueError(f"invalid stage_state key {key!r}")
+        if value is None:
+            out.append((key, "attr", h5py.Empty("f8")))
+        elif isinstance(value, str):
+            out.append((key, "attr", value))
+        elif isinstance(value, (bool, np.bool_)):
+            out.append((key, "attr", np.bool_(value)))
+        elif isinstance(value, (int, np.integer)):
+            out.append((key, "attr", np.int64(value)))
+        elif isinstance(value, (float, np.floating)):
+            out.append((key, "attr", np.float64(value)))
+        elif isinstance(value, (np.ndarray, list, tuple)):
+            arr = np.asarray(value)
+            if arr.dtype.kind not in "biuf":
+                raise TypeError(f"stage_state[{key!r}]: arrays must be numeric or bool, got dtype {arr.dtype}")
+            out.append((key, "dataset", np.array(arr, order="C")))
+        else:
+            raise TypeError(f"stage_state[{key!r}]: unsupported type {type(value).__name__} "
+                            "(use numbers, str, None or numeric arrays)")
+    return out
+
+
+def _read_stage_state(g: h5py.Group) -> dict:
+    state: dict = {}
+    for key, value in g.attrs.items():
+        state[key] = _py(value)
+    for key in g:
+        ds = g[key]
+        state[key] = np.array(ds[()]) if ds.shape == () else ds[()]
+    return state
+
+
+def _checkpoint_index(name: str) -> int:
+    head = name.split("_", 1)[0]
+    return int(head) if head.isdigit() else -1
+
+
+def _list(f: h5py.File) -> list[dict]:
+    out = []
+    for name in f["checkpoints"]:
+        a = f["checkpoints"][name].attrs
+        out.append({"name": name, "stage": str(_py(a["stage"])), "label": str(_py(a["label"])),
+                    "step_count": int(_py(a["step_count"])), "time": float(_py(a["time"]))})
+    out.sort(key=lambda d: (_checkpoint_index(d["name"]), d["name"]))
+    return out
+
+
+def list_checkpoints(path) -> list[dict]:
+    """Checkpoints in the order written: dicts with name, stage, label, step_count, time.
+    (Checksums are not verified here; :func:`load_checkpoint` and :func:`verify_run` do.)"""
+    with _reading(path) as f:
+        return _list(f)
+
+
+def save_checkpoint(path, sim, stage: str, label: str, stage_state: dict | None = None,
+                    rng_state: dict | None = None, *, prune: bool = True) -> str:
+    """Store the full state of ``sim`` as a new checkpoint; returns its group name.
+
+    ``label`` is ``"end"`` (the stage finished; group ``<NNNN>_<stage>_end``), ``"partial"``
+    (mid-stage; group ``<NNNN>_<stage>_step<step_count:09d>``) or any other name such as
+    ``"step000123456"``, which is a mid-stage checkpoint named ``<NNNN>_<stage>_<label>``.  The
+    stored ``label`` attr is ``"end"`` or ``"partial"``.  ``stage_state`` is a flat
+    dict of the stage's own state (numbers, str, None, numeric arrays); ``rng_state`` is
+    ``Generator.bit_generator.state`` (stored as JSON).  With ``prune`` the older partial
+    checkpoints of the same stage are removed (the latest partial per stage and every end
+    checkpoint are kept).
+    """
+    from .engine.neighbors import PRIMARY_FIELDS
+
+    _check_name("stage", stage)
+    _check_name("label", label)
+    kind = END if label == END else PARTIAL
+    items = _stage_state_items(stage_state)
+    rng_json = None if rng_state is None else json.dumps(rng_state, sort_keys=True)
+
+    drop: tuple[str, ...] = ()
+    if prune and kind == PARTIAL:
+        with _reading(path) as f:
+            drop = tuple(f"/checkpoints/{c['name']}" for c in _list(f)
+                         if c["stage"] == stage and c["label"] == PARTIAL)
+
+    with _rewrite(path, drop=drop) as f:
+        cps = f["checkpoints"]
+        index = int(_py(cps.attrs.get("next_index", 0)))
+        index = max([index] + [_checkpoint_index(n) + 1 for n in cps])
+        tag = f"step{int(sim.step_count):09d}" if label == PARTIAL else label
+        name = f"{index:04d}_{stage}_{tag}"
+        g = cps.create_group(name)
+        cps.attrs["next_index"] = np.int64(index + 1)
+
+        a = g.attrs
+        a["stage"] = stage
+        a["label"] = kind
+        a["step_count"] = np.int64(sim.step_count)
+        a["time"] = np.float64(sim.time)
+        a["dt"] = np.float64(sim.dt)
+        a["rebuilds"] = np.int64(sim.rebuilds)
+        a["local_damping"] = np.float64(sim.local_damping)
+        a["viscous_damping"] = np.float64(sim.viscous_damping)
+        a["gravity"] = np.asarray(sim.gravity, dtype=np.float64).reshape(2)
+        a["timestep_factor"] = np.float64(sim.timestep_factor)
+        a["fixed_timestep"] = np.float64(math.nan if sim.fixed_timestep is None else sim.fixed_timestep)
+        a["skin"] = np.float64(sim.skin)
+        a["thickness"] = np.float64(sim.thickness)
+        a["saved"] = _now()
+        if rng_json is not None:
+            a["rng_state"] = rng_json
+        g.create_dataset("energy", data=np.asarray(sim.energy, dtype=np.float64))
+
+        gp = g.create_group("particles")
+        for fld in dataclasses.fields(sim.particles):
+            gp.create_dataset(fld.name, data=np.ascontiguousarray(getattr(sim.particles, fld.name)))
+        gw = g.create_group("walls")
+        for fld in dataclasses.fields(sim.walls):
+            value = getattr(sim.walls, fld.name)
+            if fld.name == "names":
+                gw.create_dataset("names", data=np.array([str(s) for s in value], dtype=object).reshape(-1),
+                                  dtype=h5py.string_dtype("utf-8"))
+            else:
+                gw.create_dataset(fld.name, data=np.ascontiguousarray(value))
+        gc = g.create_group("contacts")
+        for fld in PRIMARY_FIELDS:
+            gc.create_dataset(fld, data=np.ascontiguousarray(getattr(sim.contacts, fld)))
+        gs = g.create_group("stage_state")
+        for key, kind, value in items:
+            if kind == "attr":
+                gs.attrs[key] = value
+            else:
+                gs.create_dataset(key, data=value)
+        a["sha256"] = checkpoint_digest(g)
+    return name
+
+
+def _select(f: h5py.File, path: Path, name: str | None, stage: str | None) -> str:
+    cps = _list(f)
+    if name is not None and stage is not None:
+        raise ValueError("give name or stage, not both")
+    if not cps:
+        raise CheckpointError(f"{path}: no checkpoints")
+    if name is not None:
+        if name not in {c["name"] for c in cps}:
+            raise CheckpointError(f"{path}: no checkpoint named {name!r}")
+        return name
+    if stage is not None:
+        ends = [c["name"] for c in cps if c["stage"] == stage and c["label"] == END]
+        if not ends:
+            raise CheckpointError(f"{path}: no 'end' checkpoint for stage {stage!r}")
+        return ends[-1]
+    return cps[-1]["name"]
+
+
+def load_checkpoint(path, name: str | None = None, stage: str | None = None):
+    """Rebuild a Simulation from a checkpoint, verifying its checksum.
+
+    ``name`` picks a checkpoint; ``stage`` picks that stage's (latest) end checkpoint; neither
+    picks the last checkpoint written.  Returns ``(sim, stage_state, rng_state, info)`` where
+    ``rng_state`` is a dict for ``Generator.bit_generator.state`` (or None) and ``info`` holds
+    name, stage, label, step_count, time, dt, rebuilds, saved.  Continuing the returned
+    simulation gives bit-identical results to continuing the one that was saved.
+    """
+    from .engine import Particles, Simulation, Walls
+    from .engine.neighbors import PRIMARY_FIELDS, contacts_from_arrays
+
+    path = Path(path)
+    with _reading(path) as f:
+        chosen = _select(f, path, name, stage)
+        g = f["checkpoints"][chosen]
+        _verify(g, path)
+        a = {k: _py(v) for k, v in g.attrs.items()}
+
+        def arrays(sub: str, names) -> dict:
+            grp = g[sub]
+            missing = [n for n in names if n not in grp]
+            if missing:
+                raise CheckpointError(f"{path}: checkpoint {chosen}: {sub}/ lacks {', '.join(missing)}")
+            return {n: grp[n][()] for n in names}
+
+        pfields = [fl.name for fl in dataclasses.fields(Particles)]
+        particles = Particles(**arrays("particles", pfields))
+        wfields = [fl.name for fl in dataclasses.fields(Walls) if fl.name != "names"]
+        wdata = arrays("walls", wfields + ["names"])
+        names = [str(s) for s in g["walls"]["names"].asstr()[()].reshape(-1).tolist()]
+        wdata["names"] = names
+        walls = Walls(**wdata)
+        stored = arrays("contacts", PRIMARY_FIELDS)
+        energy = np.array(g["energy"][()], dtype=np.float64)
+        stage_state = _read_stage_state(g["stage_state"])
+        rng_json = a.get("rng_state")
+
+    fixed = float(a["fixed_timestep"])
+    sim = Simulation(particles, walls, local_damping=float(a["local_damping"]),
+                     viscous_damping=float(a["viscous_damping"]),
+                     gravity=tuple(float(x) for x in np.asarray(a["gravity"]).reshape(2)),
+                     timestep_factor=float(a["timestep_factor"]),
+                     timestep=None if math.isnan(fixed) else fixed,
+                     skin=float(a["skin"]), thickness=float(a["thickness"]))
+    # the constructor rebuilt the neighbour list: restore the stored one and the counters
+    sim.contacts = contacts_from_arrays(particles, walls, stored)
+    sim.dt = float(a["dt"])
+    sim.step_count = int(a["step_count"])
+    sim.time = float(a["time"])
+    sim.rebuilds = int(a["rebuilds"])
+    sim.energy = energy
+    rng_state = None if rng_json is None else json.loads(rng_json)
+    info = {"name": chosen, "stage": str(a["stage"]), "label": str(a["label"]), "step_count": sim.step_count,
+            "time": sim.time, "dt": sim.dt, "rebuilds": sim.rebuilds, "saved": a.get("saved")}
+    return sim, stage_state, rng_state, info
+
+
+def copy_checkpoints(src, dst, stages, *, history: bool = True, stage_records: bool = True) -> list[str]:
+    """Copy the (latest) end checkpoint of each of ``stages`` from run file ``src`` into run file
+    ``dst`` (e.g. to branch a run), with their history and stage records; returns the new names.
+
+    Checksums are verified first; checkpoints are renumbered with ``dst``'s counter (the checksum
+    does not depend on the group name).  Existing history / records of these stages in ``dst``
+    are replaced.
+    """
+    src, dst = Path(src), Path(dst)
+    stages = list(stages)
+    for stage in stages:
+        _check_name("stage", stage)
+    with _reading(src) as f:
+        cps = _list(f)
+        chosen = []
+        for stage in stages:
+            ends = [c["name"] for c in cps if c["stage"] == stage and c["label"] == END]
+            if not ends:
+                raise CheckpointError(f"{src}: no 'end' checkpoint for stage {stage!r}")
+            _verify(f["checkpoints"][ends[-1]], src)
+            chosen.append((stage, ends[-1]))
+    new_names = []
+    with _rewrite(dst) as out, h5py.File(src, "r") as f:
+        cps_out = out["checkpoints"]
+        index = max([int(_py(cps_out.attrs.get("next_index", 0)))] + [_checkpoint_index(n) + 1 for n in cps_out])
+        for stage, name in chosen:
+            new = f"{index:04d}_{name.split('_', 1)[1]}" if _checkpoint_index(name) >= 0 else f"{index:04d}_{name}"
+            f.copy(f["checkpoints"][name], cps_out, name=new)
+            new_names.append(new)
+            index += 1
+        cps_out.attrs["next_index"] = np.int64(index)
+        for stage in stages:
+            for group, wanted in (("history", history), ("stages", stage_records)):
+                if not wanted or group not in f or stage not in f[group]:
+                    continue
+                parent = out.require_group(group)
+                if stage in parent:
+                    del parent[stage]
+                f.copy(f[group][stage], parent, name=stage)
+    return new_names
+
+
+def verify_run(path) -> list[str]:
+    """Verify the checksum of every checkpoint; returns their names, raises CheckpointError on
+    the first mismatch."""
+    path = Path(path)
+    with _reading(path) as f:
+        names = [c["name"] for c in _list(f)]
+        for n in names:
+            _verify(f["checkpoints"][n], path)
+    return names
+
+
+# -- history ------------------------------------------------------------------------------------
+def append_history(path, stage: str, data: dict) -> int:
+    """Append rows to the time series of ``stage``; returns the new number of rows.
+
+    ``data`` maps series names to 1-D arrays (or scalars, one row) of equal length.  The first
+    call for a stage fixes its set of series; later calls must give exactly the same names.
+    """
+    _check_name("stage", stage)
+    if not isinstance(data, dict) or not data:
+        raise ValueError("data must be a non-empty dict of series name -> 1-D array")
+    cols = {}
+    for key, value in data.items():
+        _check_name("series", key)
+        arr = np.asarray(value, dtype=np.float64)
+        if arr.ndim > 1:
+            raise ValueError(f"history series {key!r} must be 1-D, got shape {arr.shape}")
+        cols[key] = arr.reshape(-1)
+    lengths = {k: v.shape[0] for k, v in cols.items()}
+    if len(set(lengths.values())) != 1:
+        raise ValueError(f"history series of one append must have equal lengths, got {lengths}")
+    rows = next(iter(lengths.values()))
+    with _rewrite(path) as f:
+        hist = f.require_group("history")
+        if stage in hist:
+            sg = hist[stage]
+            have = set(sg.keys())
+            if have != set(cols):
+                missing, extra = sorted(have - set(cols)), sorted(set(cols) - have)
+                raise ValueError(f"history of stage {stage!r}: series must match the existing ones "
+                                 f"(missing {missing}, unknown {extra})")
+        else:
+            sg = hist.create_group(stage, track_order=True)
+            for key in cols:
+                sg.create_dataset(key, shape=(0,), maxshape=(None,), dtype=np.float64, chunks=(4096,))
+        old = None
+        for key, arr in cols.items():
+            ds = sg[key]
+            n0 = ds.shape[0]
+            if old is not None and n0 != old:
+                raise CheckpointError(f"{path}: history of stage {stage!r} has series of unequal length")
+            old = n0
+            ds.resize((n0 + rows,))
+            ds[n0:] = arr
+        return int(old + rows)
+
+
+def read_history(path, stage: str | None = None) -> dict:
+    """``{series: array}`` of one stage, or ``{stage: {series: array}}`` of all stages."""
+    with _reading(path) as f:
+        hist = f["history"] if "history" in f else {}
+        if stage is not None:
+            if stage not in hist:
+                have = ", ".join(hist.keys()) or "none"
+                raise CheckpointError(f"{path}: no history for stage {stage!r} (stages with history: {have})")
+            return {k: hist[stage][k][()] for k in hist[stage]}
+        return {s: {k: hist[s][k][()] for k in hist[s]} for s in hist}
+
+
+# -- stage status -------------------------------------------------------------------------------
+def mark_stage(path, stage: str, completed: bool, steps: int, wall_time: float, **summary) -> None:
+    """Record the status of a stage (replacing an earlier mark): completed, steps, wall_time (s)
+    and any summary values (numbers, str, numeric arrays)."""
+    _check_name("stage", stage)
+    values = {"completed": np.bool_(bool(completed)), "steps": np.int64(steps), "wall_time": np.float64(wall_time)}
+    for key, value in summary.items():
+        if key in values:
+            raise ValueError(f"summary key {key!r} clashes with a standard stage attr")
+        if isinstance(value, (bool, np.bool_)):
+            values[key] = np.bool_(value)
+        elif isinstance(value, (int, np.integer)):
+            values[key] = np.int64(value)
+        elif isinstance(value, (float, np.floating)):
+            values[key] = np.float64(value)
+        elif isinstance(value, str):
+            values[key] = value
+        elif value is None:
+            values[key] = h5py.Empty("f8")
+        else:
+            arr = np.asarray(value)
+            if arr.dtype.kind not in "biuf":
+                raise TypeError(f"summary {key!r}: unsupported type {type(value).__name__}")
+            values[key] = arr
+    with _rewrite(path) as f:
+        stages = f.require_group("stages")
+        g = stages[stage] if stage in stages else stages.create_group(stage)
+        for key in list(g.attrs.keys()):
+            del g.attrs[key]
+        for key, value in values.items():
+            g.attrs[key] = value
+
+
+def read_stages(path) -> dict:
+    """``{stage: {completed, steps, wall_time, **summary}}`` in the order stages were first marked."""
+    with _reading(path) as f:
+        stages = f["stages"] if "stages" in f else {}
+        return {s: {k: _py(v) for k, v in stages[s].attrs.items()} for s in stages}

@@ -1,0 +1,142 @@
+"""`biax run`, `biax resume`, `biax branch`, `biax status`: thin wrappers over biaxcli.pipeline."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated, List, Optional
+
+import typer
+
+Quiet = Annotated[bool, typer.Option("--quiet", "-q", help="no progress bar (batch use)")]
+MaxCycles = Annotated[Optional[int], typer.Option(help="stop after about this many cycles, with a checkpoint")]
+Sets = Annotated[Optional[List[str]], typer.Option("--set", help="override a config key: key=value (TOML value)")]
+
+
+def _fail(message: str, code: int = 2):
+    typer.echo(f"error: {message}", err=True)
+    raise typer.Exit(code)
+
+
+class _Progress:
+    """A rich progress bar per stage, showing the stage's own convergence measure."""
+
+    def __init__(self, quiet: bool):
+        self.quiet = quiet
+        self.bar = None
+        self.tasks = {}
+
+    def __enter__(self):
+        if not self.quiet:
+            from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+            self.bar = Progress(TextColumn("{task.description:<10}"), BarColumn(), TextColumn("{task.fields[info]}"),
+                                TimeElapsedColumn())
+            self.bar.__enter__()
+        return self
+
+    def __exit__(self, *exc):
+        if self.bar is not None:
+            self.bar.__exit__(*exc)
+
+    def __call__(self, stage, report, sim):
+        if self.bar is None:
+            return
+        if stage not in self.tasks:
+            self.tasks[stage] = self.bar.add_task(stage, total=1.0, info="")
+        info = f"step {sim.step_count:,}  {report.label} {report.measure:.3g}"
+        self.bar.update(self.tasks[stage], completed=report.fraction, info=info)
+
+
+def _execute(run_dir: Path, quiet: bool, max_cycles: Optional[int]) -> None:
+    from .. import checkpoint as ck
+    from .. import pipeline
+    from ..stages.base import StageError
+
+    try:
+        with _Progress(quiet) as progress:
+            finished = pipeline.execute(run_dir, progress=progress, max_cycles=max_cycles)
+    except (StageError, pipeline.RunError, ck.CheckpointError) as exc:
+        _fail(str(exc), 1)
+    rows = pipeline.status(run_dir)
+    if not quiet:
+        _print_status(rows)
+    typer.echo(f"{'finished' if finished else 'paused'}: {run_dir}")
+
+
+def _print_status(rows):
+    from rich.console import Console
+    from rich.table import Table
+
+    t = Table("stage", "completed", "steps", "wall time (s)")
+    for r in rows:
+        t.add_row(r["stage"], "yes" if r["completed"] else "no", f"{r['steps']:,}", f"{r['wall_time']:.1f}")
+    Console().print(t)
+
+
+def register(app: typer.Typer) -> None:
+    @app.command()
+    def run(config: Annotated[Path, typer.Argument(help="TOML spec")],
+            output: Annotated[Path, typer.Option("-o", "--output", help="run directory to create")],
+            set_: Sets = None, quiet: Quiet = False, max_cycles: MaxCycles = None,
+            overwrite: Annotated[bool, typer.Option(help="replace a run already in the directory")] = False) -> None:
+        """Run the stages of CONFIG into a new run directory."""
+        from .. import config as C
+        from .. import pipeline
+
+        try:
+            cfg = C.config_with_overrides(C.load_config(config), set_ or [])
+            pipeline.create(output, cfg, overwrite=overwrite)
+        except C.ConfigError as exc:
+            for problem in exc.problems:
+                typer.echo(f"error: {problem}", err=True)
+            raise typer.Exit(2)
+        except pipeline.RunError as exc:
+            _fail(str(exc))
+        _execute(output, quiet, max_cycles)
+
+    @app.command()
+    def resume(run_dir: Annotated[Path, typer.Argument(help="run directory")], quiet: Quiet = False,
+               max_cycles: MaxCycles = None) -> None:
+        """Continue a run from its last checkpoint (mid-stage included)."""
+        from .. import pipeline
+
+        if not pipeline.run_file(run_dir).exists():
+            _fail(f"{run_dir}: no {pipeline.RUN_FILE} here; is this a biax run directory?")
+        _execute(run_dir, quiet, max_cycles)
+
+    @app.command()
+    def branch(run_dir: Annotated[Path, typer.Argument(help="run directory to branch from")],
+               from_stage: Annotated[str, typer.Option("--from", help="stage whose end checkpoint the branch starts at")],
+               output: Annotated[Path, typer.Option("-o", "--output", help="new run directory")],
+               set_: Sets = None, quiet: Quiet = False, max_cycles: MaxCycles = None) -> None:
+        """Start a new run from a stage's checkpoint with changed parameters for the later stages."""
+        from .. import checkpoint as ck
+        from .. import config as C
+        from .. import pipeline
+
+        try:
+            pipeline.branch(run_dir, from_stage, set_ or [], output)
+        except C.ConfigError as exc:
+            for problem in exc.problems:
+                typer.echo(f"error: {problem}", err=True)
+            raise typer.Exit(2)
+        except (pipeline.RunError, ck.CheckpointError) as exc:
+            _fail(str(exc))
+        _execute(output, quiet, max_cycles)
+
+    @app.command()
+    def status(run_dir: Annotated[Path, typer.Argument(help="run directory")],
+               as_json: Annotated[bool, typer.Option("--json", help="print JSON")] = False) -> None:
+        """Each stage of a run: completed or not, steps and wall time."""
+        from .. import checkpoint as ck
+        from .. import pipeline
+
+        try:
+            rows = pipeline.status(run_dir)
+        except ck.CheckpointError as exc:
+            _fail(str(exc))
+        if as_json:
+            typer.echo(json.dumps(rows))
+        else:
+            _print_status(rows)

@@ -1,0 +1,613 @@
+"""Configuration of a biax run: one frozen pydantic model tree read from TOML.
+
+The parameters follow Gómez & Lizcano's Table 1 (the PFC-2D "fishtank" biaxial test) and the values
+of their Table 2; see ``configs/table2.toml`` and ``docs/config.md``.  Units are SI throughout.
+Sign conventions: stresses are compression positive (the paper's targets sigma_x^t = 1e6 Pa),
+strains are compression negative (PFC's convention, the paper's (eps_y)_lim = -1.5e-2).
+
+Every model forbids unknown keys, refuses NaN and infinities (TOML allows ``nan`` and ``inf``) and
+is strict about types (a string is not a number, 400.0 is not an integer; an integer is accepted
+where a float is expected).  :func:`load_config` turns pydantic's error list into one plain message
+per problem, ``<dotted.key> = <value as given>: <what is allowed>``, collected in a
+:class:`ConfigError`.
+
+Public API::
+
+    load_config(path) -> Config
+    config_from_dict(data, source=None) -> Config
+    config_from_toml_text(text, source=None) -> Config
+    config_to_toml(cfg) -> str
+    config_with_overrides(cfg, ["section.key=value", ...]) -> Config
+    ball_kn(cfg), ball_ks(cfg), contact_kn(cfg), wall_kn(cfg, which), wall_ks(cfg, which)
+    r_max(cfg), mean_r2(cfg), estimated_particle_count(cfg), fishtank_particle_count(cfg)
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+import tomllib
+from datetime import date, datetime, time
+from pathlib import Path
+from typing import Annotated, Any, Iterable, Literal, Optional
+
+import tomli_w
+from pydantic import (AfterValidator, BaseModel, BeforeValidator, ConfigDict, Field, ValidationError,
+                      model_validator)
+
+__all__ = [
+    "STAGES", "ConfigError", "Config", "SpecimenConfig", "ParticlesConfig", "WallsConfig", "ServoConfig",
+    "LoadingConfig", "BoundaryConfig", "EngineConfig", "GenerateConfig",
+    "load_config", "config_from_dict", "config_from_toml_text", "config_to_toml", "config_with_overrides",
+    "ball_kn", "ball_ks", "contact_kn", "wall_kn", "wall_ks",
+    "r_max", "mean_r2", "estimated_particle_count", "fishtank_particle_count",
+]
+
+#: The pipeline, in the order the stages run.
+STAGES: tuple[str, ...] = ("generate", "seat", "membrane-init", "homogenize", "load")
+#: the stages run when a config names none: those this version of biax implements
+DEFAULT_STAGES: tuple[str, ...] = ("generate", "seat")
+
+#: Specimen must be at least this many largest radii wide (and high): 4 largest particles across.
+MIN_RMAX_ACROSS = 8.0
+
+
+class ConfigError(Exception):
+    """A configuration that cannot be used.  ``problems`` holds one plain message per problem,
+    e.g. ``particles.porosity = 1.5: must be in (0, 1)``; ``source`` is the file, if any."""
+
+    def __init__(self, problems: Iterable[str], source: str | None = None):
+        self.problems: list[str] = list(problems)
+        self.source = source
+        head = f"{source}: " if source else ""
+        super().__init__("; ".join(p if p.startswith(head) else head + p for p in self.problems))
+
+
+# --------------------------------------------------------------------------------------------------
+# constrained numbers: the message names what is allowed, as in "must be in (0, 1)"
+
+
+def _g(x: float) -> str:
+    return f"{x:g}"
+
+
+def _interval_text(lo, hi, lo_closed, hi_closed) -> str:
+    if lo is not None and hi is not None:
+        return f"must be in {'[' if lo_closed else '('}{_g(lo)}, {_g(hi)}{']' if hi_closed else ')'}"
+    if lo is not None:
+        return f"must be {'>=' if lo_closed else '>'} {_g(lo)}"
+    return f"must be {'<=' if hi_closed else '<'} {_g(hi)}"
+
+
+def _bounded(kind, lo=None, hi=None, *, lo_closed=False, hi_closed=False, note: str = ""):
+    """``Annotated[kind, ...]`` checking lo < x < hi (closed ends where asked)."""
+    text = _interval_text(lo, hi, lo_closed, hi_closed) + (f"; {note}" if note else "")
+
+    def check(v):
+        ok = True
+        if lo is not None:
+            ok &= v >= lo if lo_closed else v > lo
+        if hi is not None:
+            ok &= v <= hi if hi_closed else v < hi
+        if not ok:
+            raise ValueError(text)
+        return v
+
+    return Annotated[kind, AfterValidator(check)]
+
+
+PosFloat = _bounded(float, 0.0)
+NonNegFloat = _bounded(float, 0.0, lo_closed=True)
+UnitOpen = _bounded(float, 0.0, 1.0)          # (0, 1)
+PosInt = _bounded(int, 1, lo_closed=True)
+
+
+def _as_tuple(v):
+    return tuple(v) if isinstance(v, list) else v
+
+
+def _f(default: Any = ..., *, desc: str, unit: str, symbol: str | None = None) -> Any:
+    """A field whose description states the unit and the paper's symbol (also kept as metadata)."""
+    sym = f" Symbol: {symbol}." if symbol else ""
+    return Field(default, description=f"{desc}.{sym} Unit: {unit}.",
+                 json_schema_extra={"text": desc, "unit": unit, "symbol": symbol})
+
+
+_MODEL = ConfigDict(extra="forbid", frozen=True, strict=True, allow_inf_nan=False,
+                    validate_default=True)
+
+
+class _Section(BaseModel):
+    model_config = _MODEL
+
+
+# --------------------------------------------------------------------------------------------------
+# sections
+
+
+class SpecimenConfig(_Section):
+    """``[specimen]``: the box the assembly is generated in (Table 1)."""
+
+    height: PosFloat = _f(desc="Specimen height (Table 2: 64.01e-3)", unit="m", symbol="H")
+    width: PosFloat = _f(desc="Specimen width (Table 2: 32e-3)", unit="m", symbol="w")
+    thickness: PosFloat = _f(1.0, desc="Out-of-plane thickness of the disks; PFC-2D's unit thickness",
+                             unit="m", symbol="t")
+
+
+class ParticlesConfig(_Section):
+    """``[particles]``: the disks and their linear contact model (Table 1)."""
+
+    # Table 2 prints the density as "2630 Kg/cm3": a typo for kg/m^3 (2630 kg/m^3 is quartz;
+    # 2630 kg/cm^3 would be a thousand times denser than osmium).
+    density: PosFloat = _f(desc="Ball (grain) density; Table 2's '2630 Kg/cm3' is a typo for kg/m^3",
+                           unit="kg/m^3", symbol="rho")
+    porosity: UnitOpen = _f(desc="Gross areal porosity of the generated assembly, in (0, 1)",
+                            unit="1 (area fraction)", symbol="n")
+    r_min: PosFloat = _f(desc="Minimum ball radius (Table 2: 7.5e-4)", unit="m", symbol="R_min")
+    r_ratio: _bounded(float, 1.0, lo_closed=True, note="it is R_max/R_min") = _f(
+        desc="Ratio of maximum to minimum radius, radii uniform in [R_min, R_max]",
+        unit="1", symbol="R_max/R_min")
+    contact_modulus: PosFloat = _f(desc="Ball-ball contact modulus; ball kn = 2 t E_c", unit="Pa",
+                                   symbol="E_c")
+    stiffness_ratio: PosFloat = _f(desc="Ball stiffness ratio; ball ks = kn / ratio", unit="1",
+                                   symbol="k_n/k_s")
+    friction: NonNegFloat = _f(desc="Ball friction coefficient", unit="1", symbol="mu")
+
+
+class WallsConfig(_Section):
+    """``[walls]``: the four walls (platens top/bottom, lateral walls left/right)."""
+
+    lateral_stiffness_factor: PosFloat = _f(
+        desc="Lateral wall stiffness-reduction factor: wall kn = factor x mean ball kn", unit="1",
+        symbol="beta_x")
+    vertical_stiffness_factor: PosFloat = _f(
+        desc="Vertical wall (platen) stiffness-reduction factor: wall kn = factor x mean ball kn",
+        unit="1", symbol="beta_y")
+    friction: NonNegFloat = _f(0.0, desc="Wall friction coefficient (frictionless walls by default)",
+                               unit="1", symbol="mu_w")
+
+
+class ServoConfig(_Section):
+    """``[servo]``: the wall servo-mechanism that applies and holds the target stresses."""
+
+    confining_stress: PosFloat = _f(desc="Target confining (lateral) stress, compression positive",
+                                    unit="Pa", symbol="sigma_x^t")
+    vertical_stress: PosFloat = _f(desc="Target vertical stress during seating, compression positive",
+                                   unit="Pa", symbol="sigma_y^t")
+    tolerance: UnitOpen = _f(desc="Wall-servo tolerance: a wall is on target when "
+                                  "|(sigma - sigma^t) / sigma^t| <= tolerance", unit="1", symbol="epsilon")
+    gain: _bounded(float, 0.0, 1.0, hi_closed=True) = _f(
+        0.5, desc="Servo gain as a fraction of PFC's stable gain A / (sum kn_wall-contacts x dt)",
+        unit="1", symbol="alpha_servo")
+    max_velocity: PosFloat = _f(1.0, desc="Cap on the servo wall speed", unit="m/s", symbol="v_max")
+    sustain_cycles: PosInt = _f(200, desc="Cycles all servo walls must stay within tolerance, with the "
+                                          "assembly in equilibrium, before seating ends", unit="cycles")
+    equilibrium_ratio: UnitOpen = _f(
+        1e-3, desc="Equilibrium when mean unbalanced force / mean contact force is below this",
+        unit="1")
+
+
+class LoadingConfig(_Section):
+    """``[loading]``: the strain-controlled axial load phase."""
+
+    platen_velocity: PosFloat = _f(desc="Final platen velocity (each platen moves towards the other at it)",
+                                   unit="m/s", symbol="v_p")
+    acceleration_cycles: PosInt = _f(desc="Total cycles of platen acceleration", unit="cycles",
+                                     symbol="N_p")
+    acceleration_stages: PosInt = _f(desc="Accelerate the platens in this many equal stages, "
+                                          "<= acceleration_cycles", unit="1", symbol="S_p")
+    strain_limit: _bounded(float, -1.0, 0.0, note="it must be negative: compression is negative "
+                                                  "(PFC sign convention), e.g. -1.5e-2") = _f(
+        desc="Limiting vertical strain: the test ends when eps_y < limit (compression negative)",
+        unit="1", symbol="(eps_y)_lim")
+    history_interval: PosInt = _f(100, desc="Cycles between time-series samples", unit="cycles",
+                                  symbol="K")
+
+    @model_validator(mode="after")
+    def _stages_fit(self):
+        if self.acceleration_stages > self.acceleration_cycles:
+            raise ValueError(
+                f"loading.acceleration_stages = {self.acceleration_stages}: must be <= "
+                f"loading.acceleration_cycles = {self.acceleration_cycles} (S_p stages over N_p cycles)")
+        return self
+
+
+class BoundaryConfig(_Section):
+    """``[boundary]``: how the lateral confinement is applied during loading."""
+
+    mode: Literal["rigid", "velocity", "stress"] = _f(
+        "stress", desc="Lateral boundary during loading: 'rigid' servo walls, 'velocity'-controlled "
+                       "boundary-ball columns, or 'stress'-controlled boundary particles (membranes)",
+        unit="-")
+    boundary_radius: PosFloat = _f(2.5e-4, desc="Radius of the boundary balls (Table 2: 2.5e-4)",
+                                   unit="m", symbol="R_b")
+
+
+class EngineConfig(_Section):
+    """``[engine]``: integration settings of the DEM engine."""
+
+    local_damping: _bounded(float, 0.0, 1.0, lo_closed=True) = _f(
+        0.7, desc="PFC local damping coefficient", unit="1", symbol="alpha")
+    viscous_damping: _bounded(float, 0.0, 1.0, lo_closed=True, hi_closed=True) = _f(
+        0.0, desc="Contact dashpots as a fraction of critical damping", unit="1", symbol="beta_v")
+    timestep_factor: _bounded(float, 0.0, 1.0, hi_closed=True) = _f(
+        0.3, desc="Safety factor on the critical time step of Eq. (9)", unit="1", symbol="f_dt")
+    timestep: Optional[PosFloat] = _f(None, desc="Fixed time step; overrides timestep_factor when set",
+                                      unit="s", symbol="dt")
+    skin_factor: PosFloat = _f(0.2, desc="Verlet skin as a fraction of the mean radius", unit="1")
+    gravity: Annotated[tuple[float, float], BeforeValidator(_as_tuple)] = _f(
+        (0.0, 0.0), desc="Gravitational acceleration (x, y)", unit="m/s^2", symbol="g_i")
+
+
+class GenerateConfig(_Section):
+    """``[generate]``: the radius-expansion generation of the assembly (Eq. 14, Fig. 1)."""
+
+    seed: _bounded(int, 0, lo_closed=True) = _f(1, desc="Random seed of the particle placement", unit="-")
+    initial_size_factor: _bounded(float, 0.0, 1.0, hi_closed=True) = _f(
+        0.5, desc="Radii are generated at this fraction of their final size (Fig. 1: half)", unit="1")
+    max_expansions: PosInt = _f(50, desc="Most radius expansions (Eq. 14) before giving up", unit="1")
+    equilibrium_ratio: UnitOpen = _f(
+        1e-3, desc="Equilibrium when mean unbalanced force / mean contact force is below this", unit="1")
+    max_cycles: PosInt = _f(200_000, desc="Safety cap on the cycles of one equilibration", unit="cycles")
+
+
+def _nonempty(v: str) -> str:
+    if not v.strip():
+        raise ValueError("must not be empty")
+    return v
+
+
+def _check_stages(v: tuple[str, ...]) -> tuple[str, ...]:
+    if not v:
+        raise ValueError(f"must name at least one stage of {_show(list(STAGES))}")
+    if len(set(v)) != len(v):
+        raise ValueError("must not repeat a stage")
+    if list(v) != sorted(v, key=STAGES.index):
+        raise ValueError(f"must be in pipeline order {_show(list(STAGES))}")
+    return v
+
+
+StageName = Literal["generate", "seat", "membrane-init", "homogenize", "load"]
+
+
+class Config(BaseModel):
+    """A whole biax run."""
+
+    model_config = _MODEL
+
+    name: Annotated[str, AfterValidator(_nonempty)] = _f(
+        "biax", desc="Name of the run (used for output file names)", unit="-")
+    stages: Annotated[tuple[StageName, ...], BeforeValidator(_as_tuple), AfterValidator(_check_stages)] = _f(
+        DEFAULT_STAGES, desc="Stages to run, a subset of the pipeline in its order", unit="-")
+    specimen: SpecimenConfig
+    particles: ParticlesConfig
+    walls: WallsConfig
+    servo: ServoConfig
+    loading: LoadingConfig
+    boundary: BoundaryConfig = Field(default_factory=BoundaryConfig, description="[boundary] table")
+    engine: EngineConfig = Field(default_factory=EngineConfig, description="[engine] table")
+    generate: GenerateConfig = Field(default_factory=GenerateConfig, description="[generate] table")
+
+    @model_validator(mode="after")
+    def _fits_particles(self):
+        rmax = self.particles.r_min * self.particles.r_ratio
+        need = MIN_RMAX_ACROSS * rmax
+        problems = []
+        for key in ("width", "height"):
+            size = getattr(self.specimen, key)
+            if size < need:
+                problems.append(
+                    f"specimen.{key} = {size!r}: too small for the particles (particles.r_min = "
+                    f"{self.particles.r_min!r}, particles.r_ratio = {self.particles.r_ratio!r}, so "
+                    f"R_max = {rmax:g} m); need specimen.{key} >= 8 R_max = {need:g} m "
+                    f"(at least 4 of the largest particles across)")
+        if problems:
+            raise ValueError(" | ".join(problems))
+        return self
+
+
+SECTIONS: tuple[str, ...] = ("specimen", "particles", "walls", "servo", "loading", "boundary", "engine",
+                             "generate")
+
+
+# --------------------------------------------------------------------------------------------------
+# error messages
+
+
+def _show(v: Any, limit: int = 80) -> str:
+    """A value as the user wrote it, in TOML syntax."""
+    if isinstance(v, bool):
+        s = "true" if v else "false"
+    elif isinstance(v, float):
+        s = "nan" if math.isnan(v) else ("inf" if v == math.inf else "-inf" if v == -math.inf else repr(v))
+    elif isinstance(v, int):
+        s = str(v)
+    elif isinstance(v, str):
+        s = '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    elif isinstance(v, (list, tuple)):
+        s = "[" + ", ".join(_show(x, limit) for x in v) + "]"
+    elif isinstance(v, dict):
+        s = "{" + ", ".join(f"{k} = {_show(x, limit)}" for k, x in v.items()) + "}"
+    elif isinstance(v, (date, datetime, time)):
+        s = v.isoformat()
+    else:
+        s = repr(v)
+    return s if len(s) <= limit else s[: limit - 3] + "..."
+
+
+def _dotted(loc: tuple) -> str:
+    out = ""
+    for part in loc:
+        if isinstance(part, int):
+            out += f"[{part}]"
+        else:
+            out += ("." if out else "") + str(part)
+    return out
+
+
+def _model_at(loc: tuple) -> type[BaseModel] | None:
+    """The model class whose table lives at ``loc`` (() is the top level)."""
+    cls: type[BaseModel] = Config
+    for part in loc:
+        f = cls.model_fields.get(part) if isinstance(part, str) else None
+        ann = f.annotation if f else None
+        if not (isinstance(ann, type) and issubclass(ann, BaseModel)):
+            return None
+        cls = ann
+    return cls
+
+
+def _field_at(loc: tuple):
+    cls = _model_at(loc[:-1])
+    return cls.model_fields.get(loc[-1]) if cls and isinstance(loc[-1], str) else None
+
+
+def _where(loc: tuple) -> str:
+    return f"in [{_dotted(loc)}]" if loc else "at the top level"
+
+
+_TYPE_TEXT = {
+    "float_type": "must be a number",
+    "int_type": "must be an integer",
+    "int_from_float": "must be an integer",
+    "finite_number": "must be a finite number (nan and inf are not allowed)",
+    "string_type": "must be a string",
+    "bool_type": "must be true or false",
+    "tuple_type": "must be an array",
+    "list_type": "must be an array",
+    "model_type": "must be a table",
+    "dict_type": "must be a table",
+}
+
+
+def _message(err: dict) -> str:
+    loc, typ, value = tuple(err["loc"]), err["type"], err.get("input")
+    key = _dotted(loc)
+    if typ == "missing":
+        f = _field_at(loc)
+        if f is not None and isinstance(f.annotation, type) and issubclass(f.annotation, BaseModel):
+            return f"{key}: required table [{key}] is missing"
+        extra = (f.json_schema_extra or {}) if f is not None else {}
+        what = ""
+        if extra.get("text"):
+            sym = f" {extra['symbol']}" if extra.get("symbol") else ""
+            what = f" ({extra['text']};{sym} in {extra['unit']})"
+        return f"{key}: required key is missing{what}"
+    if typ == "extra_forbidden":
+        cls = _model_at(loc[:-1])
+        allowed = list(cls.model_fields) if cls else []
+        near = difflib.get_close_matches(str(loc[-1]), allowed, n=1)
+        hint = f"; did you mean '{near[0]}'?" if near else ""
+        return (f"{key} = {_show(value)}: unknown key{hint} (allowed {_where(loc[:-1])}: "
+                f"{', '.join(allowed)})")
+    if typ == "value_error":
+        text = str(err["ctx"]["error"]) if "ctx" in err and "error" in err["ctx"] else err["msg"]
+        if isinstance(value, dict):          # a model-level (cross-field) check: message is complete
+            return text
+        return f"{key} = {_show(value)}: {text}"
+    if typ == "literal_error":
+        text = "must be one of " + str(err.get("ctx", {}).get("expected", "")).replace("'", '"')
+    elif typ in ("too_short", "too_long"):
+        f = _field_at(loc)
+        text = err["msg"][0].lower() + err["msg"][1:]
+        if f is not None and f.annotation == tuple[float, float]:
+            text = "must be an array of exactly 2 numbers"
+    elif typ in _TYPE_TEXT:
+        text = _TYPE_TEXT[typ]
+        if typ in ("model_type", "dict_type"):
+            text += f" ([{key}])"
+    else:
+        text = err["msg"][0].lower() + err["msg"][1:]
+    return f"{key or '<top level>'} = {_show(value)}: {text}"
+
+
+def _problems(exc: ValidationError) -> list[str]:
+    out: list[str] = []
+    for err in exc.errors(include_url=False):
+        for msg in _message(err).split(" | "):
+            if msg not in out:
+                out.append(msg)
+    return out
+
+
+# --------------------------------------------------------------------------------------------------
+# reading, writing, overriding
+
+
+def config_from_dict(data: Any, source: str | None = None) -> Config:
+    """Validate a parsed TOML document; raise :class:`ConfigError` listing every problem."""
+    if not isinstance(data, dict):
+        raise ConfigError([f"the configuration must be a table, got {_show(data)}"], source)
+    try:
+        return Config.model_validate(data)
+    except ValidationError as exc:
+        raise ConfigError(_problems(exc), source) from None
+
+
+def config_from_toml_text(text: str, source: str | None = None) -> Config:
+    """Parse and validate TOML text (e.g. a config stored in a checkpoint); raise
+    :class:`ConfigError` for a TOML syntax error (line and column named) or invalid values."""
+    label = source or "<config>"
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError([f"{label}: TOML syntax error: {exc}"], source) from None
+    return config_from_dict(data, source)
+
+
+def load_config(path: str | Path) -> Config:
+    """Read and validate a TOML configuration file.
+
+    Raises :class:`ConfigError` for a missing or unreadable file, a TOML syntax error (the message
+    names line and column) or any invalid value (one message per problem)."""
+    p = Path(path)
+    src = str(path)
+    try:
+        raw = p.read_bytes()
+    except FileNotFoundError:
+        raise ConfigError([f"{src}: no such file"], src) from None
+    except IsADirectoryError:
+        raise ConfigError([f"{src}: is a directory, not a TOML file"], src) from None
+    except OSError as exc:
+        raise ConfigError([f"{src}: cannot read: {exc.strerror or exc}"], src) from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ConfigError([f"{src}: not UTF-8 text (byte {exc.start})"], src) from None
+    return config_from_toml_text(text, src)
+
+
+def config_to_toml(cfg: Config) -> str:
+    """The resolved configuration (defaults included, unset optional keys left out) as TOML."""
+    return tomli_w.dumps(cfg.model_dump(mode="python", exclude_none=True))
+
+
+def _parse_value(text: str) -> Any:
+    """A TOML value (``0.1``, ``-1.5e-2``, ``"stress"``, ``[0, -9.81]``, ``{a = 1}``); anything that
+    is not valid TOML is taken as a bare string (so ``boundary.mode=rigid`` works)."""
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text.strip()
+
+
+def config_with_overrides(cfg: Config, overrides: Iterable[str]) -> Config:
+    """A copy of ``cfg`` with ``section.key=value`` overrides applied (values in TOML syntax, falling
+    back to a bare string), validated again.  A whole table may be given as an inline table
+    (``engine={local_damping = 0.8}``); its keys are merged into the section.  Unknown keys and
+    malformed items raise :class:`ConfigError` naming them."""
+    data = cfg.model_dump(mode="python")
+    problems: list[str] = []
+    for item in overrides:
+        key, sep, text = item.partition("=")
+        key = key.strip()
+        if not sep or not key:
+            problems.append(f"override {item!r}: expected key=value, e.g. loading.platen_velocity=0.1")
+            continue
+        parts = tuple(key.split("."))
+        cls: type[BaseModel] = Config
+        node = data
+        bad = None
+        for i, part in enumerate(parts):
+            if part not in cls.model_fields:
+                where = _where(parts[:i])
+                near = difflib.get_close_matches(part, list(cls.model_fields), n=1)
+                hint = f"; did you mean '{'.'.join(parts[:i] + (near[0],))}'?" if near else ""
+                bad = (f"override {key} = {_show(_parse_value(text))}: unknown key '{key}'{hint} "
+                       f"(allowed {where}: {', '.join(cls.model_fields)})")
+                break
+            sub = _model_at(parts[: i + 1])
+            if i < len(parts) - 1:
+                if sub is None:
+                    bad = f"override {key}: '{_dotted(parts[: i + 1])}' is a value, not a table"
+                    break
+                cls = sub
+                node = node[part]
+        if bad:
+            problems.append(bad)
+            continue
+        value = _parse_value(text)
+        last = parts[-1]
+        if _model_at(parts) is not None and isinstance(value, dict) and isinstance(node.get(last), dict):
+            node[last] = {**node[last], **value}
+        else:
+            node[last] = value
+    try:
+        out = config_from_dict(data)
+    except ConfigError as exc:
+        problems += exc.problems
+    if problems:
+        raise ConfigError(problems)
+    return out
+
+
+# --------------------------------------------------------------------------------------------------
+# derived quantities
+
+
+def ball_kn(cfg: Config) -> float:
+    """Normal stiffness kn of every ball, N/m: PFC-2D's mapping of the contact modulus for disks of
+    thickness t, ``kn = 2 t E_c``.  Two equal disks in series (Eq. 12) then give the contact
+    stiffness ``K^n = kn kn / (kn + kn) = E_c t`` (see :func:`contact_kn`).  In 2-D it does not
+    depend on the radius, so it is also the mean ball kn."""
+    return 2.0 * cfg.particles.contact_modulus * cfg.specimen.thickness
+
+
+def ball_ks(cfg: Config) -> float:
+    """Shear stiffness ks of every ball, N/m: ``ball_kn / (kn/ks)`` (Table 1's stiffness ratio)."""
+    return ball_kn(cfg) / cfg.particles.stiffness_ratio
+
+
+def contact_kn(cfg: Config) -> float:
+    """Ball-ball contact normal stiffness K^n of Eq. (12), N/m: ``E_c t`` for two equal balls."""
+    kn = ball_kn(cfg)
+    return kn * kn / (kn + kn)
+
+
+def _beta(cfg: Config, which: str) -> float:
+    if which in ("lateral", "x"):
+        return cfg.walls.lateral_stiffness_factor
+    if which in ("vertical", "y"):
+        return cfg.walls.vertical_stiffness_factor
+    raise ValueError(f"which must be 'lateral' (or 'x') or 'vertical' (or 'y'), got {which!r}")
+
+
+def wall_kn(cfg: Config, which: str) -> float:
+    """Normal stiffness of a wall, N/m: the stiffness-reduction factor times the mean ball normal
+    stiffness (Table 1: beta_x for the lateral walls, beta_y for the platens).  ``which`` is
+    'lateral' / 'x' or 'vertical' / 'y'."""
+    return _beta(cfg, which) * ball_kn(cfg)
+
+
+def wall_ks(cfg: Config, which: str) -> float:
+    """Shear stiffness of a wall, N/m.  The paper only defines the factor for kn; biax applies the same
+    factor to the mean ball shear stiffness, so walls keep the balls' kn/ks ratio.  With the default
+    frictionless walls (walls.friction = 0) the wall shear force is zero whatever this value."""
+    return _beta(cfg, which) * ball_ks(cfg)
+
+
+def r_max(cfg: Config) -> float:
+    """Largest radius R_max = R_min x (R_max/R_min), m."""
+    return cfg.particles.r_min * cfg.particles.r_ratio
+
+
+def mean_r2(cfg: Config) -> float:
+    """E[r^2] of radii uniform in [a, b] = [R_min, R_max]: (a^2 + a b + b^2) / 3, m^2."""
+    a, b = cfg.particles.r_min, r_max(cfg)
+    return (a * a + a * b + b * b) / 3.0
+
+
+def estimated_particle_count(cfg: Config) -> float:
+    """Expected number of disks that fill the box at the target porosity with radii uniform in
+    [R_min, R_max]: ``H w (1 - n) / (pi E[r^2])``."""
+    s = cfg.specimen
+    return s.height * s.width * (1.0 - cfg.particles.porosity) / (math.pi * mean_r2(cfg))
+
+
+def fishtank_particle_count(cfg: Config) -> int:
+    """The count PFC's fishtank generator uses, from the mean radius r = (R_min + R_max)/2:
+    ``int(H w (1 - n) / (pi r^2))``.  For Table 2 it gives 563, the paper's "number of assembly
+    balls"; the E[r^2] estimate of :func:`estimated_particle_count` gives about 552."""
+    s = cfg.specimen
+    rbar = 0.5 * (cfg.particles.r_min + r_max(cfg))
+    return int(s.height * s.width * (1.0 - cfg.particles.porosity) / (math.pi * rbar * rbar))

@@ -1,0 +1,105 @@
+"""What every stage shares: the stage contract, the box of four walls, wall stresses, servo.
+
+A stage is resumable: all it knows between chunks lives in a flat ``state`` dict (numbers,
+strings, small arrays), which the pipeline stores in each checkpoint.  The contract:
+
+* ``start(sim, cfg, rng) -> (sim, state)``: set up from the previous stage's simulation
+  (``None`` for the first stage);
+* ``advance(sim, cfg, state, cycles) -> StepReport``: run at most ``cycles`` cycles;
+* a stage knows nothing of files, progress bars or the CLI.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..engine import Simulation, Walls
+
+#: cycles between two servo / control updates (the engine runs this many steps per call)
+CONTROL_INTERVAL = 10
+
+BOX_WALLS = ("bottom", "top", "left", "right")
+
+
+@dataclass
+class StepReport:
+    """What one ``advance`` call did: cycles run, whether the stage is finished, a convergence
+    measure for the progress bar (``measure`` with its ``label``; ``fraction`` in [0, 1]), and
+    time-series rows (equal-length 1-D arrays per series name)."""
+
+    cycles: int
+    done: bool
+    label: str
+    measure: float
+    fraction: float
+    history: dict = field(default_factory=dict)
+    summary: dict = field(default_factory=dict)
+
+
+class StageError(RuntimeError):
+    """A stage cannot go on (no equilibrium within the cycle cap, an unreachable target...)."""
+
+
+def box_walls(width: float, height: float, kn_lateral: float, kn_vertical: float, ks_lateral: float,
+              ks_vertical: float, mu: float) -> Walls:
+    """Four walls around the box [0, width] x [0, height] (m), normals pointing inwards."""
+    w = Walls()
+    w.add("bottom", (0.0, 0.0), (0.0, 1.0), kn=kn_vertical, ks=ks_vertical, mu=mu)
+    w.add("top", (0.0, height), (0.0, -1.0), kn=kn_vertical, ks=ks_vertical, mu=mu)
+    w.add("left", (0.0, 0.0), (1.0, 0.0), kn=kn_lateral, ks=ks_lateral, mu=mu)
+    w.add("right", (width, 0.0), (-1.0, 0.0), kn=kn_lateral, ks=ks_lateral, mu=mu)
+    return w
+
+
+def box_size(walls: Walls) -> tuple[float, float]:
+    """Current (width, height) of the box of the four walls, m."""
+    b, t, l, r = (walls.index(n) for n in BOX_WALLS)
+    return float(walls.point[r, 0] - walls.point[l, 0]), float(walls.point[t, 1] - walls.point[b, 1])
+
+
+def wall_stresses(walls: Walls, thickness: float) -> dict:
+    """Normal stress on each box wall, Pa, compression positive: F . (-n) / (L t), with L the
+    current length of the box side the wall closes (the specimen's width or height)."""
+    width, height = box_size(walls)
+    out = {}
+    for name in BOX_WALLS:
+        k = walls.index(name)
+        push = -float(walls.force[k] @ walls.normal[k])
+        length = width if name in ("bottom", "top") else height
+        out[name] = push / (length * thickness)
+    return out
+
+
+def wall_contact_counts(sim: Simulation) -> np.ndarray:
+    """Number of particles touching each wall now: [w] int."""
+    c = sim.contacts
+    on = c.wall_fn > 0
+    return np.bincount(c.wall_w[on], minlength=sim.walls.count)
+
+
+def servo_velocities(sim: Simulation, targets: dict, gain: float, max_velocity: float,
+                     interval: int) -> dict:
+    """PFC-fishtank wall servo: the wall speed along its inward normal that would remove the
+    stress error ``gain`` x within one control interval,
+
+        v = gain * (sigma_target - sigma) * L * t / (k_w * N_c * dt * interval),
+
+    capped at ``max_velocity`` (m/s); ``k_w`` is the wall's contact stiffness and ``N_c`` its
+    contact count (at least 1).  Sets ``walls.velocity`` and returns the stresses used (Pa).
+    """
+    walls = sim.walls
+    stresses = wall_stresses(walls, sim.thickness)
+    width, height = box_size(walls)
+    counts = wall_contact_counts(sim)
+    c = sim.contacts
+    for name, target in targets.items():
+        k = walls.index(name)
+        mine = c.wall_w == k
+        kw = float(c.wall_kn[mine].mean()) if np.any(mine) else float(walls.kn[k])
+        length = width if name in ("bottom", "top") else height
+        v = gain * (target - stresses[name]) * length * sim.thickness / (kw * max(int(counts[k]), 1) * sim.dt * interval)
+        v = float(np.clip(v, -max_velocity, max_velocity))
+        walls.velocity[k] = v * walls.normal[k]
+    return stresses

@@ -1,0 +1,81 @@
+"""Stage ``seat``: the four walls servo-controlled to the target stresses (PFC fishtank).
+
+Each wall moves along its normal at the speed of :func:`base.servo_velocities` (gain from the
+wall's contact stiffness, its contact count and the time step; capped).  The stage ends when
+every wall is within ``servo.tolerance`` of its target, |(sigma - sigma_t) / sigma_t| <= eps,
+and the unbalanced-force ratio is below ``servo.equilibrium_ratio``, both for
+``servo.sustain_cycles`` consecutive cycles.  The walls are then stopped, and the specimen's
+width and height become the reference dimensions of the loading stage.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..engine import Simulation
+from . import base
+
+
+def targets(cfg) -> dict:
+    s = cfg.servo
+    return {"bottom": s.vertical_stress, "top": s.vertical_stress,
+            "left": s.confining_stress, "right": s.confining_stress}
+
+
+def start(sim: Simulation, cfg, rng):
+    if sim is None:
+        raise base.StageError("seat needs the specimen of the generate stage")
+    return sim, {"within_cycles": 0, "stage_cycles": 0}
+
+
+def relative_errors(stresses: dict, goal: dict) -> dict:
+    return {k: abs(stresses[k] - goal[k]) / goal[k] for k in goal}
+
+
+def advance(sim: Simulation, cfg, state: dict, cycles: int) -> base.StepReport:
+    s = cfg.servo
+    goal = targets(cfg)
+    names = ("cycle", "sigma_x_wall", "sigma_y_wall", "sigma_xx_inside", "sigma_yy_inside",
+             "width", "height", "unbalanced_ratio", "max_error")
+    rows = {k: [] for k in names}
+    done_cycles = 0
+    worst = np.inf
+    done = False
+    while done_cycles < cycles:
+        stresses = base.servo_velocities(sim, goal, s.gain, s.max_velocity, base.CONTROL_INTERVAL)
+        sim.run(base.CONTROL_INTERVAL)
+        done_cycles += base.CONTROL_INTERVAL
+        state["stage_cycles"] += base.CONTROL_INTERVAL
+        stresses = base.wall_stresses(sim.walls, sim.thickness)
+        worst = max(relative_errors(stresses, goal).values())
+        ratio = sim.unbalanced_ratio()
+        if worst <= s.tolerance and ratio <= s.equilibrium_ratio:
+            state["within_cycles"] += base.CONTROL_INTERVAL
+        else:
+            state["within_cycles"] = 0
+        if sim.step_count % cfg.loading.history_interval < base.CONTROL_INTERVAL:
+            width, height = base.box_size(sim.walls)
+            inner = sim.stress((sim.walls.point[2, 0], sim.walls.point[3, 0], sim.walls.point[0, 1], sim.walls.point[1, 1]))
+            for k, v in zip(names, (sim.step_count, 0.5 * (stresses["left"] + stresses["right"]),
+                                    0.5 * (stresses["bottom"] + stresses["top"]), inner[0, 0], inner[1, 1],
+                                    width, height, ratio, worst)):
+                rows[k].append(v)
+        if state["within_cycles"] >= s.sustain_cycles:
+            done = True
+            break
+        if state["stage_cycles"] > cfg.generate.max_cycles:
+            raise base.StageError(
+                f"seat: the walls did not hold the target stresses within servo.tolerance = {s.tolerance} "
+                f"after {cfg.generate.max_cycles} cycles (worst relative error {worst:.3g}, "
+                f"unbalanced ratio {ratio:.3g})")
+    summary = {}
+    if done:
+        sim.walls.velocity[:] = 0.0
+        width, height = base.box_size(sim.walls)
+        state["reference_width"] = width
+        state["reference_height"] = height
+        summary = {"reference_width": width, "reference_height": height, "max_stress_error": worst,
+                   "unbalanced_ratio": sim.unbalanced_ratio()}
+    frac = min(1.0, state["within_cycles"] / s.sustain_cycles)
+    return base.StepReport(done_cycles, done, "worst stress error", worst, frac,
+                           {k: np.asarray(v, dtype=np.float64) for k, v in rows.items()}, summary)
