@@ -126,6 +126,9 @@ def execute(run_dir: Path, progress=None, max_cycles: int | None = None, checkpo
     for stage in cfg.stages:
         if records.get(stage, {}).get("completed"):
             continue
+        if budget is not None and budget <= 0:
+            log(run_dir, f"{stage}: not started (cycle budget spent)")
+            return False
         module = STAGES[stage]
         sim, state, rng = _starting_point(path, cfg, stage)
         prior = records.get(stage, {})
