@@ -2,10 +2,10 @@
 
 Order of events in one step (time t -> t + dt), see ARCHITECTURE.md:
 
-1. ``ball_ball_forces``: for every candidate pair, overlap (Eq. 2), normal (Eq. 1), contact
-   point (Eq. 3), normal force from the secant stiffness (Eq. 10, Eq. 12), incremental shear
+1. ``ball_ball_forces``: for every candidate pair (parallel over pairs), overlap (Eq. 2),
+   normal (Eq. 1), contact point (Eq. 3), normal force from the secant stiffness (Eq. 10, Eq. 12), incremental shear
    force (Eq. 11, Eq. 13) from the relative velocity at t - dt/2, Coulomb limit, optional
-   viscous dashpots.  Parallel over pairs; each pair writes only its own slots.
+   viscous dashpots.  Each pair writes only its own slots.
 2. ``ball_wall_forces``: the same law between particles and walls (wall stiffness in series
    with the ball's); serial, since the candidates are few, and it sums the force on each wall.
 3. ``gather_and_integrate``: each particle sums its pair and wall forces (in a fixed order, so
@@ -46,16 +46,18 @@ def effective_overlap(overlap, vn, dt):
     Central differences apply F(t) over the window (t - dt/2, t + dt/2).  Where the contact opens
     or closes inside that window the integrand has a kink and the midpoint value is wrong by
     O(dt); assuming the overlap changes linearly at the rate -vn over the window, the exact mean
-    of max(U, 0) is (U + h)^2 / (4 h) with h = |vn| dt / 2, for |U| < h.  Elsewhere it is U (or
-    0).  This cuts the restitution error of a collision by ~50x at the same step (see
+    of max(U, 0) is (U + h)^2 / (4 h) with h = |vn| dt / 2, for |U| < h.  Elsewhere it is
+    max(U, 0).  This cuts the restitution error of a collision by ~50x at the same step (see
     docs/engine.md); in a static packing (vn = 0) it changes nothing.
+
+    Written so that the only branch is the rare one (|U| < h): whether a candidate pair touches
+    or not is random across the list, and a branch on it costs a misprediction per pair.
     """
     h = 0.5 * abs(vn) * dt
-    if overlap >= h:
-        return overlap
-    if overlap <= -h:
-        return 0.0
-    return (overlap + h) * (overlap + h) / (4.0 * h)
+    u = max(overlap, 0.0)
+    if abs(overlap) < h:
+        u = (overlap + h) * (overlap + h) / (4.0 * h)
+    return u
 
 
 @njit(cache=True, inline="always")
@@ -64,93 +66,101 @@ def _shear_update(fs_old, ks, mu, fn, du, cs, vt):
 
     Returns (spring shear force to store, total shear force, slip dissipation, dashpot power).
     ``du`` is the tangential displacement increment of j relative to i (m); the dashpot
-    ``cs`` (N s/m) acts only while the contact sticks, as in PFC.
+    ``cs`` (N s/m) acts only while the contact sticks, as in PFC.  A pair that does not touch
+    has fn = 0, hence a zero limit: its stored shear force goes to zero here (history dropped on
+    separation), and what the spring still held counts as slip dissipation.
     """
-    fs_new = fs_old - ks * du
+    trial = fs_old - ks * du
     limit = mu * fn
+    fs_new = min(max(trial, -limit), limit)
     slip = 0.0
-    sliding = False
-    if abs(fs_new) > limit:
-        fs_new = math.copysign(limit, fs_new)
-        sliding = True
+    fd = -cs * vt
+    if abs(trial) > limit:  # sliding (or parting)
         # work put in by the tangential motion minus the change of stored shear energy
-        stored = (fs_new * fs_new - fs_old * fs_old) / (2.0 * ks) if ks > 0.0 else 0.0
+        stored = (fs_new * fs_new - fs_old * fs_old) * (0.5 / ks) if ks > 0.0 else 0.0
         slip = -0.5 * (fs_old + fs_new) * du - stored
-    fd = 0.0
-    if cs > 0.0 and not sliding:
-        fd = -cs * vt
+        fd = 0.0
     return fs_new, fs_new + fd, slip, fd * vt
 
 
 @njit(parallel=True, cache=True, fastmath=FAST)
-def ball_ball_forces(pos, vel, omega, radius, mass, row_ptr, pair_j, pair_par, fs, pair_out, dt, visc_ratio):
-    """Forces of every candidate pair at time t; parallel over the rows (particles i).
+def ball_ball_forces(pos, vel, omega, radius, mass, pair_i, pair_j, pair_par, uniform_par, fs, pair_out, dt,
+                     visc_ratio):
+    """Forces of every candidate pair at time t; parallel over the pairs.
 
-    Shapes: pos, vel [n, 2]; omega, radius, mass [n]; row_ptr [n+1]; pair_j, fs [m];
-    pair_par [m, 3] = (Kn Eq. 12, ks Eq. 13, mu); writes fs (history) and pair_out [m, 5] =
+    Shapes: pos, vel [n, 2]; omega, radius, mass [n]; pair_i, pair_j, fs [m];
+    pair_par [m, 3] = (Kn Eq. 12, ks Eq. 13, mu), or, when ``uniform_par`` [3] is not NaN, the
+    same three numbers for every pair (then ``pair_par`` is not read: less memory traffic, ~8 %
+    of a step at 20k disks); writes fs (history) and pair_out [m, 5] =
     (force on j x, y in N; moment on i, on j in N m; normal force in N).
     Returns (slip dissipation, viscous dissipation) of this step in J.
+
+    One flat loop over the pairs rather than rows of the half list: rows hold 2-4 pairs, and the
+    exit of such a short inner loop is mispredicted about once a row (measured: 16 ns per pair
+    flat against 17 by rows, 21 with the earlier branches on "touching", 20k disks, one thread).
+    Every pair writes only its own slots, so the results do not depend on the thread count.
     """
-    n = row_ptr.shape[0] - 1
+    m = pair_j.shape[0]
     slip_total = 0.0
     visc_total = 0.0
-    for i in prange(n):
-        xi = pos[i, 0]
-        yi = pos[i, 1]
+    uniform = not math.isnan(uniform_par[PAR_KN])
+    kn_u = uniform_par[PAR_KN]
+    ks_u = uniform_par[PAR_KS]
+    mu_u = uniform_par[PAR_MU]
+    for k in prange(m):
+        i = pair_i[k]
+        j = pair_j[k]
         ri = radius[i]
-        vxi = vel[i, 0]
-        vyi = vel[i, 1]
-        wi = omega[i]
-        for k in range(row_ptr[i], row_ptr[i + 1]):
-            j = pair_j[k]
-            dx = pos[j, 0] - xi
-            dy = pos[j, 1] - yi
-            rsum = ri + radius[j]
-            d = math.sqrt(dx * dx + dy * dy)
-            overlap = rsum - d  # Eq. 2
-            dvx = vel[j, 0] - vxi
-            dvy = vel[j, 1] - vyi
-            if d > 0.0:
-                inv = 1.0 / d
-                nx = dx * inv  # Eq. 1
-                ny = dy * inv
-            else:
-                nx = 1.0
-                ny = 0.0
-            vn = dvx * nx + dvy * ny
-            u = effective_overlap(overlap, vn, dt)
-            if u <= 0.0:
-                fs[k] = 0.0
-                for q in range(5):
-                    pair_out[k, q] = 0.0
-                continue
-            arm_i = ri - 0.5 * overlap  # Eq. 3: contact point at x_i + arm_i n
-            arm_j = radius[j] - 0.5 * overlap
-            tx = -ny
-            ty = nx
-            vt = dvx * tx + dvy * ty - omega[j] * arm_j - wi * arm_i
+        rj = radius[j]
+        dx = pos[j, 0] - pos[i, 0]
+        dy = pos[j, 1] - pos[i, 1]
+        d = math.sqrt(dx * dx + dy * dy)
+        overlap = ri + rj - d  # Eq. 2
+        if d > 0.0:
+            inv = 1.0 / d
+            nx = dx * inv  # Eq. 1
+            ny = dy * inv
+        else:
+            nx = 1.0
+            ny = 0.0
+        dvx = vel[j, 0] - vel[i, 0]
+        dvy = vel[j, 1] - vel[i, 1]
+        vn = dvx * nx + dvy * ny
+        u = effective_overlap(overlap, vn, dt)
+        # no branch on "touching": a pair apart gets fn = 0 and, through the zero Coulomb
+        # limit, fs = 0 and zero outputs (see _shear_update)
+        arm_i = ri - 0.5 * overlap  # Eq. 3: contact point at x_i + arm_i n
+        arm_j = rj - 0.5 * overlap
+        tx = -ny
+        ty = nx
+        vt = dvx * tx + dvy * ty - omega[j] * arm_j - omega[i] * arm_i
+        if uniform:  # the same for every pair: predicted
+            kn = kn_u
+            ks = ks_u
+            mu = mu_u
+        else:
             kn = pair_par[k, PAR_KN]
             ks = pair_par[k, PAR_KS]
-            fn = kn * u  # Eq. 10
-            cs = 0.0
-            fnd = 0.0
-            if visc_ratio > 0.0:
-                meff = mass[i] * mass[j] / (mass[i] + mass[j])
-                fnd = -2.0 * visc_ratio * math.sqrt(meff * kn) * vn
-                if fn + fnd < 0.0:  # a dashpot never pulls the disks together
-                    fnd = -fn
-                cs = 2.0 * visc_ratio * math.sqrt(meff * ks)
-                visc_total += -fnd * vn * dt
-            fs_store, fs_tot, slip, pd = _shear_update(fs[k], ks, pair_par[k, PAR_MU], fn, vt * dt, cs, vt)
-            fs[k] = fs_store
-            slip_total += slip
-            visc_total += -pd * dt
-            fnt = fn + fnd
-            pair_out[k, OUT_FX] = fnt * nx + fs_tot * tx
-            pair_out[k, OUT_FY] = fnt * ny + fs_tot * ty
-            pair_out[k, OUT_TQI] = -arm_i * fs_tot
-            pair_out[k, OUT_TQJ] = -arm_j * fs_tot
-            pair_out[k, OUT_FN] = fn
+            mu = pair_par[k, PAR_MU]
+        fn = kn * u  # Eq. 10
+        cs = 0.0
+        fnd = 0.0
+        if visc_ratio > 0.0:  # the same for every pair: predicted
+            meff = mass[i] * mass[j] / (mass[i] + mass[j])
+            fnd = -2.0 * visc_ratio * math.sqrt(meff * kn) * vn
+            fnd = max(fnd, -fn) if fn > 0.0 else 0.0  # a dashpot never pulls the disks together
+            cs = 2.0 * visc_ratio * math.sqrt(meff * ks) if fn > 0.0 else 0.0
+            visc_total += -fnd * vn * dt
+        fs_store, fs_tot, slip, pd = _shear_update(fs[k], ks, mu, fn, vt * dt, cs, vt)
+        fs[k] = fs_store
+        slip_total += slip
+        visc_total += -pd * dt
+        fnt = fn + fnd
+        pair_out[k, OUT_FX] = fnt * nx + fs_tot * tx
+        pair_out[k, OUT_FY] = fnt * ny + fs_tot * ty
+        pair_out[k, OUT_TQI] = -arm_i * fs_tot
+        pair_out[k, OUT_TQJ] = -arm_j * fs_tot
+        pair_out[k, OUT_FN] = fn
     return slip_total, visc_total
 
 
@@ -177,6 +187,12 @@ def ball_wall_forces(pos, vel, omega, radius, mass, wall_p, wall_w, wall_par, wa
         vn = dvx * nx + dvy * ny
         u = effective_overlap(overlap, vn, dt)
         if u <= 0.0:
+            if wall_fs[c] != 0.0:
+                # the contact opens: as for ball-ball pairs (zero Coulomb limit in _shear_update),
+                # what the shear spring still held counts as slip dissipation
+                vt = dvx * -ny + dvy * nx - omega[p] * (radius[p] - 0.5 * overlap)
+                slip = _shear_update(wall_fs[c], wall_par[c, PAR_KS], 0.0, 0.0, vt * dt, 0.0, vt)[2]
+                energy[E_FRICTION] += slip
             wall_fs[c] = 0.0
             for q in range(4):
                 wall_out[c, q] = 0.0
@@ -288,7 +304,7 @@ def gather_and_integrate(pos, vel, omega, theta, mass, inertia, force, moment, e
 
 @njit(cache=True)
 def run_steps(nsteps, pos, vel, omega, theta, radius, mass, inertia, force, moment, ext_force, fixed,
-              row_ptr, pair_j, col_ptr, col_pair, pair_par, fs, pair_out,
+              row_ptr, pair_i, pair_j, col_ptr, col_pair, pair_par, uniform_par, fs, pair_out,
               wall_p, wall_w, wall_ptr, wall_par, wall_fs, wall_out,
               w_point, w_normal, w_vel, w_force, ref_pos, ref_wall,
               gx, gy, alpha, visc_ratio, dt, skin, energy):
@@ -299,8 +315,8 @@ def run_steps(nsteps, pos, vel, omega, theta, radius, mass, inertia, force, mome
     """
     nw = w_point.shape[0]
     for s in range(nsteps):
-        slip, visc = ball_ball_forces(pos, vel, omega, radius, mass, row_ptr, pair_j, pair_par, fs, pair_out,
-                                      dt, visc_ratio)
+        slip, visc = ball_ball_forces(pos, vel, omega, radius, mass, pair_i, pair_j, pair_par, uniform_par, fs,
+                                      pair_out, dt, visc_ratio)
         energy[E_FRICTION] += slip
         energy[E_VISCOUS] += visc
         ball_wall_forces(pos, vel, omega, radius, mass, wall_p, wall_w, wall_par, wall_fs, wall_out,
