@@ -27,8 +27,9 @@ from numba import njit, prange
 #: fastmath flags that keep NaN/inf semantics (blow-up detection relies on them)
 FAST = {"contract", "arcp", "nsz"}
 
-#: columns of the per-pair output buffer ``pair_out [m, 5]`` and ``wall_out [k, 4]``
-OUT_FX, OUT_FY, OUT_TQI, OUT_TQJ, OUT_FN = 0, 1, 2, 3, 4
+#: columns of the per-pair output buffer ``pair_out [m, 4]`` (the normal force goes to ``pair_fn
+#: [m]``, which the gather does not read) and of ``wall_out [k, 4]``
+OUT_FX, OUT_FY, OUT_TQI, OUT_TQJ = 0, 1, 2, 3
 WOUT_FX, WOUT_FY, WOUT_TQ, WOUT_FN = 0, 1, 2, 3
 #: columns of the per-pair parameter buffer ``pair_par [m, 3]``
 PAR_KN, PAR_KS, PAR_MU = 0, 1, 2
@@ -84,15 +85,15 @@ def _shear_update(fs_old, ks, mu, fn, du, cs, vt):
 
 
 @njit(parallel=True, cache=True, fastmath=FAST)
-def ball_ball_forces(pos, vel, omega, radius, mass, pair_i, pair_j, pair_par, uniform_par, fs, pair_out, dt,
-                     visc_ratio):
+def ball_ball_forces(pos, vel, omega, radius, mass, pair_i, pair_j, pair_par, uniform_par, fs, pair_out, pair_fn,
+                     dt, visc_ratio):
     """Forces of every candidate pair at time t; parallel over the pairs.
 
     Shapes: pos, vel [n, 2]; omega, radius, mass [n]; pair_i, pair_j, fs [m];
     pair_par [m, 3] = (Kn Eq. 12, ks Eq. 13, mu), or, when ``uniform_par`` [3] is not NaN, the
     same three numbers for every pair (then ``pair_par`` is not read: less memory traffic, ~8 %
-    of a step at 20k disks); writes fs (history) and pair_out [m, 5] =
-    (force on j x, y in N; moment on i, on j in N m; normal force in N).
+    of a step at 20k disks); writes fs (history), pair_out [m, 4] =
+    (force on j x, y in N; moment on i, on j in N m) and pair_fn [m] (normal force, N).
     Returns (slip dissipation, viscous dissipation) of this step in J.
 
     One flat loop over the pairs rather than rows of the half list: rows hold 2-4 pairs, and the
@@ -160,7 +161,7 @@ def ball_ball_forces(pos, vel, omega, radius, mass, pair_i, pair_j, pair_par, un
         pair_out[k, OUT_FY] = fnt * ny + fs_tot * ty
         pair_out[k, OUT_TQI] = -arm_i * fs_tot
         pair_out[k, OUT_TQJ] = -arm_j * fs_tot
-        pair_out[k, OUT_FN] = fn
+        pair_fn[k] = fn
     return slip_total, visc_total
 
 
@@ -304,7 +305,7 @@ def gather_and_integrate(pos, vel, omega, theta, mass, inertia, force, moment, e
 
 @njit(cache=True)
 def run_steps(nsteps, pos, vel, omega, theta, radius, mass, inertia, force, moment, ext_force, fixed,
-              row_ptr, pair_i, pair_j, col_ptr, col_pair, pair_par, uniform_par, fs, pair_out,
+              row_ptr, pair_i, pair_j, col_ptr, col_pair, pair_par, uniform_par, fs, pair_out, pair_fn,
               wall_p, wall_w, wall_ptr, wall_par, wall_fs, wall_out,
               w_point, w_normal, w_vel, w_force, ref_pos, ref_wall,
               gx, gy, alpha, visc_ratio, dt, skin, energy):
@@ -316,7 +317,7 @@ def run_steps(nsteps, pos, vel, omega, theta, radius, mass, inertia, force, mome
     nw = w_point.shape[0]
     for s in range(nsteps):
         slip, visc = ball_ball_forces(pos, vel, omega, radius, mass, pair_i, pair_j, pair_par, uniform_par, fs,
-                                      pair_out, dt, visc_ratio)
+                                      pair_out, pair_fn, dt, visc_ratio)
         energy[E_FRICTION] += slip
         energy[E_VISCOUS] += visc
         ball_wall_forces(pos, vel, omega, radius, mass, wall_p, wall_w, wall_par, wall_fs, wall_out,

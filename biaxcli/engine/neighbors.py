@@ -267,13 +267,16 @@ def build_contacts(particles: Particles, walls: Walls, skin: float, previous: Co
     if previous is not None and previous.row_ptr.shape[0] == n + 1:
         pidx = _match_pairs(previous.row_ptr, previous.pair_j, row_ptr, pair_j)
         widx = _match_walls(previous.wall_p, previous.wall_w, wall_p, wall_w)
-        fs, pair_out = _carried(previous.fs, pidx), _carried(previous.pair_out, pidx, 5)
+        fs, pair_out = _carried(previous.fs, pidx), _carried(previous.pair_out, pidx, 4)
+        pair_fn = _carried(previous.pair_fn, pidx)
         wall_fs, wall_out = _carried(previous.wall_fs, widx), _carried(previous.wall_out, widx, 4)
     else:
-        fs, pair_out, wall_fs, wall_out = np.zeros(m), np.zeros((m, 5)), np.zeros(k), np.zeros((k, 4))
+        fs, pair_out, wall_fs, wall_out = np.zeros(m), np.zeros((m, 4)), np.zeros(k), np.zeros((k, 4))
+        pair_fn = np.zeros(m)
     # history and last forces are carried, so measurements right after a rebuild stay valid
     c = Contacts(pair_i=pair_i, pair_j=pair_j, row_ptr=row_ptr, col_ptr=col_ptr, col_pair=col_pair,
-                 pair_par=np.zeros((m, 3)), fs=fs, pair_out=pair_out, wall_p=wall_p, wall_w=wall_w,
+                 pair_par=np.zeros((m, 3)), fs=fs, pair_out=pair_out, pair_fn=pair_fn, wall_p=wall_p,
+                 wall_w=wall_w,
                  wall_ptr=wall_ptr, wall_par=np.zeros((k, 3)), wall_fs=wall_fs, wall_out=wall_out,
                  ref_positions=pos.copy(), ref_wall_points=walls.point.copy())
     pair_parameters(particles, walls, c)
@@ -281,7 +284,7 @@ def build_contacts(particles: Particles, walls: Walls, skin: float, previous: Co
 
 
 #: Contacts fields that are state (stored in checkpoints); the others are derived from them.
-PRIMARY_FIELDS = ("pair_i", "pair_j", "fs", "pair_out", "wall_p", "wall_w", "wall_fs", "wall_out",
+PRIMARY_FIELDS = ("pair_i", "pair_j", "fs", "pair_out", "pair_fn", "wall_p", "wall_w", "wall_fs", "wall_out",
                   "ref_positions", "ref_wall_points")
 
 
@@ -299,7 +302,8 @@ def contacts_from_arrays(particles: Particles, walls: Walls, stored: dict) -> Co
     col_ptr, col_pair = _columns(n, pair_j)
     f64 = lambda name, shape: np.array(stored[name], dtype=np.float64).reshape(shape)
     c = Contacts(pair_i=pair_i, pair_j=pair_j, row_ptr=row_ptr, col_ptr=col_ptr, col_pair=col_pair,
-                 pair_par=np.zeros((m, 3)), fs=f64("fs", (m,)), pair_out=f64("pair_out", (m, 5)),
+                 pair_par=np.zeros((m, 3)), fs=f64("fs", (m,)), pair_out=f64("pair_out", (m, 4)),
+                 pair_fn=f64("pair_fn", (m,)),
                  wall_p=wall_p, wall_w=np.asarray(stored["wall_w"], dtype=np.int64).reshape(-1),
                  wall_ptr=wall_ptr, wall_par=np.zeros((k, 3)), wall_fs=f64("wall_fs", (k,)),
                  wall_out=f64("wall_out", (k, 4)), ref_positions=f64("ref_positions", (n, 2)),

@@ -201,7 +201,8 @@ class Contacts:
     col_pair : [m] int64
     pair_par : [m, 3] float64, (Kn of Eq. 12 N/m, ks of Eq. 13 N/m, min(mu_i, mu_j))
     fs : [m] float64, N, shear-spring history
-    pair_out : [m, 5] float64, last step's (force on j x, y N; moment on i, on j N m; normal force N)
+    pair_out : [m, 4] float64, last step's (force on j x, y N; moment on i, on j N m)
+    pair_fn : [m] float64, last step's normal force, N (apart from pair_out: the gather never reads it)
     wall_p, wall_w : [k] int64, particle and wall of each ball-wall candidate
     wall_ptr : [n+1] int64
     wall_par : [k, 3] float64, (Kn, ks, mu) of ball-wall candidates
@@ -222,6 +223,7 @@ class Contacts:
     pair_par: np.ndarray
     fs: np.ndarray
     pair_out: np.ndarray
+    pair_fn: np.ndarray
     wall_p: np.ndarray
     wall_w: np.ndarray
     wall_ptr: np.ndarray
@@ -245,7 +247,7 @@ class Contacts:
     fy = property(lambda self: self.pair_out[:, 1])
     tq_i = property(lambda self: self.pair_out[:, 2])
     tq_j = property(lambda self: self.pair_out[:, 3])
-    fn = property(lambda self: self.pair_out[:, 4])
+    fn = property(lambda self: self.pair_fn)
     pair_kn = property(lambda self: self.pair_par[:, 0])
     pair_ks = property(lambda self: self.pair_par[:, 1])
     pair_mu = property(lambda self: self.pair_par[:, 2])
