@@ -460,39 +460,6 @@ def test_thread_count_does_not_change_results():
     assert one.dt == two.dt
 
 
-def test_uniform_material_path_matches_per_pair_parameters():
-    """All disks of one material take the kernels' shared-parameter path; one far-away disk of
-    another friction coefficient (no candidates, no effect on dt) forces the per-pair parameter
-    path.  Both must give the same motion bit for bit (the same series law, Eqs. 12-13)."""
-
-    def run(extra: bool) -> Simulation:
-        p, w, _ = hex_box(spread=0.02, seed=8)
-        w.active[w.index("top")] = 0  # open at the top, where the extra disk waits 1 m up
-        shake(p, seed=18, speed=0.1)
-        xy, r, v, spin = p.positions, p.radius, p.velocities, p.omega
-        mu = np.full(p.n, 0.5)
-        if extra:
-            xy, r, mu = np.vstack([xy, [[0.01, 1.0]]]), np.append(r, R), np.append(mu, 0.3)
-            v, spin = np.vstack([v, [[0.0, 0.0]]]), np.append(spin, 0.0)
-        q = Particles.from_arrays(xy, r, density=RHO, kn=KN, ks=KN, mu=mu, velocities=v, omega=spin)
-        if extra:
-            q.fixed[-1] = FIX_ALL  # held at rest: no damping or gravity work of its own
-        sim = Simulation(q, w, local_damping=0.2, viscous_damping=0.05, gravity=(0.0, -9.81), skin=0.2 * R)
-        sim.run(1000)
-        return sim
-
-    uniform, general = run(False), run(True)
-    n = uniform.particles.n
-    if hasattr(uniform.contacts, "uniform_par"):  # both paths are exercised
-        assert np.all(np.isfinite(uniform.contacts.uniform_par)) and np.all(np.isnan(general.contacts.uniform_par))
-    assert uniform.dt == general.dt and np.count_nonzero(uniform.contacts.fn > 0) > 100
-    for name in ("positions", "velocities", "omega", "force", "moment"):
-        assert np.array_equal(getattr(uniform.particles, name), getattr(general.particles, name)[:n]), name
-    for name in ("pair_i", "pair_j", "fs", "fn", "fx", "fy"):
-        assert np.array_equal(getattr(uniform.contacts, name), getattr(general.contacts, name)), name
-    assert np.array_equal(uniform.energy, general.energy)
-
-
 # ------------------------------------------------------------------------------------------------
 # 10. zero friction and zero shear stiffness
 
@@ -510,8 +477,7 @@ def test_zero_friction_or_zero_shear_stiffness(ks, mu):
     c = sim.contacts
     assert np.count_nonzero(c.fn > 0) > 100
     for name, a in state_arrays(sim).items():
-        if name != "c.uniform_par":  # NaN by design when the materials differ
-            assert np.all(np.isfinite(a)), name
+        assert np.all(np.isfinite(a)), name
     assert np.all(np.isfinite(sim.energy))
     # no shear force anywhere: no tangential force, no moment, the spins never change
     assert np.all(c.fs == 0.0) and np.all(c.wall_fs == 0.0)

@@ -67,9 +67,8 @@ def _shear_update(fs_old, ks, mu, fn, du, cs, vt):
 
     Returns (spring shear force to store, total shear force, slip dissipation, dashpot power).
     ``du`` is the tangential displacement increment of j relative to i (m); the dashpot
-    ``cs`` (N s/m) acts only while the contact sticks, as in PFC.  A pair that does not touch
-    has fn = 0, hence a zero limit: its stored shear force goes to zero here (history dropped on
-    separation), and what the spring still held counts as slip dissipation.
+    ``cs`` (N s/m) acts only while the contact sticks, as in PFC.  Called with a zero limit for
+    a contact that opens, it releases the spring and returns what it held as slip dissipation.
     """
     trial = fs_old - ks * du
     limit = mu * fn
@@ -85,29 +84,23 @@ def _shear_update(fs_old, ks, mu, fn, du, cs, vt):
 
 
 @njit(parallel=True, cache=True, fastmath=FAST)
-def ball_ball_forces(pos, vel, omega, radius, mass, pair_i, pair_j, pair_par, uniform_par, fs, pair_out, pair_fn,
-                     dt, visc_ratio):
+def ball_ball_forces(pos, vel, omega, radius, mass, pair_i, pair_j, pair_par, fs, pair_out, pair_fn, dt, visc_ratio):
     """Forces of every candidate pair at time t; parallel over the pairs.
 
     Shapes: pos, vel [n, 2]; omega, radius, mass [n]; pair_i, pair_j, fs [m];
-    pair_par [m, 3] = (Kn Eq. 12, ks Eq. 13, mu), or, when ``uniform_par`` [3] is not NaN, the
-    same three numbers for every pair (then ``pair_par`` is not read: less memory traffic, ~8 %
-    of a step at 20k disks); writes fs (history), pair_out [m, 4] =
+    pair_par [m, 3] = (Kn Eq. 12, ks Eq. 13, mu); writes fs (history), pair_out [m, 4] =
     (force on j x, y in N; moment on i, on j in N m) and pair_fn [m] (normal force, N).
     Returns (slip dissipation, viscous dissipation) of this step in J.
 
     One flat loop over the pairs rather than rows of the half list: rows hold 2-4 pairs, and the
-    exit of such a short inner loop is mispredicted about once a row (measured: 16 ns per pair
-    flat against 17 by rows, 21 with the earlier branches on "touching", 20k disks, one thread).
-    Every pair writes only its own slots, so the results do not depend on the thread count.
+    exit of such a short inner loop is mispredicted about once a row.  Measured in the full step
+    (20k disks, one thread, scripts/.. see docs/engine.md): 63 ns per particle-step flat, 68 by
+    rows; a branch-free variant that also computes the pairs apart, 72.  Every pair writes only its
+    own slots, so the results do not depend on the thread count.
     """
     m = pair_j.shape[0]
     slip_total = 0.0
     visc_total = 0.0
-    uniform = not math.isnan(uniform_par[PAR_KN])
-    kn_u = uniform_par[PAR_KN]
-    ks_u = uniform_par[PAR_KS]
-    mu_u = uniform_par[PAR_MU]
     for k in prange(m):
         i = pair_i[k]
         j = pair_j[k]
@@ -128,21 +121,24 @@ def ball_ball_forces(pos, vel, omega, radius, mass, pair_i, pair_j, pair_par, un
         dvy = vel[j, 1] - vel[i, 1]
         vn = dvx * nx + dvy * ny
         u = effective_overlap(overlap, vn, dt)
-        # no branch on "touching": a pair apart gets fn = 0 and, through the zero Coulomb
-        # limit, fs = 0 and zero outputs (see _shear_update)
         arm_i = ri - 0.5 * overlap  # Eq. 3: contact point at x_i + arm_i n
         arm_j = rj - 0.5 * overlap
         tx = -ny
         ty = nx
         vt = dvx * tx + dvy * ty - omega[j] * arm_j - omega[i] * arm_i
-        if uniform:  # the same for every pair: predicted
-            kn = kn_u
-            ks = ks_u
-            mu = mu_u
-        else:
-            kn = pair_par[k, PAR_KN]
-            ks = pair_par[k, PAR_KS]
-            mu = pair_par[k, PAR_MU]
+        if u <= 0.0:
+            if fs[k] != 0.0:
+                # the contact opens: the zero Coulomb limit releases the shear spring, and what
+                # it still held counts as slip dissipation (as for walls)
+                slip_total += _shear_update(fs[k], pair_par[k, PAR_KS], 0.0, 0.0, vt * dt, 0.0, vt)[2]
+            fs[k] = 0.0
+            pair_fn[k] = 0.0
+            for q in range(4):
+                pair_out[k, q] = 0.0
+            continue
+        kn = pair_par[k, PAR_KN]
+        ks = pair_par[k, PAR_KS]
+        mu = pair_par[k, PAR_MU]
         fn = kn * u  # Eq. 10
         cs = 0.0
         fnd = 0.0
@@ -305,7 +301,7 @@ def gather_and_integrate(pos, vel, omega, theta, mass, inertia, force, moment, e
 
 @njit(cache=True)
 def run_steps(nsteps, pos, vel, omega, theta, radius, mass, inertia, force, moment, ext_force, fixed,
-              row_ptr, pair_i, pair_j, col_ptr, col_pair, pair_par, uniform_par, fs, pair_out, pair_fn,
+              row_ptr, pair_i, pair_j, col_ptr, col_pair, pair_par, fs, pair_out, pair_fn,
               wall_p, wall_w, wall_ptr, wall_par, wall_fs, wall_out,
               w_point, w_normal, w_vel, w_force, ref_pos, ref_wall,
               gx, gy, alpha, visc_ratio, dt, skin, energy):
@@ -316,7 +312,7 @@ def run_steps(nsteps, pos, vel, omega, theta, radius, mass, inertia, force, mome
     """
     nw = w_point.shape[0]
     for s in range(nsteps):
-        slip, visc = ball_ball_forces(pos, vel, omega, radius, mass, pair_i, pair_j, pair_par, uniform_par, fs,
+        slip, visc = ball_ball_forces(pos, vel, omega, radius, mass, pair_i, pair_j, pair_par, fs,
                                       pair_out, pair_fn, dt, visc_ratio)
         energy[E_FRICTION] += slip
         energy[E_VISCOUS] += visc

@@ -226,13 +226,6 @@ def pair_parameters(particles: Particles, walls: Walls, c: Contacts) -> None:
     p = particles
     c.pair_par = np.empty((c.n_pairs, 3))
     _fill_parameters(c.pair_i, c.pair_j, p.kn, p.ks, p.mu, p.kn, p.ks, p.mu, c.pair_par)
-    c.uniform_par = np.full(3, np.nan)
-    if p.n and all(np.all(a == a[0]) for a in (p.kn, p.ks, p.mu)):
-        # the same series law on particle 0 with itself: bit-identical to every pair_par row
-        zero = np.zeros(1, dtype=np.int64)
-        one = np.empty((1, 3))
-        _fill_parameters(zero, zero, p.kn, p.ks, p.mu, p.kn, p.ks, p.mu, one)
-        c.uniform_par = one[0].copy()
     c.wall_par = np.empty((c.n_wall, 3))
     if c.n_wall:
         _fill_parameters(c.wall_p, c.wall_w, p.kn, p.ks, p.mu, walls.kn, walls.ks, walls.mu, c.wall_par)

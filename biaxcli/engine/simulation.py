@@ -133,7 +133,7 @@ class Simulation:
             done = kernels.run_steps(
                 left, p.positions, p.velocities, p.omega, p.theta, p.radius, p.mass, p.inertia,
                 p.force, p.moment, p.external_force, p.fixed,
-                c.row_ptr, c.pair_i, c.pair_j, c.col_ptr, c.col_pair, c.pair_par, c.uniform_par, c.fs, c.pair_out,
+                c.row_ptr, c.pair_i, c.pair_j, c.col_ptr, c.col_pair, c.pair_par, c.fs, c.pair_out,
                 c.pair_fn,
                 c.wall_p, c.wall_w, c.wall_ptr, c.wall_par, c.wall_fs, c.wall_out,
                 w.point, w.normal, w.velocity, w.force, c.ref_positions, c.ref_wall_points,

@@ -210,9 +210,6 @@ class Contacts:
     wall_out : [k, 4] float64, last step's (force on the particle x, y N; moment N m; normal force N)
     ref_positions : [n, 2] float64, m, positions at the last rebuild
     ref_wall_points : [w, 2] float64, m, wall points at the last rebuild
-    uniform_par : [3] float64, the (Kn, ks, mu) every ball-ball pair shares when all particles
-        have the same kn, ks and mu (the usual case), else NaN; the pair kernel then reads these
-        three numbers instead of ``pair_par`` (24 bytes less memory traffic per pair)
     """
 
     pair_i: np.ndarray
@@ -232,7 +229,6 @@ class Contacts:
     wall_out: np.ndarray
     ref_positions: np.ndarray
     ref_wall_points: np.ndarray
-    uniform_par: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
 
     @property
     def n_pairs(self) -> int:
