@@ -177,7 +177,9 @@ class ServoConfig(_Section):
     tolerance: UnitOpen = _f(desc="Wall-servo tolerance: a wall is on target when "
                                   "|(sigma - sigma^t) / sigma^t| <= tolerance", unit="1", symbol="epsilon")
     gain: _bounded(float, 0.0, 1.0, hi_closed=True) = _f(
-        0.5, desc="Servo gain as a fraction of PFC's stable gain A / (sum kn_wall-contacts x dt)",
+        0.5, desc="Servo gain: the fraction of a wall's stress error its speed would remove in one "
+                  "control interval (10 cycles) against fixed particles, v = gain (sigma^t - sigma) A / "
+                  "(k_w N_c dt 10) (PFC's G = alpha A / (k_n N_c dt) held for the interval)",
         unit="1", symbol="alpha_servo")
     max_velocity: PosFloat = _f(1.0, desc="Cap on the servo wall speed", unit="m/s", symbol="v_max")
     sustain_cycles: PosInt = _f(200, desc="Cycles all servo walls must stay within tolerance, with the "
@@ -245,7 +247,12 @@ class GenerateConfig(_Section):
     seed: _bounded(int, 0, lo_closed=True) = _f(1, desc="Random seed of the particle placement", unit="-")
     initial_size_factor: _bounded(float, 0.0, 1.0, hi_closed=True) = _f(
         0.5, desc="Radii are generated at this fraction of their final size (Fig. 1: half)", unit="1")
-    max_expansions: PosInt = _f(50, desc="Most radius expansions (Eq. 14) before giving up", unit="1")
+    seating_stress: Optional[PosFloat] = _f(
+        None, desc="Isotropic stress installed at the end of generation, before friction is assigned; "
+                   "unset: the mean of servo.confining_stress and servo.vertical_stress", unit="Pa",
+        symbol="sigma_0")
+    max_expansions: PosInt = _f(50, desc="Most radius multiplications (Eq. 14's, then those installing the "
+                                         "isotropic seating stress) before giving up", unit="1")
     equilibrium_ratio: UnitOpen = _f(
         1e-3, desc="Equilibrium when mean unbalanced force / mean contact force is below this", unit="1")
     max_cycles: PosInt = _f(200_000, desc="Safety cap on the cycles of one equilibration", unit="cycles")

@@ -22,10 +22,10 @@ import numpy as np
 
 from . import checkpoint as ck
 from . import config as C
-from .stages import base, generate, seat
+from .stages import base, generate, load, seat
 
 #: stage name -> module with start(sim, cfg, rng) and advance(sim, cfg, state, cycles)
-STAGES = {"generate": generate, "seat": seat}
+STAGES = {"generate": generate, "seat": seat, "load": load}
 ORDER = list(C.STAGES)
 
 #: the first stage that reads each config section; a branch may change only sections whose
@@ -33,6 +33,14 @@ ORDER = list(C.STAGES)
 FIRST_USE = {"name": None, "stages": None, "specimen": "generate", "particles": "generate",
              "walls": "generate", "engine": "generate", "generate": "generate", "servo": "seat",
              "boundary": "membrane-init", "loading": "load"}
+
+#: keys read by an earlier stage than their section's first reader, when ``condition(cfg)`` holds
+KEY_FIRST_USE = {
+    "servo.confining_stress": ("generate", lambda cfg: cfg.generate.seating_stress is None,
+                               "generate installs the mean servo stress when generate.seating_stress is unset"),
+    "servo.vertical_stress": ("generate", lambda cfg: cfg.generate.seating_stress is None,
+                              "generate installs the mean servo stress when generate.seating_stress is unset"),
+}
 
 CHUNK_CYCLES = 2000
 RUN_FILE = "run.h5"
@@ -179,6 +187,17 @@ def status(run_dir: Path) -> list[dict]:
     return rows
 
 
+def first_use(cfg, key: str) -> tuple[str | None, str, str]:
+    """(first stage that reads ``key`` in this config, the key or section it goes by, why) for
+    the branch rule."""
+    if key in KEY_FIRST_USE:
+        stage, condition, reason = KEY_FIRST_USE[key]
+        if condition(cfg):
+            return stage, key, f" ({reason})"
+    section = key.split(".", 1)[0]
+    return FIRST_USE.get(section), section, ""
+
+
 def branch(run_dir: Path, from_stage: str, overrides: list[str], new_dir: Path) -> Path:
     """A new run that starts from the end of ``from_stage`` of ``run_dir`` with changed parameters
     for the later stages.  A change to a section that ``from_stage`` or an earlier stage read is
@@ -193,10 +212,9 @@ def branch(run_dir: Path, from_stage: str, overrides: list[str], new_dir: Path) 
     upto = cfg.stages.index(from_stage)
     for item in overrides:
         key = item.split("=", 1)[0].strip()
-        section = key.split(".", 1)[0]
-        first = FIRST_USE.get(section)
+        first, subject, why = first_use(cfg, key)
         if first is not None and first in ORDER and ORDER.index(first) <= ORDER.index(from_stage):
-            raise RunError(f"--set {item}: `{section}` is first used by stage {first}, which the branch "
+            raise RunError(f"--set {item}: `{subject}` is first used by stage {first}{why}, which the branch "
                            f"reuses from {run_dir} (it ran up to {from_stage}); branch from an earlier stage "
                            f"or start a new run")
     new_cfg = C.config_with_overrides(cfg, overrides)

@@ -12,7 +12,9 @@ mkdir -p "$out"
 
 base="$out/base"
 if [ ! -f "$base/run.h5" ]; then
-  biax run "$config" -o "$base" --set 'stages=["generate"]' --quiet
+  # the seating stress is set explicitly, so that generate does not depend on [servo] and
+  # the branches below may change the servo stresses
+  biax run "$config" -o "$base" --set 'stages=["generate"]' --set generate.seating_stress=1e6 --quiet
 else
   biax resume "$base" --quiet
 fi

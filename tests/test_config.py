@@ -62,7 +62,7 @@ def test_table2_reproduces_the_paper():
     assert (sv.confining_stress, sv.vertical_stress, sv.tolerance) == (1e6, 1e6, 0.01)
     assert (ld.platen_velocity, ld.acceleration_cycles, ld.acceleration_stages, ld.strain_limit) == (5e-2, 400, 10, -1.5e-2)
     assert cfg.boundary.boundary_radius == 2.5e-4
-    assert cfg.stages == C.STAGES
+    assert cfg.stages == C.DEFAULT_STAGES
     # Table 2's "number of assembly balls" is PFC fishtank's mean-radius count
     assert C.fishtank_particle_count(cfg) == 563
     assert 540 < C.estimated_particle_count(cfg) < 560

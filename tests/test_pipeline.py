@@ -27,8 +27,12 @@ QUICK = ROOT / "configs" / "quick.toml"
 runner = CliRunner()
 
 
+#: the runs here install the seating stress explicitly, so that branches may change [servo]
+SEATING = "generate.seating_stress=1e6"
+
+
 def quick_cfg(*overrides: str):
-    return C.config_with_overrides(C.load_config(QUICK), list(overrides))
+    return C.config_with_overrides(C.load_config(QUICK), [SEATING, *overrides])
 
 
 def final_arrays(run_dir: Path, stage: str = "seat") -> dict:
@@ -167,6 +171,19 @@ def test_branch_refuses_a_change_an_earlier_stage_used(reference, tmp_path, key)
     section = key.split(".")[0]
     assert f"`{section}` is first used by stage generate" in str(exc.value)
     assert not (tmp_path / "refused").exists()
+
+
+def test_branch_refuses_servo_stresses_that_generate_installed(tmp_path):
+    """Without generate.seating_stress, generate installs the mean servo stress, so a branch from
+    generate may not change the servo stresses (the rule goes by key, not only by section)."""
+    d = tmp_path / "implicit"
+    cfg = C.config_with_overrides(C.load_config(QUICK), ['stages=["generate"]'])
+    pipeline.create(d, cfg)
+    assert pipeline.execute(d)
+    with pytest.raises(pipeline.RunError, match="generate installs the mean servo stress"):
+        pipeline.branch(d, "generate", ["servo.confining_stress=5e5"], tmp_path / "x")
+    # other servo keys are first read by seat: allowed
+    pipeline.branch(d, "generate", ["servo.tolerance=0.02", 'stages=["generate","seat"]'], tmp_path / "ok")
 
 
 def test_branch_from_seat_refuses_servo(reference, tmp_path):

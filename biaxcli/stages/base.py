@@ -88,6 +88,14 @@ def servo_velocities(sim: Simulation, targets: dict, gain: float, max_velocity: 
 
     capped at ``max_velocity`` (m/s); ``k_w`` is the wall's contact stiffness and ``N_c`` its
     contact count (at least 1).  Sets ``walls.velocity`` and returns the stresses used (Pa).
+
+    This is PFC's G = alpha A / (k_n N_c dt) with the speed held for ``interval`` steps, so
+    alpha is per interval: were the touching particles fixed, one interval would remove the
+    fraction ``gain`` of the error (monotone for gain <= 1, stable below 2).  PFC updates every
+    step with the per-step alpha; that is ``interval`` times stronger on a compliant specimen but
+    costs a Python call per step here (measured ~3x the time per cycle on Table 2), and was not
+    needed once the specimen is seated from a jammed packing: see docs/config.md, ``[servo]``,
+    for the measurements behind keeping gain = 0.5, max_velocity = 1 m/s.
     """
     walls = sim.walls
     stresses = wall_stresses(walls, sim.thickness)

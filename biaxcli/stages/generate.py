@@ -5,10 +5,40 @@
 2. Random placement without overlap at ``initial_size_factor`` of the final size inside four
    walls (the paper's Fig. 1a: half size).
 3. Radii multiplied by Eq. (14), m = sqrt((1 - n_desired) / (1 - n_measured)); the box is fixed,
-   so one multiplication meets the target areal porosity exactly.
-4. Equilibrate with zero friction and zero shear stiffness, then assign friction and shear
-   stiffness and re-equilibrate (equilibrium: unbalanced-force ratio below
-   ``generate.equilibrium_ratio``).
+   so one multiplication meets the target areal porosity exactly.  "Fixed" is meant literally:
+   during generation every wall is at least as stiff as the balls (wall kn = max(beta, 1) x ball
+   kn); with Table 2's soft lateral walls (beta_x = 0.01) the expanded disks would sink about
+   half a radius into them (0.46 mm at the ~330 MPa the expansion leaves) instead of filling the
+   box.
+4. Equilibrate with zero friction and zero shear stiffness (phase ``frictionless``).
+5. Install the isotropic seating stress (phase ``isotropic``, PFC's material-genesis step
+   "install isotropic stress", Potyondy & Cundall 2004): all radii are multiplied by one factor,
+   the assembly re-equilibrated (still frictionless, rigid box), until the mean wall stress is
+   within :data:`ISOTROPIC_TOLERANCE` of sigma_0 = the mean of the servo targets.  Each
+   multiplication aims at most a factor :data:`MAX_STRESS_CHANGE` below (or above) the current
+   stress; the factor comes from the mean relative contact overlap (stress is proportional to overlap for linear
+   contacts) and, after the first, from the measured response (secant).  At most
+   ``generate.max_expansions`` multiplications (Eq. 14's counts as the first).
+6. Give the walls their Table 1 stiffness (beta_x, beta_y), the balls and walls their shear
+   stiffness and friction, and re-equilibrate (phase ``frictional``; equilibrium: unbalanced-force
+   ratio below ``generate.equilibrium_ratio``).
+
+Why step 5: Eq. (14) at Table 2's n = 0.14 overlaps the disks by ~4 % of their area, a stress of
+~1.3 GPa in the rigid box (~330 MPa with soft lateral walls), while seating asks for 1 MPa.  Letting
+the seat servo remove that by moving walls, with friction already on, unloads the packing to a
+marginal state (coordination ~3.0 on non-rattlers, ~100 of 563 rattlers) that creeps under the
+platens: measured, the platens then sat 10-25 % below target for ~6e5 cycles whatever the servo
+gain, cap or ramp (see docs/config.md, ``[servo]``).  Reducing the stress with the friction off, by
+shrinking every radius by the same factor, keeps the jammed frictionless structure (coordination
+~3.9, ~27 rattlers); after friction is assigned, seat converges in a few thousand cycles.  The
+price is the porosity: the seated specimen's gross porosity is what 1 MPa allows (~0.17 for
+Table 2, reported as ``porosity_final``; ``porosity`` stays the paper's 0.14 of step 3) -- the
+old route reached ~0.18 by letting the box grow from 32 x 64.01 mm to 33.2 x 64.9 mm instead.
+
+sigma_0 comes from ``[servo]``, so the generated specimen depends on the servo targets: a
+``biax branch --from generate`` to other targets seats the same specimen (installed at the
+original run's sigma_0) at the new stresses, which is what a study over confining stresses wants,
+but is not bit-identical to a fresh run at those stresses.
 """
 
 from __future__ import annotations
@@ -26,6 +56,16 @@ from .materials import ball_stiffness, engine_options, wall_stiffness
 #: porosity below which disks cannot be packed without overlaps everywhere: the hexagonal
 #: packing's 1 - pi / (2 sqrt 3) = 0.0931
 HEXAGONAL_POROSITY = 1.0 - math.pi / (2.0 * math.sqrt(3.0))
+
+#: the isotropic stress of step 5 is installed when the mean wall stress is within this fraction
+#: of sigma_0 (the seat servo then trims every wall to ``servo.tolerance``)
+ISOTROPIC_TOLERANCE = 0.05
+#: one radius multiplication of step 5 aims at most this factor below (or above) the current
+#: stress, so that no multiplication removes all the overlap at once and unjams the packing
+MAX_STRESS_CHANGE = 10.0
+#: the history's ``phase`` series: 0 frictionless (after Eq. 14), 0.5 isotropic-stress
+#: installation, 1 frictional
+PHASE_CODE = {"frictionless": 0.0, "isotropic": 0.5, "frictional": 1.0, "done": 1.0}
 
 
 @njit(cache=True)
@@ -114,23 +154,93 @@ def start(sim, cfg, rng: np.random.Generator):
     kn, ks = ball_stiffness(cfg)
     particles = Particles.from_arrays(pos, radius, density=pa.density, kn=kn, ks=0.0, mu=0.0, thickness=sp.thickness)
     kn_lat, kn_ver, _, _ = wall_stiffness(cfg)
-    walls = base.box_walls(width, height, kn_lat, kn_ver, 0.0, 0.0, 0.0)
+    # a rigid box while generating (step 3): walls at least as stiff as the balls
+    walls = base.box_walls(width, height, max(kn_lat, kn), max(kn_ver, kn), 0.0, 0.0, 0.0)
     sim = Simulation(particles, walls, **engine_options(cfg, radius))
     state = {"phase": "frictionless", "phase_cycles": 0, "expansion_factor": factor,
              "porosity_target": pa.porosity, "porosity_reached": areal_porosity(radius, width, height),
-             "particles": n}
+             "particles": n, "expansions": 1, "isotropic_target": isotropic_target(cfg),
+             "radius_factor": 1.0, "last_shrink": 0.0, "last_stress": 0.0, "isotropic_stress": 0.0}
     return sim, state
 
 
+def isotropic_target(cfg) -> float:
+    """sigma_0 of step 5, Pa: ``generate.seating_stress``, or else the mean of the seat stage's
+    target stresses (then the generated specimen depends on ``[servo]``, and a branch from
+    generate may not change those stresses: see biaxcli.pipeline.first_use)."""
+    if cfg.generate.seating_stress is not None:
+        return float(cfg.generate.seating_stress)
+    return 0.5 * (cfg.servo.confining_stress + cfg.servo.vertical_stress)
+
+
+def mean_wall_stress(sim: Simulation) -> float:
+    """Mean normal stress on the four box walls, Pa (compression positive)."""
+    return float(np.mean(list(base.wall_stresses(sim.walls, sim.thickness).values())))
+
+
+def mean_relative_overlap(sim: Simulation) -> float:
+    """Mean over touching ball-ball pairs of overlap / (r_i + r_j) (0 when none touch)."""
+    c, p = sim.contacts, sim.particles
+    on = c.fn > 0
+    if not np.any(on):
+        return 0.0
+    overlap = c.fn[on] / c.pair_kn[on]  # linear contact: fn = Kn overlap
+    return float(np.mean(overlap / (p.radius[c.pair_i[on]] + p.radius[c.pair_j[on]])))
+
+
+def scale_radii(sim: Simulation, factor: float) -> None:
+    """Multiply every radius by ``factor`` (mass by factor^2, inertia by factor^4) in place,
+    and rebuild the neighbour list and the time step."""
+    p = sim.particles
+    p.radius *= factor
+    p.mass *= factor * factor
+    p.inertia *= factor**4
+    sim.rebuild()
+
+
+def isotropic_installed(sim: Simulation, state: dict) -> bool:
+    """True when step 5 has nothing (more) to do: the mean wall stress is within
+    :data:`ISOTROPIC_TOLERANCE` of sigma_0, or the packing carries no stress to scale (a loose
+    target porosity: seat then does the compression)."""
+    sigma = mean_wall_stress(sim)
+    goal = state["isotropic_target"]
+    return abs(sigma - goal) <= ISOTROPIC_TOLERANCE * goal or sigma <= 0.0 or mean_relative_overlap(sim) <= 0.0
+
+
+def isotropic_step(sim: Simulation, state: dict) -> None:
+    """One radius multiplication of step 5 towards sigma_0 (call when not
+    :func:`isotropic_installed`)."""
+    sigma = mean_wall_stress(sim)
+    goal = state["isotropic_target"]
+    rel = mean_relative_overlap(sim)
+    aim = max(goal, sigma / MAX_STRESS_CHANGE) if sigma > goal else min(goal, sigma * MAX_STRESS_CHANGE)
+    # d sigma / d shrink: first the affine estimate for linear contacts, sigma / mean relative
+    # overlap (too stiff -- the packing relaxes non-affinely -- so it undershoots, the safe side);
+    # then the secant of the last multiplication (sigma is close to linear in the shrink above
+    # jamming, ~5.7e10 Pa per unit shrink for Table 2 from 500 MPa down to 1 MPa)
+    sens = sigma / rel
+    last, before = state["last_shrink"], state["last_stress"]
+    if last != 0.0 and (before - sigma) / last > 0.0:
+        sens = (before - sigma) / last
+    shrink = (sigma - aim) / sens
+    state["last_shrink"], state["last_stress"] = shrink, sigma
+    scale_radii(sim, 1.0 - shrink)
+    state["radius_factor"] *= 1.0 - shrink
+    state["expansions"] += 1
+
+
 def assign_friction(sim: Simulation, cfg) -> None:
-    """Give the particles and walls their shear stiffness and friction (Table 1)."""
+    """Step 6: give the walls their Table 1 normal stiffness (beta_x, beta_y), and the particles
+    and walls their shear stiffness and friction (Table 1)."""
     kn, ks = ball_stiffness(cfg)
     sim.particles.ks[:] = ks
     sim.particles.mu[:] = cfg.particles.friction
-    _, _, ks_lat, ks_ver = wall_stiffness(cfg)
+    kn_lat, kn_ver, ks_lat, ks_ver = wall_stiffness(cfg)
     for name in base.BOX_WALLS:
         k = sim.walls.index(name)
-        sim.walls.ks[k] = ks_ver if name in ("bottom", "top") else ks_lat
+        vertical = name in ("bottom", "top")
+        sim.walls.kn[k] = kn_ver if vertical else kn_lat
+        sim.walls.ks[k] = ks_ver if vertical else ks_lat
         sim.walls.mu[k] = cfg.walls.friction
     sim.properties_changed()
 
@@ -150,11 +260,21 @@ def advance(sim: Simulation, cfg, state: dict, cycles: int) -> base.StepReport:
             rows["cycle"].append(sim.step_count)
             rows["unbalanced_ratio"].append(ratio)
             rows["kinetic_energy"].append(sim.kinetic_energy())
-            rows["phase"].append(0.0 if state["phase"] == "frictionless" else 1.0)
+            rows["phase"].append(PHASE_CODE[state["phase"]])
         if ratio < g.equilibrium_ratio:
-            if state["phase"] == "frictionless":
-                assign_friction(sim, cfg)
-                state["phase"] = "frictional"
+            if state["phase"] in ("frictionless", "isotropic"):
+                if not isotropic_installed(sim, state):
+                    if state["expansions"] >= g.max_expansions:
+                        raise base.StageError(
+                            f"generate: the mean wall stress {mean_wall_stress(sim):.4g} Pa is not within "
+                            f"{ISOTROPIC_TOLERANCE:.0%} of the seating stress {state['isotropic_target']:.4g} Pa "
+                            f"after generate.max_expansions = {g.max_expansions} radius multiplications")
+                    isotropic_step(sim, state)
+                    state["phase"] = "isotropic"
+                else:
+                    state["isotropic_stress"] = mean_wall_stress(sim)
+                    assign_friction(sim, cfg)
+                    state["phase"] = "frictional"
                 state["phase_cycles"] = 0
             else:
                 state["phase"] = "done"
@@ -165,8 +285,15 @@ def advance(sim: Simulation, cfg, state: dict, cycles: int) -> base.StepReport:
                 f"unbalanced ratio {ratio:.3g} > generate.equilibrium_ratio = {g.equilibrium_ratio}")
     done = state["phase"] == "done"
     frac = 0.0 if ratio <= 0 else min(1.0, max(0.0, math.log10(max(ratio, 1e-12)) / math.log10(g.equilibrium_ratio)))
-    frac = 0.5 * frac + (0.5 if state["phase"] != "frictionless" else 0.0)
+    frac = 0.5 * frac + (0.5 if state["phase"] == "frictional" else 0.0)
+    summary = {}
+    if done:
+        sp = cfg.specimen
+        summary = {"particles": state["particles"], "porosity": state["porosity_reached"],
+                   "expansion_factor": state["expansion_factor"],
+                   "porosity_final": areal_porosity(sim.particles.radius, sp.width, sp.height),
+                   "radius_factor": state["radius_factor"], "expansions": state["expansions"],
+                   "isotropic_stress": state["isotropic_stress"],
+                   "mean_wall_stress": mean_wall_stress(sim)}
     return base.StepReport(done_cycles, done, "unbalanced ratio", ratio, 1.0 if done else frac,
-                           {k: np.asarray(v, dtype=np.float64) for k, v in rows.items()},
-                           {"particles": state["particles"], "porosity": state["porosity_reached"],
-                            "expansion_factor": state["expansion_factor"]} if done else {})
+                           {k: np.asarray(v, dtype=np.float64) for k, v in rows.items()}, summary)

@@ -6,6 +6,14 @@ every wall is within ``servo.tolerance`` of its target, |(sigma - sigma_t) / sig
 and the unbalanced-force ratio is below ``servo.equilibrium_ratio``, both for
 ``servo.sustain_cycles`` consecutive cycles.  The walls are then stopped, and the specimen's
 width and height become the reference dimensions of the loading stage.
+
+The servo only trims: the generate stage hands over a jammed specimen already at the isotropic
+seating stress (its step 5).  Seating Table 2 then takes ~2.5e3 cycles.  When seat itself had to
+unload the ~330 MPa that Eq. (14) leaves, the walls reached the targets within ~3e4 cycles, but
+the unloaded frictional packing was marginal (coordination ~3.0, ~100 rattlers of 563) and crept
+under the platens, which sat 10-25 % below target while moving in at 0.01-0.02 m/s -- the steady
+lag v / G of a proportional servo, not an oscillation -- for 6.6e5 cycles.  No servo setting
+cured that (docs/config.md, ``[servo]``).
 """
 
 from __future__ import annotations

@@ -1,0 +1,172 @@
+"""Stage ``load``: strain-controlled axial compression with the lateral boundary of ``boundary.mode``.
+
+The platens (the ``bottom`` and ``top`` walls) move towards each other.  Their speed grows in
+``loading.acceleration_stages`` (S_p) equal steps over ``loading.acceleration_cycles`` (N_p)
+cycles up to ``loading.platen_velocity`` (v_p, Table 1), then stays; the test ends when the
+vertical strain passes ``loading.strain_limit``.  Each platen moves at the full v_p, so the
+specimen shortens at 2 v_p (the paper's "platens move toward each other at v_p").
+
+The lateral boundary during loading:
+
+* ``rigid`` (PFC's fishtank): the ``left``/``right`` walls stay, servo-controlled at the
+  confining stress (:func:`base.servo_velocities`).
+* ``stress``: the membranes of :mod:`biaxcli.stages.membrane` push the specimen's own boundary
+  particles (set up by the membrane-init and homogenize stages).
+* ``velocity``: the paper's first algorithm, columns of boundary balls behind the lateral
+  walls whose velocities are servo-controlled like a wall (set up by membrane-init).
+
+Strains follow the paper and PFC, negative in compression: eps_y = (H - H0) / H0 with H the
+platen distance and H0 the seated height; eps_x = (W - W0) / W0 with W the specimen width (wall
+distance, or the span of the membranes' particles); eps_v = eps_x + eps_y (plane strain, 2-D).
+Stresses are compression positive.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..engine import Simulation
+from . import base
+
+#: series recorded every ``loading.history_interval`` cycles (one float64 dataset each)
+SERIES = ("cycle", "time", "eps_y", "eps_x", "eps_v", "height", "width", "platen_velocity", "sigma_y_platen",
+          "sigma_x_applied", "sigma_x_measured", "sigma_y_measured", "deviatoric", "unbalanced_ratio",
+          "coordination", "kinetic_energy", "inertial_number", "force_left", "force_right")
+
+
+def platen_speed(cfg, load_cycles: int) -> float:
+    """Platen speed (m/s) after ``load_cycles`` cycles of loading: v_p (s + 1) / S_p during the
+    s-th of S_p equal acceleration stages spanning N_p cycles, v_p afterwards (Table 1)."""
+    lo = cfg.loading
+    if load_cycles >= lo.acceleration_cycles:
+        return lo.platen_velocity
+    per_stage = lo.acceleration_cycles / lo.acceleration_stages
+    stage = min(int(load_cycles // per_stage), lo.acceleration_stages - 1)
+    return lo.platen_velocity * (stage + 1) / lo.acceleration_stages
+
+
+def reference_dimensions(sim: Simulation, state: dict) -> tuple[float, float]:
+    """(W0, H0), m: the seated specimen's, carried from the seat stage's state."""
+    w0 = state.get("seat.reference_width")
+    h0 = state.get("seat.reference_height")
+    if w0 is None or h0 is None:
+        w0, h0 = base.box_size(sim.walls)
+    return float(w0), float(h0)
+
+
+def central_region(sim: Simulation, width_fraction: float = 0.5) -> tuple[float, float, float, float]:
+    """The rectangle (x0, x1, y0, y1), m, over which the inside stress is measured: the middle
+    ``width_fraction`` of the specimen in both directions, away from the boundaries."""
+    walls = sim.walls
+    b, t = walls.index("bottom"), walls.index("top")
+    y0, y1 = float(walls.point[b, 1]), float(walls.point[t, 1])
+    x = sim.particles.positions[:, 0]
+    x0, x1 = float(x.min()), float(x.max())
+    cx, cy = 0.5 * (x0 + x1), 0.5 * (y0 + y1)
+    hw, hh = 0.5 * width_fraction * (x1 - x0), 0.5 * width_fraction * (y1 - y0)
+    return cx - hw, cx + hw, cy - hh, cy + hh
+
+
+def inertial_number(strain_rate: float, mean_diameter: float, density: float, pressure: float) -> float:
+    """I = |d eps / dt| d sqrt(rho / p) (GDR MiDi 2004); quasi-static below ~1e-3."""
+    if pressure <= 0.0:
+        return math.inf
+    return abs(strain_rate) * mean_diameter * math.sqrt(density / pressure)
+
+
+class RigidBoundary:
+    """``rigid``: the lateral walls, servo-controlled at the confining stress."""
+
+    def __init__(self, sim: Simulation, cfg, state: dict):
+        self.cfg = cfg
+
+    def control(self, sim: Simulation) -> None:
+        s = self.cfg.servo
+        target = {"left": s.confining_stress, "right": s.confining_stress}
+        base.servo_velocities(sim, target, s.gain, s.max_velocity, base.CONTROL_INTERVAL)
+
+    def width(self, sim: Simulation) -> float:
+        return base.box_size(sim.walls)[0]
+
+    def lateral_forces(self, sim: Simulation) -> tuple[float, float]:
+        """Horizontal force (N) the left and right boundaries exert on the specimen, inwards."""
+        w = sim.walls
+        return (-float(w.force[w.index("left"), 0]), float(w.force[w.index("right"), 0]))
+
+    def applied_stress(self, sim: Simulation) -> float:
+        st = base.wall_stresses(sim.walls, sim.thickness)
+        return 0.5 * (st["left"] + st["right"])
+
+
+BOUNDARIES = {"rigid": RigidBoundary}
+
+
+def start(sim: Simulation, cfg, rng):
+    if sim is None:
+        raise base.StageError("load needs a seated specimen (the seat stage)")
+    mode = cfg.boundary.mode
+    if mode not in BOUNDARIES:
+        raise base.StageError(f"boundary.mode = {mode!r}: the load stage of this version supports "
+                              f"{sorted(BOUNDARIES)}")
+    return sim, {"load_cycles": 0, "finished": False}
+
+
+def _platens(sim: Simulation, speed: float) -> None:
+    w = sim.walls
+    w.velocity[w.index("bottom")] = (0.0, speed)
+    w.velocity[w.index("top")] = (0.0, -speed)
+
+
+def _sample(sim: Simulation, cfg, boundary, w0: float, h0: float, speed: float) -> dict:
+    width, height = boundary.width(sim), base.box_size(sim.walls)[1]
+    eps_y = (height - h0) / h0
+    eps_x = (width - w0) / w0
+    st = base.wall_stresses(sim.walls, sim.thickness)
+    sigma_y = 0.5 * (st["bottom"] + st["top"])
+    inside = sim.stress(central_region(sim))
+    left, right = boundary.lateral_forces(sim)
+    d_mean = 2.0 * float(np.mean(sim.particles.radius))
+    rate = 2.0 * speed / height
+    return {"cycle": sim.step_count, "time": sim.time, "eps_y": eps_y, "eps_x": eps_x, "eps_v": eps_x + eps_y,
+            "height": height, "width": width, "platen_velocity": speed, "sigma_y_platen": sigma_y,
+            "sigma_x_applied": boundary.applied_stress(sim), "sigma_x_measured": inside[0, 0],
+            "sigma_y_measured": inside[1, 1], "deviatoric": sigma_y - boundary.applied_stress(sim),
+            "unbalanced_ratio": sim.unbalanced_ratio(), "coordination": sim.coordination(),
+            "kinetic_energy": sim.kinetic_energy(),
+            "inertial_number": inertial_number(rate, d_mean, cfg.particles.density, max(sigma_y, 1e-300)),
+            "force_left": left, "force_right": right}
+
+
+def advance(sim: Simulation, cfg, state: dict, cycles: int) -> base.StepReport:
+    lo = cfg.loading
+    boundary = BOUNDARIES[cfg.boundary.mode](sim, cfg, state)
+    w0, h0 = reference_dimensions(sim, state)
+    rows = {k: [] for k in SERIES}
+    done_cycles = 0
+    eps_y = (base.box_size(sim.walls)[1] - h0) / h0
+    while done_cycles < cycles:
+        speed = platen_speed(cfg, state["load_cycles"])
+        _platens(sim, speed)
+        boundary.control(sim)
+        sim.run(base.CONTROL_INTERVAL)
+        done_cycles += base.CONTROL_INTERVAL
+        state["load_cycles"] += base.CONTROL_INTERVAL
+        eps_y = (base.box_size(sim.walls)[1] - h0) / h0
+        if not math.isfinite(eps_y) or not np.all(np.isfinite(sim.particles.positions)):
+            raise base.StageError(f"load: the simulation blew up at step {sim.step_count} (non-finite state)")
+        end = eps_y <= lo.strain_limit
+        if sim.step_count % lo.history_interval < base.CONTROL_INTERVAL or end:
+            for k, v in _sample(sim, cfg, boundary, w0, h0, speed).items():
+                rows[k].append(v)
+        if end:
+            state["finished"] = True
+            break
+    summary = {}
+    if state["finished"]:
+        sim.walls.velocity[:] = 0.0
+        summary = {"eps_y": eps_y, "load_cycles": state["load_cycles"]}
+    frac = min(1.0, max(0.0, eps_y / lo.strain_limit))
+    return base.StepReport(done_cycles, state["finished"], "vertical strain", eps_y, frac,
+                           {k: np.asarray(v, dtype=np.float64) for k, v in rows.items()}, summary)
