@@ -223,6 +223,15 @@ class BoundaryConfig(_Section):
         unit="-")
     boundary_radius: PosFloat = _f(2.5e-4, desc="Radius of the boundary balls (Table 2: 2.5e-4)",
                                    unit="m", symbol="R_b")
+    probe_radius_factor: PosFloat = _f(
+        1.0, desc="Radius of the membrane's probe disk as a fraction of the mean particle radius: gaps "
+                  "narrower than twice it are bridged by the membrane ('stress' mode)", unit="1", symbol="r_p")
+    homogenize_iterations: PosInt = _f(
+        100, desc="Control intervals (10 cycles each) over which homogenize moves the boundary forces from "
+                  "the wall-force shares to the relative-height shares ('stress' mode)", unit="1")
+    settle_cycles: PosInt = _f(
+        50_000, desc="Most cycles homogenize may take to reach equilibrium under the membrane pressure "
+                     "once the boundary particles are released", unit="cycles")
 
 
 class EngineConfig(_Section):

@@ -22,10 +22,11 @@ import numpy as np
 
 from . import checkpoint as ck
 from . import config as C
-from .stages import base, generate, load, seat
+from .stages import base, generate, homogenize, load, membrane_init, seat
 
 #: stage name -> module with start(sim, cfg, rng) and advance(sim, cfg, state, cycles)
-STAGES = {"generate": generate, "seat": seat, "load": load}
+STAGES = {"generate": generate, "seat": seat, "membrane-init": membrane_init, "homogenize": homogenize,
+          "load": load}
 ORDER = list(C.STAGES)
 
 #: the first stage that reads each config section; a branch may change only sections whose
@@ -41,6 +42,9 @@ KEY_FIRST_USE = {
     "servo.vertical_stress": ("generate", lambda cfg: cfg.generate.seating_stress is None,
                               "generate installs the mean servo stress when generate.seating_stress is unset"),
 }
+
+#: the membrane stages each boundary mode runs between seat and load
+MODE_STAGES = {"rigid": (), "stress": ("membrane-init", "homogenize"), "velocity": ("membrane-init",)}
 
 CHUNK_CYCLES = 2000
 RUN_FILE = "run.h5"
@@ -68,6 +72,18 @@ def check_stages(cfg) -> None:
     positions = [ORDER.index(s) for s in cfg.stages]
     if positions != sorted(positions) or len(set(positions)) != len(positions):
         raise RunError(f"stages = {cfg.stages}: stages must be listed once each, in the order {ORDER}")
+    mode = cfg.boundary.mode
+    needs = MODE_STAGES[mode]
+    extra = [s for s in ("membrane-init", "homogenize") if s in cfg.stages and s not in needs]
+    if extra:
+        raise RunError(f"stages = {list(cfg.stages)}: {extra} not used with boundary.mode = {mode!r} "
+                       f"(it loads with {list(needs) or 'the lateral walls'} before load)")
+    if "load" in cfg.stages:
+        before = cfg.stages[: cfg.stages.index("load")]
+        missing = [s for s in ("seat", *needs) if s not in before]
+        if missing:
+            raise RunError(f"stages = {list(cfg.stages)}: load with boundary.mode = {mode!r} needs {missing} "
+                           f"before it")
 
 
 def create(run_dir: Path, cfg, overwrite: bool = False) -> Path:

@@ -305,7 +305,8 @@ def test_random_dense_packing_matches_brute_force(rough, side, rp_scale, dy_scal
     np.testing.assert_allclose(normal, ref_normal, rtol=0, atol=1e-12)
     assert np.all(hit >= 0)  # dense: every slice is covered ...
     fx = total_force(pos, rad, side, yb, yt, rp, dy)[0]
-    assert abs(fx + side * SIGMA * THICK * (yt - yb)) < 1e-9 * SIGMA * THICK * (yt - yb)  # ... so F_x = sigma t H
+    # ... so F_x = sigma t H on a rough membrane too
+    assert abs(fx + side * SIGMA * THICK * (yt - yb)) < 1e-9 * SIGMA * THICK * (yt - yb)
     assert np.all(normal[:, 0] * side < 0)
     assert len(index) > (yt - yb) / (2 * rad.max()) / 2
     # the membrane follows the wavy cut: its particles are not all in one vertical layer
@@ -327,6 +328,26 @@ def test_random_dilute_gas_matches_brute_force(side):
         np.testing.assert_array_equal(height, ref_height)
         np.testing.assert_allclose(normal, ref_normal, rtol=0, atol=1e-12)
         assert np.any(hit < 0) and np.any(hit >= 0)
+
+
+def test_many_small_random_scenes_match_brute_force():
+    # few disks per row make the pruning bounds tight: a bound half a row too optimistic fails here
+    rng = np.random.default_rng(11)
+    for _ in range(200):
+        n = int(rng.integers(3, 150))
+        rad = R * rng.uniform(1.0, rng.choice([1.0, 1.66, 4.0]), n)
+        height = rng.uniform(5, 60) * R
+        pos = np.column_stack([rng.uniform(0, rng.choice([0.05, 1.0, 5.0, 20.0]) * R, n),
+                               rng.uniform(0, height, n)])
+        rp = R * rng.choice([0.1, 0.5, 1.0, 3.0])
+        dy = R * rng.choice([0.05, 0.25, 1.0, 2.5])
+        yb, yt = rng.uniform(-2, 1) * R, height + rng.uniform(-1, 2) * R
+        for side in (-1, 1):
+            index, h, normal = membrane(pos, rad, side, yb, yt, rp, dy)
+            ref_index, ref_h, ref_normal, _ = reference(pos, rad, side, yb, yt, rp, dy)
+            np.testing.assert_array_equal(index, ref_index)
+            np.testing.assert_array_equal(h, ref_h)
+            np.testing.assert_allclose(normal, ref_normal, rtol=0, atol=1e-12)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -71,9 +71,10 @@ confining-stress servo measures against (sigma_x = F_x / (t H)); it also keeps t
 each particle proportional to its relative height, as the paper's CONTROL AND MONITORING asks.
 Pushing along ``n_k`` with magnitude ``sigma t h_k`` instead would give ``sigma t sum(h_k
 |n_k,x|)``, short of ``sigma t H`` by a roughness-dependent fraction.  The vertical parts
-telescope: their sum over a side is exactly ``sigma t (g(y_bottom) - g(y_top))`` for a covered
-side (zero for a vertical membrane, the expected push for an inclined one), and the steps
-cost nothing extra to compute.
+telescope: over a covered side they sum to exactly ``sigma t (g_first(y_bottom) -
+g_last(y_top))`` (the first and last winners' loci at the platens; zero for a vertical
+membrane, the pressure's push along an inclined one), at no extra cost.  A caller that wants
+the paper's horizontal-only confining forces can use column 0 of the result alone.
 
 Cost
 ----
@@ -91,11 +92,20 @@ O(n + ns) per call, serial, no sort (:func:`_membrane_kernel`):
    specimen) are tried on each slice they reach (about ``2 R_p / dy`` of them);
 4. O(ns) to collect the winners.
 
-The pruning is exact: the result equals the brute-force O(n ns) search bit for bit (tests).
-Measured on one core (Xeon, this repo's dev container), dense random packing of disks with
-r_max / r_min = 1.66, rp = mean radius, dy = r_min / 4, both sides per call of
-:func:`membrane`: n = 10,000 (ns = 1,065): ~28 us per side (brute force: ~50 ms);
-n = 100,000: ~0.3 ms per side; see the report for the command.
+The pruning is exact (a bound is never below the true answer; a 1e-9 R slack covers rounding),
+so the result equals the brute-force O(n ns) search bit for bit (tests/test_membrane.py).
+
+Measured (dev container, one core of a shared 2-core Intel Xeon VM on which a bare numba sum
+of 10,000 doubles takes 6 us), dense random packing of polydisperse disks (r_max / r_min =
+1.66, aspect 2), rp = mean radius, dy = r_min / 4, one side per call, best of 5 x 200 calls:
+
+    n        ns     boundary disks   membrane()   kernel    brute force (numpy)
+    1,000    465         42            18 us       13 us
+    10,000   1,472      ~135           65 us       60 us       106 ms
+    100,000  4,649       425          450 us      434 us
+
+About 150 of the 10,000 disks pass the candidate test and ~4,000 (slice, disk) pairs are
+evaluated; the rest is the two O(n) passes (~45 us) and the O(ns) bounds (~15 us).
 """
 
 from __future__ import annotations
@@ -152,7 +162,8 @@ def _membrane_kernel(pos, radius, flip, y0, ns, dy, rp):
     """The rolling probe in the frame ``x' = flip * x`` where the probe comes from x' = -inf.
 
     Returns (index [b] int64 in order of the first slice won, count [b] int64 slices won,
-    vy [b] float64 = sum over its slices of g(y_lo) - g(y_hi) in that frame, m).
+    vy [b] float64, m: the vertical pressure push per unit sigma t, i.e. the sum over its slices
+    of g(y_lo) - g(y_hi) on its own locus plus the steps assigned to it).
     """
     n = radius.shape[0]
     best = np.full(ns, np.inf)
@@ -184,29 +195,32 @@ def _membrane_kernel(pos, radius, flip, y0, ns, dy, rp):
         for q in range(Q + 1):
             d = (q + 0.5) * dy
             ahead[q] = math.sqrt(big_r_min * big_r_min - d * d)
+        for q in range(Q + 1):  # q outer: the inner loop has no carried dependence
+            a = ahead[q]
+            for s in range(ns):
+                ub[s] = min(ub[s], min(row_min[s + K - q], row_min[s + K + q]) - a)
+        # slack: a rounding error must not make the bound cut off the true winner
         slack = 1e-9 * big_r_max
         for s in range(ns):
-            u = np.inf
-            for i in range(s - Q, s + Q + 1):
-                v = row_min[i + K] - ahead[abs(i - s)]
-                if v < u:
-                    u = v
-            # slack: a rounding error must not make the bound cut off the true winner
-            ub[s] = u + slack + 1e-15 * abs(u)
+            ub[s] += slack + 1e-15 * abs(ub[s])
     # running max of ub over the 2K+1 slices around each bin: window of bin b (= c + K) is
     # slices [c - K, c + K] = padded [b, b + 2K] with padded[j] = ub[j - 2K] (-inf outside)
     L = 2 * K + 1
     npad = nb + 2 * K
-    pre = np.empty(npad)
-    suf = np.empty(npad)
-    for j in range(npad):
-        s = j - 2 * K
-        v = ub[s] if 0 <= s < ns else -np.inf
-        pre[j] = v if j % L == 0 else max(pre[j - 1], v)
-    for j in range(npad - 1, -1, -1):
-        s = j - 2 * K
-        v = ub[s] if 0 <= s < ns else -np.inf
-        suf[j] = v if (j % L == L - 1 or j == npad - 1) else max(suf[j + 1], v)
+    padded = np.full(npad, -np.inf)
+    padded[2 * K:2 * K + ns] = ub
+    pre = np.empty(npad)  # max from the start of the block of length L to j
+    suf = np.empty(npad)  # max from j to the end of its block
+    for start in range(0, npad, L):
+        end = min(start + L, npad)
+        run = -np.inf
+        for j in range(start, end):
+            run = max(run, padded[j])
+            pre[j] = run
+        run = -np.inf
+        for j in range(end - 1, start - 1, -1):
+            run = max(run, padded[j])
+            suf[j] = run
 
     # 3. candidates: the disks that could stop the probe in front of some bound they reach
     thr = np.empty(nb)

@@ -28,7 +28,7 @@ import math
 import numpy as np
 
 from ..engine import Simulation
-from . import base
+from . import base, membranes
 
 #: series recorded every ``loading.history_interval`` cycles (one float64 dataset each)
 SERIES = ("cycle", "time", "eps_y", "eps_x", "eps_v", "height", "width", "platen_velocity", "sigma_y_platen",
@@ -47,16 +47,18 @@ def platen_speed(cfg, load_cycles: int) -> float:
     return lo.platen_velocity * (stage + 1) / lo.acceleration_stages
 
 
-def reference_dimensions(sim: Simulation, state: dict) -> tuple[float, float]:
-    """(W0, H0), m: the seated specimen's, carried from the seat stage's state."""
-    w0 = state.get("seat.reference_width")
-    h0 = state.get("seat.reference_height")
-    if w0 is None or h0 is None:
-        w0, h0 = base.box_size(sim.walls)
-    return float(w0), float(h0)
+def reference_dimensions(sim: Simulation, state: dict, boundary) -> tuple[float, float]:
+    """(W0, H0), m: the specimen's width and height when loading starts (fixed at the first
+    call).  H0 is the platen distance; W0 is measured the way ``boundary`` measures the width
+    (between the walls, or between the membranes' outer particle edges), so eps_x starts at 0
+    in every mode.  Seating leaves both at rest, so they are also the seated dimensions."""
+    if "reference_width" not in state:
+        state["reference_width"] = float(boundary.width(sim))
+        state["reference_height"] = float(base.box_size(sim.walls)[1])
+    return float(state["reference_width"]), float(state["reference_height"])
 
 
-def central_region(sim: Simulation, width_fraction: float = 0.5) -> tuple[float, float, float, float]:
+def central_region(sim: Simulation, width_fraction: float = 0.8) -> tuple[float, float, float, float]:
     """The rectangle (x0, x1, y0, y1), m, over which the inside stress is measured: the middle
     ``width_fraction`` of the specimen in both directions, away from the boundaries."""
     walls = sim.walls
@@ -100,7 +102,38 @@ class RigidBoundary:
         return 0.5 * (st["left"] + st["right"])
 
 
-BOUNDARIES = {"rigid": RigidBoundary}
+class StressBoundary:
+    """``stress``: the probe membranes push the boundary particles with the confining stress;
+    the set, tributary heights and normals are found again every control interval (10 cycles,
+    :func:`membranes.apply_pressure`), so exposed particles join and buried ones leave."""
+
+    def __init__(self, sim: Simulation, cfg, state: dict):
+        self.cfg = cfg
+        self.sides = None
+
+    def control(self, sim: Simulation) -> None:
+        self.sides = membranes.apply_pressure(sim, self.cfg, self.cfg.servo.confining_stress)
+
+    def _current(self, sim):
+        if self.sides is None:
+            self.control(sim)
+        return self.sides
+
+    def width(self, sim: Simulation) -> float:
+        return membranes.membrane_width(sim, self._current(sim))
+
+    def lateral_forces(self, sim: Simulation) -> tuple[float, float]:
+        f = sim.particles.external_force[:, 0]
+        sides = self._current(sim)
+        return float(np.sum(f[sides["left"][0]])), float(-np.sum(f[sides["right"][0]]))
+
+    def applied_stress(self, sim: Simulation) -> float:
+        y0, y1 = membranes.platens(sim)
+        left, right = self.lateral_forces(sim)
+        return 0.5 * (left + right) / ((y1 - y0) * sim.thickness)
+
+
+BOUNDARIES = {"rigid": RigidBoundary, "stress": StressBoundary}
 
 
 def start(sim: Simulation, cfg, rng):
@@ -142,7 +175,7 @@ def _sample(sim: Simulation, cfg, boundary, w0: float, h0: float, speed: float) 
 def advance(sim: Simulation, cfg, state: dict, cycles: int) -> base.StepReport:
     lo = cfg.loading
     boundary = BOUNDARIES[cfg.boundary.mode](sim, cfg, state)
-    w0, h0 = reference_dimensions(sim, state)
+    w0, h0 = reference_dimensions(sim, state, boundary)
     rows = {k: [] for k in SERIES}
     done_cycles = 0
     eps_y = (base.box_size(sim.walls)[1] - h0) / h0

@@ -1,0 +1,137 @@
+"""Stage ``homogenize`` (``stress`` mode): the boundary forces go from the wall's chain-force
+pattern to a uniform pressure (the paper's HOMOGENIZATION OF BOUNDARY FORCES).
+
+The paper makes each boundary particle's share of its side's force proportional to its
+relative height h_k^r = h_k^e / h (Fig. 4) and stops when the standard deviation of the force
+shares is below that of the relative heights on both sides; the boundary particles' x-velocity
+is held at zero meanwhile.  Its update rule is only sketched ("reduced in a proportion of the
+standard deviation ... a proportion of the sum of reductions is added"), so biax uses a rule
+with the same end point and a bounded number of iterations:
+
+* h_k^e is the tributary height of particle k on the probe membrane
+  (:mod:`biaxcli.engine.membrane`); the target share is t_k = h_k^e / sum(h^e) on its side;
+* the side's particles U are those of membrane-init (wall contacts) and of the membrane;
+  p0_k is the share membrane-init gave k (0 for membrane-only particles), t_k is 0 for
+  wall-contact particles the membrane does not reach;
+* iteration i of N (``boundary.homogenize_iterations``, one control interval of 10 cycles each)
+  sets the shares p = (1 - s) p0 + s t with s = i / N, and the side's total from the balanced
+  wall force F0 towards sigma_x^t t H, (1 - s) F0 + s sigma_x^t t H, pushing horizontally;
+* it stops at the first iteration where std(p) <= std(t) on both sides (at the latest at
+  i = N, where p = t).  The iterations and the four standard deviations are reported.
+
+Then the boundary particles are released and the membranes push with the confining stress
+exactly as in loading (:func:`membranes.apply_pressure`, re-detected every control interval),
+platens fixed, until the unbalanced-force ratio is below ``servo.equilibrium_ratio`` (at most
+``boundary.settle_cycles``).  The load stage starts from that equilibrium rather than from the
+jolt of releasing held particles.  The paper's loading rule of zeroing the boundary particles'
+velocity every cycle is not used: it is an unphysical damping of the boundary.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..engine import FIX_VX, Simulation
+from . import base
+from .membranes import SIDES, apply_pressure, platens, probe
+
+
+def start(sim: Simulation, cfg, rng):
+    if sim is None:
+        raise base.StageError("homogenize needs the membranes of the membrane-init stage")
+    return sim, {"phase": "ramp", "iteration": 0, "settle_cycles": 0}
+
+
+def _side_sets(sim: Simulation, cfg, state: dict):
+    """Per side: (U, p0 over U, t over U, F0)."""
+    out = {}
+    for name, side in SIDES:
+        init_idx = np.asarray(state[f"membrane-init.{name}_index"], dtype=np.int64)
+        init_f = np.abs(np.asarray(state[f"membrane-init.{name}_force"], dtype=np.float64))
+        idx, h, _ = probe(sim, cfg, side)
+        union = np.union1d(init_idx, idx)
+        p0 = np.zeros(union.size)
+        p0[np.searchsorted(union, init_idx)] = init_f / init_f.sum()
+        t = np.zeros(union.size)
+        t[np.searchsorted(union, idx)] = h / h.sum()
+        out[name] = (union, p0, t, float(state["membrane-init.side_force"]))
+    return out
+
+
+def _hold(sim: Simulation, state: dict, sets: dict) -> None:
+    p = sim.particles
+    held = np.union1d(sets["left"][0], sets["right"][0])
+    state["held"] = held
+    state["held_bits"] = (p.fixed[held] & FIX_VX).astype(np.int64)
+    p.fixed[held] |= FIX_VX
+    p.velocities[held, 0] = 0.0
+
+
+def _release(sim: Simulation, state: dict) -> None:
+    p = sim.particles
+    held = np.asarray(state["held"], dtype=np.int64)
+    bits = np.asarray(state["held_bits"], dtype=np.uint8)
+    p.fixed[held] = (p.fixed[held] & ~np.uint8(FIX_VX)) | bits
+
+
+def advance(sim: Simulation, cfg, state: dict, cycles: int) -> base.StepReport:
+    sigma = cfg.servo.confining_stress
+    n_it = cfg.boundary.homogenize_iterations
+    rows = {k: [] for k in ("cycle", "iteration", "std_share_left", "std_share_right", "std_height_left",
+                            "std_height_right", "unbalanced_ratio")}
+    if "membrane-init.left_index" not in state:
+        raise base.StageError("homogenize needs the membranes of the membrane-init stage (run it first)")
+    done_cycles = 0
+    measure = float("nan")
+    while done_cycles < cycles and state["phase"] != "done":
+        if state["phase"] == "ramp":
+            sets = _side_sets(sim, cfg, state)
+            if "held" not in state:
+                _hold(sim, state, sets)
+            state["iteration"] += 1
+            s = state["iteration"] / n_it
+            y0, y1 = platens(sim)
+            p = sim.particles
+            p.external_force[:] = 0.0
+            stds = {}
+            for name, side in SIDES:
+                union, p0, t, f0 = sets[name]
+                share = (1.0 - s) * p0 + s * t
+                total = (1.0 - s) * f0 + s * sigma * sim.thickness * (y1 - y0)
+                p.external_force[union, 0] += -side * share * total
+                stds[name] = (float(np.std(share)), float(np.std(t)))
+            sim.run(base.CONTROL_INTERVAL)
+            done_cycles += base.CONTROL_INTERVAL
+            below = all(sp <= st for sp, st in stds.values())
+            for k, v in zip(rows, (sim.step_count, state["iteration"], stds["left"][0], stds["right"][0],
+                                   stds["left"][1], stds["right"][1], sim.unbalanced_ratio())):
+                rows[k].append(v)
+            measure = max(sp - st for sp, st in stds.values())
+            if below or state["iteration"] >= n_it:
+                state.update({"std_share_left": stds["left"][0], "std_share_right": stds["right"][0],
+                              "std_height_left": stds["left"][1], "std_height_right": stds["right"][1],
+                              "phase": "settle"})
+                _release(sim, state)
+        else:  # settle under the membrane pressure
+            apply_pressure(sim, cfg, sigma)
+            sim.run(base.CONTROL_INTERVAL)
+            done_cycles += base.CONTROL_INTERVAL
+            state["settle_cycles"] += base.CONTROL_INTERVAL
+            measure = sim.unbalanced_ratio()
+            if measure <= cfg.servo.equilibrium_ratio:
+                apply_pressure(sim, cfg, sigma)
+                state["phase"] = "done"
+            elif state["settle_cycles"] >= cfg.boundary.settle_cycles:
+                raise base.StageError(
+                    f"homogenize: no equilibrium under the membrane pressure after boundary.settle_cycles = "
+                    f"{cfg.boundary.settle_cycles} cycles (unbalanced ratio {measure:.3g} > "
+                    f"servo.equilibrium_ratio = {cfg.servo.equilibrium_ratio})")
+    done = state["phase"] == "done"
+    summary = {}
+    if done:
+        summary = {k: state[k] for k in ("iteration", "std_share_left", "std_share_right", "std_height_left",
+                                         "std_height_right", "settle_cycles")}
+    frac = min(1.0, state["iteration"] / n_it) * 0.5 + (0.5 if state["phase"] != "ramp" else 0.0)
+    label = "share std excess" if state["phase"] == "ramp" else "unbalanced ratio"
+    return base.StepReport(done_cycles, done, label, measure, 1.0 if done else frac,
+                           {k: np.asarray(v, dtype=np.float64) for k, v in rows.items()}, summary)
