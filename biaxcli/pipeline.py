@@ -45,6 +45,7 @@ KEY_FIRST_USE = {
 
 #: the membrane stages each boundary mode runs between seat and load
 MODE_STAGES = {"rigid": (), "stress": ("membrane-init", "homogenize"), "velocity": ("membrane-init",)}
+AVAILABLE_MODES = ("rigid", "stress")
 
 CHUNK_CYCLES = 2000
 RUN_FILE = "run.h5"
@@ -73,6 +74,9 @@ def check_stages(cfg) -> None:
     if positions != sorted(positions) or len(set(positions)) != len(positions):
         raise RunError(f"stages = {cfg.stages}: stages must be listed once each, in the order {ORDER}")
     mode = cfg.boundary.mode
+    if mode not in AVAILABLE_MODES and any(s in cfg.stages for s in ("membrane-init", "homogenize", "load")):
+        raise RunError(f"boundary.mode = {mode!r} is not available in this version of biax; "
+                       f"available: {list(AVAILABLE_MODES)}")
     needs = MODE_STAGES[mode]
     extra = [s for s in ("membrane-init", "homogenize") if s in cfg.stages and s not in needs]
     if extra:

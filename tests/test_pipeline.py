@@ -205,9 +205,16 @@ def test_create_refuses_an_existing_run(reference):
         pipeline.create(reference, quick_cfg())
 
 
-def test_unavailable_stage_is_refused(tmp_path):
-    with pytest.raises(pipeline.RunError, match="not available"):
-        pipeline.create(tmp_path / "x", quick_cfg('stages=["generate","seat","membrane-init"]'))
+@pytest.mark.parametrize("overrides, message", [
+    (['stages=["generate","seat","membrane-init","load"]', 'boundary.mode="rigid"'], "not used with boundary.mode"),
+    (['stages=["generate","seat","membrane-init","load"]'], r"needs \['homogenize'\] before it"),
+    (['stages=["generate","load"]', 'boundary.mode="rigid"'], r"needs \['seat'\] before it"),
+    (['stages=["generate","seat","membrane-init"]', 'boundary.mode="velocity"'], "not available"),
+])
+def test_stage_lists_that_do_not_fit_the_mode_are_refused(tmp_path, overrides, message):
+    with pytest.raises(pipeline.RunError, match=message):
+        pipeline.create(tmp_path / "x", quick_cfg(*overrides))
+    assert not (tmp_path / "x").exists()
 
 
 def test_status_of_a_paused_run(tmp_path):
