@@ -46,7 +46,18 @@ __all__ = [
 #: The pipeline, in the order the stages run.
 STAGES: tuple[str, ...] = ("generate", "seat", "membrane-init", "homogenize", "load")
 #: the stages run when a config names none: those this version of biax implements
-DEFAULT_STAGES: tuple[str, ...] = ("generate", "seat")
+#: the membrane stages each boundary mode runs between seat and load
+MODE_STAGES: dict[str, tuple[str, ...]] = {"rigid": (), "stress": ("membrane-init", "homogenize"),
+                                           "velocity": ("membrane-init",)}
+
+
+def default_stages(mode: str) -> tuple[str, ...]:
+    """The whole pipeline for a boundary mode: generate, seat, its membrane stages, load."""
+    return ("generate", "seat", *MODE_STAGES.get(mode, ()), "load")
+
+
+#: ``stages`` when the config does not set it (the default boundary mode, "stress")
+DEFAULT_STAGES: tuple[str, ...] = default_stages("stress")
 
 #: Specimen must be at least this many largest radii wide (and high): 4 largest particles across.
 MIN_RMAX_ACROSS = 8.0
@@ -294,7 +305,8 @@ class Config(BaseModel):
     name: Annotated[str, AfterValidator(_nonempty)] = _f(
         "biax", desc="Name of the run (used for output file names)", unit="-")
     stages: Annotated[tuple[StageName, ...], BeforeValidator(_as_tuple), AfterValidator(_check_stages)] = _f(
-        DEFAULT_STAGES, desc="Stages to run, a subset of the pipeline in its order", unit="-")
+        DEFAULT_STAGES, desc="Stages to run, a subset of the pipeline in its order; unset: the whole "
+                             "pipeline of boundary.mode (generate, seat, its membrane stages, load)", unit="-")
     specimen: SpecimenConfig
     particles: ParticlesConfig
     walls: WallsConfig
@@ -303,6 +315,15 @@ class Config(BaseModel):
     boundary: BoundaryConfig = Field(default_factory=BoundaryConfig, description="[boundary] table")
     engine: EngineConfig = Field(default_factory=EngineConfig, description="[engine] table")
     generate: GenerateConfig = Field(default_factory=GenerateConfig, description="[generate] table")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _stages_of_the_mode(cls, data):
+        if isinstance(data, dict) and "stages" not in data:
+            boundary = data.get("boundary")
+            mode = boundary.get("mode", "stress") if isinstance(boundary, dict) else "stress"
+            data = {**data, "stages": default_stages(mode) if isinstance(mode, str) else DEFAULT_STAGES}
+        return data
 
     @model_validator(mode="after")
     def _fits_particles(self):
@@ -513,6 +534,9 @@ def config_with_overrides(cfg: Config, overrides: Iterable[str]) -> Config:
     (``engine={local_damping = 0.8}``); its keys are merged into the section.  Unknown keys and
     malformed items raise :class:`ConfigError` naming them."""
     data = cfg.model_dump(mode="python")
+    if tuple(cfg.stages) == default_stages(cfg.boundary.mode):
+        # stages were the mode's default: let them follow a change of boundary.mode
+        del data["stages"]
     problems: list[str] = []
     for item in overrides:
         key, sep, text = item.partition("=")

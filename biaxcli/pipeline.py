@@ -43,8 +43,7 @@ KEY_FIRST_USE = {
                               "generate installs the mean servo stress when generate.seating_stress is unset"),
 }
 
-#: the membrane stages each boundary mode runs between seat and load
-MODE_STAGES = {"rigid": (), "stress": ("membrane-init", "homogenize"), "velocity": ("membrane-init",)}
+MODE_STAGES = C.MODE_STAGES
 AVAILABLE_MODES = ("rigid", "stress")
 
 CHUNK_CYCLES = 2000

@@ -74,7 +74,7 @@ def reference(tmp_path_factory) -> Path:
 
 def test_quick_run_completes_with_its_targets(reference):
     rows = {r["stage"]: r for r in pipeline.status(reference)}
-    assert list(rows) == ["generate", "seat"]
+    assert list(rows) == ["generate", "seat", "membrane-init", "homogenize", "load"]
     assert all(r["completed"] for r in rows.values())
     cfg = pipeline.load_config(reference)
     assert rows["generate"]["particles"] == C.fishtank_particle_count(cfg)
@@ -112,20 +112,20 @@ def test_other_seed_other_specimen(reference, tmp_path):
 def test_resume_identity(reference, tmp_path, where):
     """Interrupted (mid-generate, exactly at the end of generate, several times up to mid-seat)
     and resumed: the same arrays, the same history, as the uninterrupted run."""
-    gen, seat = (r["steps"] for r in pipeline.status(reference))
+    gen, seat = (r["steps"] for r in pipeline.status(reference)[:2])
     cuts = {"mid-generate": [1234], "stage boundary": [gen],
             "three cuts into seat": [gen // 3, gen // 2, gen - gen // 3 - gen // 2 + seat // 2]}[where]
     d = tmp_path / "cut"
     pipeline.create(d, quick_cfg())
     for n in cuts:
         assert pipeline.execute(d, max_cycles=n) is False
-    stages_done = [r["completed"] for r in pipeline.status(d)]
+    stages_done = [r["completed"] for r in pipeline.status(d)][:2]
     assert stages_done == ([True, False] if where != "mid-generate" else [False, False])
     partials = [c for c in ck.list_checkpoints(pipeline.run_file(d)) if c["label"] != "end"]
     # a cut inside a stage leaves a partial checkpoint; a cut at its end needs none
     assert bool(partials) == (where != "stage boundary")
     assert pipeline.execute(d) is True
-    for stage in ("generate", "seat"):
+    for stage in pipeline.load_config(d).stages:
         assert_identical(final_arrays(reference, stage), final_arrays(d, stage))
     h_ref = ck.read_history(pipeline.run_file(reference))
     h_cut = ck.read_history(pipeline.run_file(d))
@@ -193,7 +193,7 @@ def test_branch_from_seat_refuses_servo(reference, tmp_path):
 
 def test_branch_from_unfinished_or_unknown_stage(tmp_path):
     d = tmp_path / "partial"
-    run_quick(d, max_cycles=500)
+    run_quick(d, 'stages=["generate","seat"]', max_cycles=500)
     with pytest.raises(pipeline.RunError, match="has not completed"):
         pipeline.branch(d, "generate", [], tmp_path / "b1")
     with pytest.raises(pipeline.RunError, match="not a stage of this run"):
@@ -221,9 +221,9 @@ def test_status_of_a_paused_run(tmp_path):
     d = tmp_path / "paused"
     run_quick(d, max_cycles=300)
     rows = pipeline.status(d)
-    assert [r["stage"] for r in rows] == ["generate", "seat"]
+    assert [r["stage"] for r in rows] == list(C.DEFAULT_STAGES)
     assert rows[0]["completed"] is False and rows[0]["steps"] == 300
-    assert rows[1]["completed"] is False and rows[1]["steps"] == 0
+    assert all(r["completed"] is False and r["steps"] == 0 for r in rows[1:])
 
 
 def test_stage_that_cannot_converge_fails_clearly(tmp_path):
