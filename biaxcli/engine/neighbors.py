@@ -16,6 +16,25 @@ from .state import Contacts, Particles, Walls
 
 
 @njit(cache=True)
+def _buckets(keys, nbins):
+    """Stable counting sort of the indices 0..len(keys)-1 by ``keys`` (ints in [0, nbins)):
+    (ptr [nbins+1], items [len(keys)]), bucket b holding items[ptr[b]:ptr[b+1]] in increasing
+    index order."""
+    ptr = np.zeros(nbins + 1, dtype=np.int64)
+    for k in range(keys.shape[0]):
+        ptr[keys[k] + 1] += 1
+    for b in range(nbins):
+        ptr[b + 1] += ptr[b]
+    fill = ptr[:-1].copy()
+    items = np.empty(keys.shape[0], dtype=np.int64)
+    for k in range(keys.shape[0]):
+        b = keys[k]
+        items[fill[b]] = k
+        fill[b] += 1
+    return ptr, items
+
+
+@njit(cache=True)
 def _cell_sort(pos, cell_size, max_cells):
     """Counting sort of particles into a grid of square cells.
 
@@ -39,22 +58,12 @@ def _cell_sort(pos, cell_size, max_cells):
         if nx * ny <= max_cells:
             break
         size *= 1.5
-    counts = np.zeros(nx * ny + 1, dtype=np.int64)
     cell_of = np.empty(n, dtype=np.int64)
     for p in range(n):
         cx = min(int((pos[p, 0] - x0) / size), nx - 1)
         cy = min(int((pos[p, 1] - y0) / size), ny - 1)
-        c = cy * nx + cx
-        cell_of[p] = c
-        counts[c + 1] += 1
-    for c in range(nx * ny):
-        counts[c + 1] += counts[c]
-    fill = counts[:-1].copy()
-    items = np.empty(n, dtype=np.int64)
-    for p in range(n):
-        c = cell_of[p]
-        items[fill[c]] = p
-        fill[c] += 1
+        cell_of[p] = cy * nx + cx
+    counts, items = _buckets(cell_of, nx * ny)
     return x0, y0, size, nx, ny, counts, items
 
 
@@ -124,19 +133,7 @@ def _match_pairs(old_ptr, old_j, new_ptr, new_j):
 @njit(cache=True)
 def _columns(n, pair_j):
     """CSR of the pairs by their j particle: (col_ptr [n+1], col_pair [m]), k increasing."""
-    m = pair_j.shape[0]
-    col_ptr = np.zeros(n + 1, dtype=np.int64)
-    for k in range(m):
-        col_ptr[pair_j[k] + 1] += 1
-    for p in range(n):
-        col_ptr[p + 1] += col_ptr[p]
-    fill = col_ptr[:-1].copy()
-    col_pair = np.empty(m, dtype=np.int64)
-    for k in range(m):
-        j = pair_j[k]
-        col_pair[fill[j]] = k
-        fill[j] += 1
-    return col_ptr, col_pair
+    return _buckets(pair_j, n)
 
 
 @njit(cache=True)
