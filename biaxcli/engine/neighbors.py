@@ -269,8 +269,22 @@ def build_contacts(particles: Particles, walls: Walls, skin: float, previous: Co
                  wall_w=wall_w,
                  wall_ptr=wall_ptr, wall_par=np.zeros((k, 3)), wall_fs=wall_fs, wall_out=wall_out,
                  ref_positions=pos.copy(), ref_wall_points=walls.point.copy())
+    _compact_indices(c)
     pair_parameters(particles, walls, c)
     return c
+
+
+#: dtype of the index arrays the kernels read every step: int32 halves their memory traffic
+#: (measured ~5-14 % of a step at 20k disks, more when the memory bus is shared)
+INDEX = np.int32
+INDEX_FIELDS = ("pair_i", "pair_j", "row_ptr", "col_ptr", "col_pair", "wall_p", "wall_w", "wall_ptr")
+
+
+def _compact_indices(c: Contacts) -> None:
+    if c.pair_j.shape[0] >= np.iinfo(INDEX).max or c.row_ptr.shape[0] >= np.iinfo(INDEX).max:
+        return  # keep int64 beyond 2^31 pairs
+    for name in INDEX_FIELDS:
+        setattr(c, name, np.ascontiguousarray(getattr(c, name), dtype=INDEX))
 
 
 #: Contacts fields that are state (stored in checkpoints); the others are derived from them.
@@ -298,5 +312,6 @@ def contacts_from_arrays(particles: Particles, walls: Walls, stored: dict) -> Co
                  wall_ptr=wall_ptr, wall_par=np.zeros((k, 3)), wall_fs=f64("wall_fs", (k,)),
                  wall_out=f64("wall_out", (k, 4)), ref_positions=f64("ref_positions", (n, 2)),
                  ref_wall_points=f64("ref_wall_points", (-1, 2)))
+    _compact_indices(c)
     pair_parameters(particles, walls, c)
     return c

@@ -196,15 +196,15 @@ class Contacts:
 
     Attributes
     ----------
-    pair_i, pair_j : [m] int64
-    row_ptr, col_ptr : [n+1] int64
-    col_pair : [m] int64
+    pair_i, pair_j : [m] int32 (int64 beyond 2^31 entries; see neighbors.INDEX)
+    row_ptr, col_ptr : [n+1] int32
+    col_pair : [m] int32
     pair_par : [m, 3] float64, (Kn of Eq. 12 N/m, ks of Eq. 13 N/m, min(mu_i, mu_j))
     fs : [m] float64, N, shear-spring history
     pair_out : [m, 4] float64, last step's (force on j x, y N; moment on i, on j N m)
     pair_fn : [m] float64, last step's normal force, N (apart from pair_out: the gather never reads it)
-    wall_p, wall_w : [k] int64, particle and wall of each ball-wall candidate
-    wall_ptr : [n+1] int64
+    wall_p, wall_w : [k] int32, particle and wall of each ball-wall candidate
+    wall_ptr : [n+1] int32
     wall_par : [k, 3] float64, (Kn, ks, mu) of ball-wall candidates
     wall_fs : [k] float64, N, shear history of ball-wall contacts
     wall_out : [k, 4] float64, last step's (force on the particle x, y N; moment N m; normal force N)

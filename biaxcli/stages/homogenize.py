@@ -59,12 +59,18 @@ def _side_sets(sim: Simulation, cfg, state: dict):
 
 
 def _hold(sim: Simulation, state: dict, sets: dict) -> None:
+    """Hold the x-velocity of every particle the ramp pushes now and has not held yet (the
+    membrane can gain a particle between iterations), remembering its own FIX_VX bit."""
     p = sim.particles
-    held = np.union1d(sets["left"][0], sets["right"][0])
-    state["held"] = held
-    state["held_bits"] = (p.fixed[held] & FIX_VX).astype(np.int64)
-    p.fixed[held] |= FIX_VX
-    p.velocities[held, 0] = 0.0
+    held = np.asarray(state.get("held", np.empty(0, dtype=np.int64)), dtype=np.int64)
+    bits = np.asarray(state.get("held_bits", np.empty(0, dtype=np.int64)), dtype=np.int64)
+    new = np.setdiff1d(np.union1d(sets["left"][0], sets["right"][0]), held)
+    if "held" in state and new.size == 0:
+        return
+    state["held"] = np.concatenate([held, new])
+    state["held_bits"] = np.concatenate([bits, (p.fixed[new] & FIX_VX).astype(np.int64)])
+    p.fixed[new] |= FIX_VX
+    p.velocities[new, 0] = 0.0
 
 
 def _release(sim: Simulation, state: dict) -> None:
@@ -86,8 +92,7 @@ def advance(sim: Simulation, cfg, state: dict, cycles: int) -> base.StepReport:
     while done_cycles < cycles and state["phase"] != "done":
         if state["phase"] == "ramp":
             sets = _side_sets(sim, cfg, state)
-            if "held" not in state:
-                _hold(sim, state, sets)
+            _hold(sim, state, sets)
             state["iteration"] += 1
             s = state["iteration"] / n_it
             y0, y1 = platens(sim)
