@@ -232,7 +232,8 @@ class BoundaryConfig(_Section):
         "stress", desc="Lateral boundary during loading: 'rigid' servo walls, 'velocity'-controlled "
                        "boundary-ball columns, or 'stress'-controlled boundary particles (membranes)",
         unit="-")
-    boundary_radius: PosFloat = _f(2.5e-4, desc="Radius of the boundary balls (Table 2: 2.5e-4)",
+    boundary_radius: PosFloat = _f(2.5e-4, desc="Radius of the boundary balls of the 'velocity' mode's "
+                                                "columns (Table 2: 2.5e-4)",
                                    unit="m", symbol="R_b")
     probe_radius_factor: PosFloat = _f(
         1.0, desc="Radius of the membrane's probe disk as a fraction of the mean particle radius: gaps "
@@ -242,7 +243,9 @@ class BoundaryConfig(_Section):
                   "the wall-force shares to the relative-height shares ('stress' mode)", unit="1")
     settle_cycles: PosInt = _f(
         50_000, desc="Most cycles homogenize may take to reach equilibrium under the membrane pressure "
-                     "once the boundary particles are released", unit="cycles")
+                     "once the boundary particles are released ('stress' mode); most cycles membrane-init "
+                     "lets the boundary-ball columns settle at the confining stress ('velocity' mode)",
+        unit="cycles")
 
 
 class EngineConfig(_Section):

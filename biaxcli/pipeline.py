@@ -41,10 +41,13 @@ KEY_FIRST_USE = {
                                "generate installs the mean servo stress when generate.seating_stress is unset"),
     "servo.vertical_stress": ("generate", lambda cfg: cfg.generate.seating_stress is None,
                               "generate installs the mean servo stress when generate.seating_stress is unset"),
+    "loading.strain_limit": ("membrane-init", lambda cfg: cfg.boundary.mode == "velocity",
+                             "membrane-init sizes the boundary-ball columns of the velocity mode so that "
+                             "neighbours touch at the strain limit"),
 }
 
 MODE_STAGES = C.MODE_STAGES
-AVAILABLE_MODES = ("rigid", "stress")
+AVAILABLE_MODES = ("rigid", "stress", "velocity")
 
 CHUNK_CYCLES = 2000
 RUN_FILE = "run.h5"

@@ -209,7 +209,8 @@ def test_create_refuses_an_existing_run(reference):
     (['stages=["generate","seat","membrane-init","load"]', 'boundary.mode="rigid"'], "not used with boundary.mode"),
     (['stages=["generate","seat","membrane-init","load"]'], r"needs \['homogenize'\] before it"),
     (['stages=["generate","load"]', 'boundary.mode="rigid"'], r"needs \['seat'\] before it"),
-    (['stages=["generate","seat","membrane-init"]', 'boundary.mode="velocity"'], "not available"),
+    (['stages=["generate","seat","membrane-init","homogenize","load"]', 'boundary.mode="velocity"'],
+     "not used with boundary.mode"),
 ])
 def test_stage_lists_that_do_not_fit_the_mode_are_refused(tmp_path, overrides, message):
     with pytest.raises(pipeline.RunError, match=message):

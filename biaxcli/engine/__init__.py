@@ -4,7 +4,7 @@ Public API: :class:`Particles`, :class:`Walls`, :class:`Simulation`, and the mea
 functions of :mod:`biaxcli.engine.measure`.
 """
 
-from .simulation import Simulation, critical_timestep
+from .simulation import Simulation, add_particles, critical_timestep
 from .state import FIX_ROT, FIX_VX, FIX_VY, Contacts, Particles, Walls
 
-__all__ = ["Simulation", "critical_timestep", "Particles", "Walls", "Contacts", "FIX_VX", "FIX_VY", "FIX_ROT"]
+__all__ = ["Simulation", "add_particles", "critical_timestep", "Particles", "Walls", "Contacts", "FIX_VX", "FIX_VY", "FIX_ROT"]

@@ -21,6 +21,10 @@ from . import kernels, measure
 from .neighbors import build_contacts, pair_parameters
 from .state import Contacts, Particles, Walls
 
+# the per-particle arrays of Particles, in its field order
+_PARTICLE_FIELDS = ("positions", "velocities", "omega", "theta", "radius", "mass", "inertia", "kn", "ks", "mu",
+                    "force", "moment", "external_force", "fixed")
+
 
 @njit(cache=True)
 def _critical_timestep(mass, inertia, radius, kn, ks, pair_i, pair_j, pair_par, wall_p, wall_par):
@@ -185,3 +189,36 @@ class Simulation:
         c = self.contacts
         on = c.fn > 0
         return {"i": c.pair_i[on], "j": c.pair_j[on], "fn": c.fn[on], "force": np.column_stack([c.fx[on], c.fy[on]])}
+
+
+def add_particles(sim: Simulation, positions, radius, *, density: float, kn, ks, mu, fixed=0) -> np.ndarray:
+    """Append disks to a running simulation and return their indices ([k] int64).
+
+    ``positions`` [k, 2] m and ``radius`` [k] (or a scalar) m; ``density`` kg/m^3 and the
+    simulation's thickness give mass rho pi r^2 t and inertia m r^2 / 2; ``kn``, ``ks`` (N/m) and
+    ``mu`` are scalars or [k] arrays; ``fixed`` the FIX_* bits (scalar or [k]).  The new disks
+    start at rest with zero force and no external force.  The arrays of ``sim.particles`` grow in
+    place (the same Particles object, so references to it stay valid; references to its old
+    arrays do not), existing particles keep their indices, and the neighbour list is rebuilt with
+    the existing contacts' shear history and last forces carried over; the time step (Eq. 9) is
+    refreshed, so small or stiff new disks shorten it.
+    """
+    radius = np.asarray(radius, dtype=np.float64)
+    positions = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
+    k = positions.shape[0]
+    radius = np.broadcast_to(radius, (k,))
+    new = Particles.from_arrays(positions, radius, density=density, kn=kn, ks=ks, mu=mu, thickness=sim.thickness)
+    new.fixed[:] = np.broadcast_to(np.asarray(fixed, dtype=np.uint8), (k,))
+    p = sim.particles
+    n0 = p.n
+    for name in _PARTICLE_FIELDS:
+        setattr(p, name, np.ascontiguousarray(np.concatenate([getattr(p, name), getattr(new, name)])))
+    c = sim.contacts
+    if c is not None and c.row_ptr.shape[0] == n0 + 1:
+        # the old list, read as one over the grown particle set (the new rows are empty), so that
+        # the rebuild's merge carries its history over
+        pad = lambda ptr: np.concatenate([ptr, np.full(k, ptr[-1], dtype=ptr.dtype)])
+        c.row_ptr, c.wall_ptr = pad(c.row_ptr), pad(c.wall_ptr)
+        c.ref_positions = np.concatenate([c.ref_positions, positions])
+    sim.rebuild()
+    return np.arange(n0, n0 + k, dtype=np.int64)

@@ -13,7 +13,17 @@ The lateral boundary during loading:
 * ``stress``: the membranes of :mod:`biaxcli.stages.membrane` push the specimen's own boundary
   particles (set up by the membrane-init and homogenize stages).
 * ``velocity``: the paper's first algorithm, columns of boundary balls behind the lateral
-  walls whose velocities are servo-controlled like a wall (set up by membrane-init).
+  walls (set up by membrane-init, :mod:`biaxcli.stages.columns`).  Every control interval each
+  ball gets the x-velocity of its own wall servo, v = gain (sigma_t h t - P) / (k N_c dt
+  interval) with h = H / n its share of the height, P the horizontal force it exerts on the
+  specimen (from its contacts), k and N_c its contacts' stiffness and count; capped at
+  ``servo.max_velocity``.  Per ball, not one vx per column: one vx would make the column a rigid
+  rough wall.  vy stretches the column between the moving platens, omega = 0 (all held).  The
+  width is that between the columns' mean inner ball edges; ``sigma_x_applied`` is what the
+  columns' contacts push with (their total force over H t, the mean of both sides), measured,
+  not imposed: a held ball applies whatever force its motion needs.  Unbalanced ratio,
+  coordination and kinetic energy are the specimen's (the held balls excluded), the inside
+  stress region is taken from the specimen's extent.
 
 Strains follow the paper and PFC, negative in compression: eps_y = (H - H0) / H0 with H the
 platen distance and H0 the seated height; eps_x = (W - W0) / W0 with W the specimen width (wall
@@ -28,7 +38,7 @@ import math
 import numpy as np
 
 from ..engine import Simulation
-from . import base, membranes
+from . import base, columns, membranes
 
 #: series recorded every ``loading.history_interval`` cycles (one float64 dataset each)
 SERIES = ("cycle", "time", "eps_y", "eps_x", "eps_v", "height", "width", "platen_velocity", "sigma_y_platen",
@@ -58,13 +68,15 @@ def reference_dimensions(sim: Simulation, state: dict, boundary) -> tuple[float,
     return float(state["reference_width"]), float(state["reference_height"])
 
 
-def central_region(sim: Simulation, width_fraction: float = 0.8) -> tuple[float, float, float, float]:
+def central_region(sim: Simulation, width_fraction: float = 0.8,
+                   specimen: np.ndarray | None = None) -> tuple[float, float, float, float]:
     """The rectangle (x0, x1, y0, y1), m, over which the inside stress is measured: the middle
-    ``width_fraction`` of the specimen in both directions, away from the boundaries."""
+    ``width_fraction`` of the specimen in both directions, away from the boundaries.
+    ``specimen`` (a [n] bool mask) leaves boundary balls out of the specimen's extent."""
     walls = sim.walls
     b, t = walls.index("bottom"), walls.index("top")
     y0, y1 = float(walls.point[b, 1]), float(walls.point[t, 1])
-    x = sim.particles.positions[:, 0]
+    x = sim.particles.positions[:, 0] if specimen is None else sim.particles.positions[specimen, 0]
     x0, x1 = float(x.min()), float(x.max())
     cx, cy = 0.5 * (x0 + x1), 0.5 * (y0 + y1)
     hw, hh = 0.5 * width_fraction * (x1 - x0), 0.5 * width_fraction * (y1 - y0)
@@ -80,6 +92,9 @@ def inertial_number(strain_rate: float, mean_diameter: float, density: float, pr
 
 class RigidBoundary:
     """``rigid``: the lateral walls, servo-controlled at the confining stress."""
+
+    #: particles that are the specimen ([n] bool), or None for all of them
+    specimen = None
 
     def __init__(self, sim: Simulation, cfg, state: dict):
         self.cfg = cfg
@@ -107,6 +122,8 @@ class StressBoundary:
     the set, tributary heights and normals are found again every control interval (10 cycles,
     :func:`membranes.apply_pressure`), so exposed particles join and buried ones leave."""
 
+    specimen = None
+
     def __init__(self, sim: Simulation, cfg, state: dict):
         self.cfg = cfg
         self.sides = None
@@ -133,7 +150,33 @@ class StressBoundary:
         return 0.5 * (left + right) / ((y1 - y0) * sim.thickness)
 
 
-BOUNDARIES = {"rigid": RigidBoundary, "stress": StressBoundary}
+class VelocityBoundary:
+    """``velocity``: the columns of boundary balls of membrane-init, each ball's x-velocity
+    servo-controlled (module docstring, :mod:`biaxcli.stages.columns`)."""
+
+    def __init__(self, sim: Simulation, cfg, state: dict):
+        if "membrane-init.left_index" not in state:
+            raise base.StageError("load with boundary.mode = 'velocity' needs the boundary-ball columns of "
+                                  "the membrane-init stage (run it first)")
+        self.cfg = cfg
+        self.columns = columns.Columns(sim, state, prefix="membrane-init.")
+        self.specimen = self.columns.specimen
+
+    def control(self, sim: Simulation) -> None:
+        s = self.cfg.servo
+        self.columns.servo(sim, s.confining_stress, s.gain, s.max_velocity, base.CONTROL_INTERVAL)
+
+    def width(self, sim: Simulation) -> float:
+        return self.columns.width(sim)
+
+    def lateral_forces(self, sim: Simulation) -> tuple[float, float]:
+        return self.columns.forces(sim)
+
+    def applied_stress(self, sim: Simulation) -> float:
+        return 0.5 * sum(self.columns.stress(sim))
+
+
+BOUNDARIES = {"rigid": RigidBoundary, "stress": StressBoundary, "velocity": VelocityBoundary}
 
 
 def start(sim: Simulation, cfg, rng):
@@ -158,16 +201,22 @@ def _sample(sim: Simulation, cfg, boundary, w0: float, h0: float, speed: float) 
     eps_x = (width - w0) / w0
     st = base.wall_stresses(sim.walls, sim.thickness)
     sigma_y = 0.5 * (st["bottom"] + st["top"])
-    inside = sim.stress(central_region(sim))
+    inside = sim.stress(central_region(sim, specimen=boundary.specimen))
     left, right = boundary.lateral_forces(sim)
-    d_mean = 2.0 * float(np.mean(sim.particles.radius))
+    if boundary.specimen is None:
+        m = {"unbalanced_ratio": sim.unbalanced_ratio(), "coordination": sim.coordination(),
+             "kinetic_energy": sim.kinetic_energy()}
+    else:
+        m = columns.specimen_measures(sim, boundary.specimen)
+    r = sim.particles.radius if boundary.specimen is None else sim.particles.radius[boundary.specimen]
+    d_mean = 2.0 * float(np.mean(r))
     rate = 2.0 * speed / height
     return {"cycle": sim.step_count, "time": sim.time, "eps_y": eps_y, "eps_x": eps_x, "eps_v": eps_x + eps_y,
             "height": height, "width": width, "platen_velocity": speed, "sigma_y_platen": sigma_y,
             "sigma_x_applied": boundary.applied_stress(sim), "sigma_x_measured": inside[0, 0],
             "sigma_y_measured": inside[1, 1], "deviatoric": sigma_y - boundary.applied_stress(sim),
-            "unbalanced_ratio": sim.unbalanced_ratio(), "coordination": sim.coordination(),
-            "kinetic_energy": sim.kinetic_energy(),
+            "unbalanced_ratio": m["unbalanced_ratio"], "coordination": m["coordination"],
+            "kinetic_energy": m["kinetic_energy"],
             "inertial_number": inertial_number(rate, d_mean, cfg.particles.density, max(sigma_y, 1e-300)),
             "force_left": left, "force_right": right}
 
@@ -200,6 +249,12 @@ def advance(sim: Simulation, cfg, state: dict, cycles: int) -> base.StepReport:
     if state["finished"]:
         sim.walls.velocity[:] = 0.0
         summary = {"eps_y": eps_y, "load_cycles": state["load_cycles"]}
+        if isinstance(boundary, VelocityBoundary):
+            ind = boundary.columns.indentation(sim)
+            sl, sr = boundary.columns.stress(sim)
+            summary.update({"sigma_left": sl, "sigma_right": sr,
+                            "indentation_mean": 0.5 * (ind["left"][0] + ind["right"][0]),
+                            "indentation_max": max(ind["left"][1], ind["right"][1])})
     frac = min(1.0, max(0.0, eps_y / lo.strain_limit))
     return base.StepReport(done_cycles, state["finished"], "vertical strain", eps_y, frac,
                            {k: np.asarray(v, dtype=np.float64) for k, v in rows.items()}, summary)

@@ -1,5 +1,7 @@
-"""Stage ``membrane-init`` (``stress`` mode): the lateral walls become forces on the specimen's
-boundary particles (the paper's INITIALIZING THE MEMBRANE).
+"""Stage ``membrane-init``: the lateral walls give way to the soft boundary of ``boundary.mode``.
+
+``stress`` mode: the lateral walls become forces on the specimen's boundary particles (the
+paper's INITIALIZING THE MEMBRANE).
 
 1. The boundary particles of each side are those touching the lateral wall after seating;
    each takes the horizontal (normal) part of its wall contact force.  The shear part is
@@ -10,8 +12,29 @@ boundary particles (the paper's INITIALIZING THE MEMBRANE).
 3. The lateral walls are switched off and those forces applied to the particles instead (as
    external forces, constant until homogenize takes over).
 
-The stage is an instantaneous change of boundary condition: it runs no cycles.  Its state
-carries the two sets and their forces to homogenize.
+In ``stress`` mode the stage is an instantaneous change of boundary condition: it runs no
+cycles.  Its state carries the two sets and their forces to homogenize.
+
+``velocity`` mode (the paper's first algorithm, VELOCITY-CONTROLLED BOUNDARY; the choices and
+their reasons are in :mod:`biaxcli.stages.columns`):
+
+1. Behind each lateral wall a column of mono-sized boundary balls of radius
+   ``boundary.boundary_radius`` (R_b) with the particles' material, spanning the platen distance
+   (end balls tangent to the platens, neighbours 2 R_b apart at the strain limit), each ball
+   where a disk coming in horizontally at its height first touches the specimen (zero overlap).
+   The balls' velocities and rotation are held (FIX_VX | FIX_VY | FIX_ROT).
+2. The lateral walls are switched off.
+3. Settle, platens fixed: every control interval each ball's x-velocity comes from its own wall
+   servo towards its share sigma_x^t (H / n) t of the confining force (vy stretches the column
+   between the platens, here 0), until both columns' stresses (their contact forces on the
+   specimen over H t) are within ``servo.tolerance`` of sigma_x^t and the specimen's unbalanced
+   ratio is below ``servo.equilibrium_ratio``, both for ``servo.sustain_cycles`` cycles, or
+   ``boundary.settle_cycles`` have run.  In the second case the stage still ends (the load stage
+   starts from where the columns got) and reports ``settled = 0``: this mode's difficulty in
+   holding a stress is one of the things it is there to show.
+
+Its state carries ``left_index``/``right_index`` (the balls, bottom to top), the wall lines and
+the column geometry to the load stage.
 """
 
 from __future__ import annotations
@@ -19,15 +42,20 @@ from __future__ import annotations
 import numpy as np
 
 from ..engine import Simulation
-from . import base
+from . import base, columns
 from .membranes import wall_contacts
+
+MODES = ("stress", "velocity")
 
 
 def start(sim: Simulation, cfg, rng):
     if sim is None:
         raise base.StageError("membrane-init needs a seated specimen (the seat stage)")
-    if cfg.boundary.mode != "stress":
-        raise base.StageError(f"membrane-init: boundary.mode = {cfg.boundary.mode!r}; this stage is for 'stress'")
+    if cfg.boundary.mode not in MODES:
+        raise base.StageError(f"membrane-init: boundary.mode = {cfg.boundary.mode!r}; this stage is for "
+                              f"{' and '.join(repr(m) for m in MODES)}")
+    if cfg.boundary.mode == "velocity":
+        return sim, {"applied": False, "settle_cycles": 0, "within_cycles": 0}
     return sim, {"applied": False}
 
 
@@ -43,6 +71,8 @@ def balance(fx_left: np.ndarray, fx_right: np.ndarray) -> tuple[np.ndarray, np.n
 
 
 def advance(sim: Simulation, cfg, state: dict, cycles: int) -> base.StepReport:
+    if cfg.boundary.mode == "velocity":
+        return _advance_velocity(sim, cfg, state, cycles)
     left, fl = wall_contacts(sim, "left")
     right, fr = wall_contacts(sim, "right")
     fl, fr, total = balance(fl, fr)
@@ -62,3 +92,63 @@ def advance(sim: Simulation, cfg, state: dict, cycles: int) -> base.StepReport:
                "force_left": float(np.sum(p.external_force[:, 0][left])),
                "force_right": float(-np.sum(p.external_force[:, 0][right]))}
     return base.StepReport(0, True, "boundary particles", float(left.size + right.size), 1.0, {}, summary)
+
+
+VELOCITY_SERIES = ("cycle", "sigma_left", "sigma_right", "unbalanced_ratio", "max_error", "indentation_mean",
+                   "indentation_max")
+
+
+def _advance_velocity(sim: Simulation, cfg, state: dict, cycles: int) -> base.StepReport:
+    s, b = cfg.servo, cfg.boundary
+    if not state["applied"]:
+        state.update(columns.build(sim, cfg))
+        state["applied"] = True
+    col = columns.Columns(sim, state)
+    sigma = s.confining_stress
+    rows = {k: [] for k in VELOCITY_SERIES}
+    done_cycles = 0
+    done = False
+    worst = ratio = float("nan")
+    while done_cycles < cycles:
+        sim.walls.velocity[:] = 0.0
+        col.servo(sim, sigma, s.gain, s.max_velocity)
+        sim.run(base.CONTROL_INTERVAL)
+        done_cycles += base.CONTROL_INTERVAL
+        state["settle_cycles"] += base.CONTROL_INTERVAL
+        sl, sr = col.stress(sim)
+        worst = max(abs(sl - sigma), abs(sr - sigma)) / sigma
+        ratio = columns.specimen_measures(sim, col.specimen)["unbalanced_ratio"]
+        if worst <= s.tolerance and ratio <= s.equilibrium_ratio:
+            state["within_cycles"] += base.CONTROL_INTERVAL
+        else:
+            state["within_cycles"] = 0
+        settled = state["within_cycles"] >= s.sustain_cycles
+        capped = state["settle_cycles"] >= b.settle_cycles
+        if sim.step_count % cfg.loading.history_interval < base.CONTROL_INTERVAL or settled or capped:
+            ind = col.indentation(sim)
+            for k, v in zip(VELOCITY_SERIES, (sim.step_count, sl, sr, ratio, worst,
+                                              0.5 * (ind["left"][0] + ind["right"][0]),
+                                              max(ind["left"][1], ind["right"][1]))):
+                rows[k].append(v)
+        if settled or capped:
+            state["settled"] = int(settled)
+            done = True
+            break
+    summary = {}
+    if done:
+        # the balls stop; the load stage sets their velocities from its first control on
+        p = sim.particles
+        for name, _ in columns.SIDES:
+            p.velocities[col.index[name]] = 0.0
+        sl, sr = col.stress(sim)
+        ind = col.indentation(sim)
+        summary = {"balls_per_column": int(state["balls_per_column"]),
+                   "boundary_balls": int(col.index["left"].size + col.index["right"].size),
+                   "column_spacing": float(state["column_spacing"]), "settled": int(state["settled"]),
+                   "settle_cycles": int(state["settle_cycles"]), "sigma_left": sl, "sigma_right": sr,
+                   "unbalanced_ratio": ratio, "indentation_mean": 0.5 * (ind["left"][0] + ind["right"][0]),
+                   "indentation_max": max(ind["left"][1], ind["right"][1]), "timestep": sim.dt}
+    frac = 1.0 if done else min(1.0, max(state["within_cycles"] / s.sustain_cycles,
+                                         state["settle_cycles"] / b.settle_cycles))
+    return base.StepReport(done_cycles, done, "column stress error", worst, frac,
+                           {k: np.asarray(v, dtype=np.float64) for k, v in rows.items()}, summary)

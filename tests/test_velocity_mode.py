@@ -1,0 +1,223 @@
+"""``boundary.mode = "velocity"``: the engine's add-particles helper, the boundary-ball columns of
+membrane-init, and a quick.toml test loaded with velocity-controlled columns.
+
+The figures the loading test checks (confinement within 5 % of the target) were set before the
+run, as "holds it roughly"; measured on this machine: column stress 0.998 MPa after
+membrane-init, 0.998-1.009 MPa during loading, the Love-Weber sigma_xx inside 1.05-1.07 MPa.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from biaxcli import checkpoint as ck
+from biaxcli import config as C
+from biaxcli import pipeline
+from biaxcli.engine import FIX_ROT, FIX_VX, FIX_VY, Particles, Simulation, Walls, add_particles
+from biaxcli.stages import columns
+
+ROOT = Path(__file__).resolve().parents[1]
+QUICK = ROOT / "configs" / "quick.toml"
+HELD = FIX_VX | FIX_VY | FIX_ROT
+
+
+def quick_cfg(*overrides: str):
+    return C.config_with_overrides(C.load_config(QUICK), ['boundary.mode="velocity"', *overrides])
+
+
+# -- the engine helper ---------------------------------------------------------------------------
+def test_add_particles_grows_the_arrays_and_keeps_the_history():
+    rho, kn, t = 2630.0, 1e8, 0.5
+    r = 1e-3
+    xy = np.array([[0.0, 0.99 * r], [1.98 * r, 0.99 * r], [3.96 * r, 0.99 * r]])  # 10 um overlaps
+    p = Particles.from_arrays(xy, np.full(3, r), density=rho, kn=kn, ks=kn, mu=0.5, thickness=t)
+    w = Walls()
+    w.add("bottom", (0.0, 0.0), (0.0, 1.0), kn=kn, ks=kn, mu=0.5)
+    sim = Simulation(p, w, gravity=(0.0, -9.81), thickness=t)
+    p.velocities[:, 0] = (0.01, 0.0, -0.01)  # sheared contacts: shear history to carry over
+    sim.run(20)
+    c0 = sim.contacts
+    touching0 = {(int(i), int(j)): float(fs) for i, j, fs, fn in zip(c0.pair_i, c0.pair_j, c0.fs, c0.fn) if fn > 0}
+    assert touching0 and any(abs(v) > 0 for v in touching0.values())
+    walls0 = {int(q): float(fs) for q, fs, fn in zip(c0.wall_p, c0.wall_fs, c0.wall_fn) if fn > 0}
+    before = p.positions.copy()
+    dt0 = sim.dt
+    same = p
+
+    # a small held disk on top of particle 1, overlapping it by 1 um, and a free one apart
+    rb = 2.5e-4
+    new_xy = np.array([[p.positions[1, 0], p.positions[1, 1] + r + rb - 1e-6], [10 * r, 5 * r]])
+    idx = add_particles(sim, new_xy, rb, density=rho, kn=kn, ks=kn, mu=0.3, fixed=np.array([HELD, 0]))
+
+    assert sim.particles is same and p.n == 5
+    assert idx.tolist() == [3, 4]
+    np.testing.assert_array_equal(p.positions[:3], before)
+    np.testing.assert_allclose(p.positions[3:], new_xy)
+    m = rho * math.pi * rb**2 * t
+    np.testing.assert_allclose(p.mass[3:], m, rtol=1e-15)
+    np.testing.assert_allclose(p.inertia[3:], 0.5 * m * rb**2, rtol=1e-15)
+    np.testing.assert_allclose(p.mass[:3], rho * math.pi * r**2 * t, rtol=1e-15)
+    assert p.radius[3:].tolist() == [rb, rb]
+    assert p.kn[3:].tolist() == [kn, kn] and p.mu[3:].tolist() == [0.3, 0.3]
+    assert p.fixed[3:].tolist() == [HELD, 0] and p.fixed[:3].tolist() == [0, 0, 0]
+    assert np.all(p.velocities[3:] == 0) and np.all(p.omega[3:] == 0) and np.all(p.external_force[3:] == 0)
+    for name in ("positions", "velocities", "force", "external_force"):
+        assert getattr(p, name).shape == (5, 2)
+    for name in ("omega", "theta", "radius", "mass", "inertia", "kn", "ks", "mu", "moment", "fixed"):
+        assert getattr(p, name).shape == (5,)
+    c = sim.contacts
+    assert c.row_ptr.shape == (6,) and c.ref_positions.shape == (5, 2)
+    # the old contacts keep their shear history across the rebuild
+    carried = {(int(i), int(j)): float(fs) for i, j, fs in zip(c.pair_i, c.pair_j, c.fs)}
+    for key, fs in touching0.items():
+        assert carried[key] == fs
+    carried_w = {int(q): float(fs) for q, fs in zip(c.wall_p, c.wall_fs)}
+    for q, fs in walls0.items():
+        assert carried_w[q] == fs
+    # the new small disk is a candidate of particle 1, and the time step shrank for it
+    assert (1, 3) in carried
+    assert sim.dt < dt0
+
+    sim.run(50)
+    assert np.all(np.isfinite(p.positions)) and np.all(np.isfinite(p.force))
+    on = sim.contacts.fn > 0
+    pairs = set(zip(sim.contacts.pair_i[on].tolist(), sim.contacts.pair_j[on].tolist()))
+    assert (1, 3) in pairs
+    # the held disk did not move; it takes particle 1's push (Kn = kn / 2 on 1 um, and the weight)
+    np.testing.assert_allclose(p.positions[3], new_xy[0], rtol=0, atol=1e-15)
+    assert p.force[3, 1] > 0.4 * kn / 2 * 1e-6
+    # the free one falls under gravity
+    assert p.positions[4, 1] < new_xy[1, 1]
+
+
+# -- membrane-init in velocity mode --------------------------------------------------------------
+@pytest.fixture(scope="module")
+def velocity_run(tmp_path_factory):
+    d = tmp_path_factory.mktemp("velocity") / "run"
+    cfg = quick_cfg()
+    assert tuple(cfg.stages) == ("generate", "seat", "membrane-init", "load")
+    pipeline.create(d, cfg)
+    assert pipeline.execute(d)
+    return d, cfg
+
+
+def test_membrane_init_builds_the_columns_and_removes_the_walls(velocity_run):
+    d, cfg = velocity_run
+    path = pipeline.run_file(d)
+    seated, _, _, _ = ck.load_checkpoint(path, stage="seat")
+    sim, state, _, _ = ck.load_checkpoint(path, stage="membrane-init")
+    rb = cfg.boundary.boundary_radius
+    n0 = seated.particles.n
+    y0, y1 = columns.platens(sim)
+    n_col = math.floor((y1 - y0) * (1 + cfg.loading.strain_limit) / (2 * rb))
+    p = sim.particles
+    assert p.n == n0 + 2 * n_col
+    left = np.asarray(state["left_index"])
+    right = np.asarray(state["right_index"])
+    assert left.tolist() == list(range(n0, n0 + n_col)) and right.tolist() == list(range(n0 + n_col, n0 + 2 * n_col))
+    assert int(state["balls_per_column"]) == n_col
+    balls = np.concatenate([left, right])
+    assert np.all(p.radius[balls] == rb)
+    assert np.all(p.fixed[balls] == HELD) and np.all(p.fixed[:n0] == 0)
+    kn, ks = C.ball_kn(cfg), C.ball_ks(cfg)
+    assert np.all(p.kn[balls] == kn) and np.all(p.ks[balls] == ks) and np.all(p.mu[balls] == cfg.particles.friction)
+    np.testing.assert_allclose(p.mass[balls], cfg.particles.density * math.pi * rb**2 * cfg.specimen.thickness)
+    for idx, side in ((left, -1), (right, 1)):
+        y = p.positions[idx, 1]
+        # bottom to top, spanning the platen distance: end balls tangent to the platens
+        assert np.all(np.diff(y) > 0)
+        np.testing.assert_allclose([y[0] - rb, y[-1] + rb], [y0, y1], rtol=0, atol=1e-12)
+        # neighbours never overlap before the strain limit, and leave no gap a particle could pass
+        gaps = np.hypot(np.diff(p.positions[idx, 0]), np.diff(y)) - 2 * rb
+        assert gaps.min() >= 0 and np.diff(y).max() - 2 * rb < 0.1 * p.radius[:n0].min()
+        # the column is on its side of the specimen
+        xs = p.positions[:n0, 0]
+        assert np.all(side * (p.positions[idx, 0] - np.median(xs)) > 0)
+    # the lateral walls are off, the platens on
+    w = sim.walls
+    assert w.active[w.index("left")] == 0 and w.active[w.index("right")] == 0
+    assert w.active[w.index("bottom")] == 1 and w.active[w.index("top")] == 1
+    assert not np.any(np.isin(sim.contacts.wall_w, [w.index("left"), w.index("right")]))
+    # both columns took over the confinement
+    rec = ck.read_stages(path)["membrane-init"]
+    col = columns.Columns(sim, state)
+    sl, sr = col.stress(sim)
+    target = cfg.servo.confining_stress
+    print(f"membrane-init: {2 * n_col} balls, settled {rec['settled']} after {rec['settle_cycles']} cycles, "
+          f"sigma left {sl:.4g} right {sr:.4g} Pa, indentation mean {rec['indentation_mean'] / rb:.2f} R_b "
+          f"max {rec['indentation_max'] / rb:.2f} R_b, dt {sim.dt:.3g} s (seated {seated.dt:.3g} s)")
+    assert rec["settled"] == 1
+    assert abs(sl - target) <= cfg.servo.tolerance * target and abs(sr - target) <= cfg.servo.tolerance * target
+    assert np.all(np.isfinite(p.positions))
+
+
+def test_load_with_velocity_columns_reaches_the_strain_limit(velocity_run):
+    d, cfg = velocity_run
+    path = pipeline.run_file(d)
+    rows = {r["stage"]: r for r in pipeline.status(d)}
+    assert all(r["completed"] for r in rows.values())
+    h = ck.read_history(path, "load")
+    assert h["eps_y"][-1] <= cfg.loading.strain_limit
+    for k in ("sigma_x_applied", "sigma_x_measured", "sigma_y_platen", "width", "coordination", "unbalanced_ratio"):
+        assert np.all(np.isfinite(h[k])), k
+    target = cfg.servo.confining_stress
+    applied = h["sigma_x_applied"]
+    inside = h["sigma_x_measured"]
+    print(f"load: sigma_x applied {applied.min():.4g}..{applied.max():.4g} Pa, inside {inside.min():.4g}.."
+          f"{inside.max():.4g} Pa, sigma_y platen at the end {h['sigma_y_platen'][-1]:.4g} Pa, eps_x at the end "
+          f"{h['eps_x'][-1]:.3g}, coordination {h['coordination'][-1]:.3g}")
+    # the columns hold the confinement roughly (5 %, set before the run)
+    assert np.all(np.abs(applied - target) <= 0.05 * target)
+    # both sides push about equally, and what they push with is the applied stress
+    y = h["height"]
+    np.testing.assert_allclose(0.5 * (h["force_left"] + h["force_right"]) / (y * cfg.specimen.thickness), applied,
+                               rtol=1e-12)
+    assert np.all(np.abs(h["force_left"] - h["force_right"]) <= 0.05 * np.abs(h["force_left"]))
+    # the specimen was loaded: deviator grows
+    assert h["deviatoric"][-1] > 0.3 * target
+    sim, state, _, _ = ck.load_checkpoint(path, stage="load")
+    left = np.asarray(state["membrane-init.left_index"])
+    right = np.asarray(state["membrane-init.right_index"])
+    p = sim.particles
+    y0, y1 = columns.platens(sim)
+    rb = cfg.boundary.boundary_radius
+    for idx in (left, right):
+        # the columns followed the platens: end balls still tangent to them, nothing pressed
+        np.testing.assert_allclose([p.positions[idx[0], 1] - rb, p.positions[idx[-1], 1] + rb], [y0, y1],
+                                   rtol=0, atol=1e-9)
+    assert np.all(p.fixed[np.concatenate([left, right])] == HELD)
+
+
+def test_velocity_mode_resumes_identically(tmp_path, velocity_run):
+    """A run cut inside membrane-init and inside load ends with the same arrays as the whole run."""
+    full, cfg = velocity_run
+    d = tmp_path / "cut"
+    pipeline.create(d, cfg)
+    steps = {r["stage"]: r["steps"] for r in pipeline.status(full)}
+    first = steps["generate"] + steps["seat"] + steps["membrane-init"] // 2
+    assert not pipeline.execute(d, max_cycles=first)
+    assert not pipeline.execute(d, max_cycles=steps["membrane-init"] + steps["load"] // 2)
+    assert pipeline.execute(d)
+    a, sa, _, _ = ck.load_checkpoint(pipeline.run_file(full), stage="load")
+    b, sb, _, _ = ck.load_checkpoint(pipeline.run_file(d), stage="load")
+    assert a.step_count == b.step_count
+    for name in ("positions", "velocities", "omega", "force"):
+        assert getattr(a.particles, name).tobytes() == getattr(b.particles, name).tobytes(), name
+    ha, hb = ck.read_history(pipeline.run_file(full), "load"), ck.read_history(pipeline.run_file(d), "load")
+    for k in ha:
+        assert ha[k].tobytes() == hb[k].tobytes(), k
+
+
+def test_membrane_init_ends_unsettled_at_the_cycle_cap(tmp_path):
+    """With too few settle cycles the stage still ends (the mode is kept to show its problems),
+    and its record says it did not settle."""
+    d = tmp_path / "capped"
+    pipeline.create(d, quick_cfg('stages=["generate","seat","membrane-init"]', "boundary.settle_cycles=50"))
+    assert pipeline.execute(d)
+    rec = ck.read_stages(pipeline.run_file(d))["membrane-init"]
+    assert rec["settled"] == 0 and rec["settle_cycles"] == 50 and rec["steps"] == 50
+    assert "settled" in (d / "log.txt").read_text()
