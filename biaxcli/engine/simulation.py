@@ -158,10 +158,13 @@ class Simulation:
         return 2 * dp > self.skin or dp + dw > self.skin
 
     # -- measurements -----------------------------------------------------------------------
-    def stress(self, region=None) -> np.ndarray:
+    def stress(self, region=None, solid_fraction: float | None = None) -> np.ndarray:
         """Love-Weber average stress [2, 2] (Pa, compression positive) of a rectangle
-        ``(x0, x1, y0, y1)`` (m); default: the bounding box of the particles' extent."""
-        return measure.love_weber_stress(self.particles, self.walls, self.contacts, self.thickness, region)
+        ``(x0, x1, y0, y1)`` (m); default: the bounding box of the particles' extent.  With
+        ``solid_fraction`` the area is that of the particles inside over it
+        (:func:`measure.love_weber_stress`)."""
+        return measure.love_weber_stress(self.particles, self.walls, self.contacts, self.thickness, region,
+                                         solid_fraction)
 
     def unbalanced_ratio(self) -> float:
         return measure.unbalanced_ratio(self.particles, self.contacts)

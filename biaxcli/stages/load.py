@@ -199,9 +199,14 @@ def _sample(sim: Simulation, cfg, boundary, w0: float, h0: float, speed: float) 
     width, height = boundary.width(sim), base.box_size(sim.walls)[1]
     eps_y = (height - h0) / h0
     eps_x = (width - w0) / w0
-    st = base.wall_stresses(sim.walls, sim.thickness)
-    sigma_y = 0.5 * (st["bottom"] + st["top"])
-    inside = sim.stress(central_region(sim, specimen=boundary.specimen))
+    # platen stress over the specimen's own width (the lateral walls are gone in the membrane
+    # modes, so their distance is not the width)
+    w = sim.walls
+    push = -0.5 * sum(float(w.force[w.index(n)] @ w.normal[w.index(n)]) for n in ("bottom", "top"))
+    sigma_y = push / (width * sim.thickness)
+    r_all = sim.particles.radius if boundary.specimen is None else sim.particles.radius[boundary.specimen]
+    solid = float(np.sum(np.pi * r_all**2)) / (width * height)
+    inside = sim.stress(central_region(sim, specimen=boundary.specimen), solid_fraction=solid)
     left, right = boundary.lateral_forces(sim)
     if boundary.specimen is None:
         m = {"unbalanced_ratio": sim.unbalanced_ratio(), "coordination": sim.coordination(),
