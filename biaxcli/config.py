@@ -215,6 +215,9 @@ class LoadingConfig(_Section):
         unit="1", symbol="(eps_y)_lim")
     history_interval: PosInt = _f(100, desc="Cycles between time-series samples", unit="cycles",
                                   symbol="K")
+    affine_damping: bool = _f(
+        True, desc="Measure local damping against the imposed vertical strain-rate field while loading "
+                   "(false: PFC's plain local damping, which also resists the imposed motion)", unit="-")
 
     @model_validator(mode="after")
     def _stages_fit(self):

@@ -227,10 +227,14 @@ def ball_wall_forces(pos, vel, omega, radius, mass, wall_p, wall_w, wall_par, wa
 
 @njit(parallel=True, cache=True, fastmath=FAST)
 def gather_and_integrate(pos, vel, omega, theta, mass, inertia, force, moment, ext_force, fixed,
-                         row_ptr, col_ptr, col_pair, pair_out, wall_ptr, wall_out, gx, gy, alpha, dt, ref_pos):
+                         row_ptr, col_ptr, col_pair, pair_out, wall_ptr, wall_out, gx, gy, alpha, dt, ref_pos,
+                         damp_frame):
     """Sum forces per particle, damp, and advance by one central-difference step (Eqs. 4-8).
 
-    Local damping (PFC): each degree of freedom's force F becomes F - alpha |F| sign(v).
+    Local damping (PFC): each degree of freedom's force F becomes F - alpha |F| sign(v), with v
+    the velocity relative to the affine field ``damp_frame`` [6] = (L_xx, L_xy, L_yx, L_yy, x_c,
+    y_c): v - L (x - x_c) (all zero: plain PFC; the load stage sets the imposed strain rate, so
+    that damping acts on the deviation from the imposed motion, not on the motion itself).
     Fixed components (``fixed`` bits 1, 2, 4) keep their velocity.  Returns
     (local damping dissipation J, boundary work J, largest displacement since ``ref_pos`` m).
     """
@@ -259,12 +263,16 @@ def gather_and_integrate(pos, vel, omega, theta, mass, inertia, force, moment, e
         force[p, 1] = fyp
         moment[p] = mp
         fl = fixed[p]
+        rx = pos[p, 0] - damp_frame[4]
+        ry = pos[p, 1] - damp_frame[5]
+        ax = damp_frame[0] * rx + damp_frame[1] * ry
+        ay = damp_frame[2] * rx + damp_frame[3] * ry
         # x
         v0 = vel[p, 0]
         if fl & 1:
             work_total += -(fxp - ext_force[p, 0] - mass[p] * gx) * v0 * dt
         else:
-            fd = fxp - alpha * abs(fxp) * np.sign(v0)
+            fd = fxp - alpha * abs(fxp) * np.sign(v0 - ax)
             v1 = v0 + fd / mass[p] * dt  # Eq. 7
             vm = 0.5 * (v0 + v1)
             damp_total += (fd - fxp) * -vm * dt
@@ -275,7 +283,7 @@ def gather_and_integrate(pos, vel, omega, theta, mass, inertia, force, moment, e
         if fl & 2:
             work_total += -(fyp - ext_force[p, 1] - mass[p] * gy) * v0 * dt
         else:
-            fd = fyp - alpha * abs(fyp) * np.sign(v0)
+            fd = fyp - alpha * abs(fyp) * np.sign(v0 - ay)
             v1 = v0 + fd / mass[p] * dt
             vm = 0.5 * (v0 + v1)
             damp_total += (fd - fyp) * -vm * dt
@@ -304,7 +312,7 @@ def run_steps(nsteps, pos, vel, omega, theta, radius, mass, inertia, force, mome
               row_ptr, pair_i, pair_j, col_ptr, col_pair, pair_par, fs, pair_out, pair_fn,
               wall_p, wall_w, wall_ptr, wall_par, wall_fs, wall_out,
               w_point, w_normal, w_vel, w_force, ref_pos, ref_wall,
-              gx, gy, alpha, visc_ratio, dt, skin, energy):
+              gx, gy, alpha, visc_ratio, dt, skin, energy, damp_frame):
     """Advance up to ``nsteps`` steps; stop early when the neighbour list must be rebuilt.
 
     The list stays valid while no particle has moved more than skin/2 and no particle plus wall
@@ -320,7 +328,7 @@ def run_steps(nsteps, pos, vel, omega, theta, radius, mass, inertia, force, mome
                          w_point, w_normal, w_vel, w_force, dt, visc_ratio, energy)
         damp, work, max_p = gather_and_integrate(pos, vel, omega, theta, mass, inertia, force, moment,
                                                  ext_force, fixed, row_ptr, col_ptr, col_pair, pair_out,
-                                                 wall_ptr, wall_out, gx, gy, alpha, dt, ref_pos)
+                                                 wall_ptr, wall_out, gx, gy, alpha, dt, ref_pos, damp_frame)
         energy[E_LOCAL_DAMPING] += damp
         energy[E_BOUNDARY_WORK] += work
         max_w = 0.0

@@ -89,6 +89,9 @@ class Simulation:
         self.particles = particles
         self.walls = walls if walls is not None else Walls()
         self.local_damping = float(local_damping)
+        #: affine velocity field local damping is measured against: (L_xx, L_xy, L_yx, L_yy, x_c, y_c)
+        #: in 1/s and m; zeros = plain PFC local damping (see kernels.gather_and_integrate)
+        self.damping_frame = np.zeros(6)
         self.viscous_damping = float(viscous_damping)
         self.gravity = (float(gravity[0]), float(gravity[1]))
         self.timestep_factor = float(timestep_factor)
@@ -142,7 +145,7 @@ class Simulation:
                 c.wall_p, c.wall_w, c.wall_ptr, c.wall_par, c.wall_fs, c.wall_out,
                 w.point, w.normal, w.velocity, w.force, c.ref_positions, c.ref_wall_points,
                 self.gravity[0], self.gravity[1], self.local_damping, self.viscous_damping,
-                self.dt, self.skin, self.energy)
+                self.dt, self.skin, self.energy, self.damping_frame)
             self.step_count += done
             self.time += done * self.dt
             left -= done

@@ -195,6 +195,24 @@ def _platens(sim: Simulation, speed: float) -> None:
     w.velocity[w.index("top")] = (0.0, -speed)
 
 
+def _damping_frame(sim: Simulation, speed: float, rate_x: float, x_mid: float, on: bool) -> None:
+    """The frame local damping is measured against while loading (``loading.affine_damping``):
+    the imposed vertical strain-rate field v_y = -(2 speed / H) (y - y_mid) and the specimen's
+    lateral strain rate of the last control interval, v_x = rate_x (x - x_mid).  PFC's local
+    damping opposes every velocity, the imposed motion included, and so acts as extra confinement
+    while straining: measured on Table 2 (stress mode, v_p = 0.05 m/s, to -0.5 %), the confining
+    stress inside ran +10.8 % over the membrane's with plain damping, +10.6 % with only the
+    vertical field removed, +0.7 % with both."""
+    sim.damping_frame[:] = 0.0
+    if on:
+        w = sim.walls
+        y0, y1 = float(w.point[w.index("bottom"), 1]), float(w.point[w.index("top"), 1])
+        sim.damping_frame[0] = rate_x
+        sim.damping_frame[3] = -2.0 * speed / (y1 - y0)
+        sim.damping_frame[4] = x_mid
+        sim.damping_frame[5] = 0.5 * (y0 + y1)
+
+
 def _sample(sim: Simulation, cfg, boundary, w0: float, h0: float, speed: float) -> dict:
     width, height = boundary.width(sim), base.box_size(sim.walls)[1]
     eps_y = (height - h0) / h0
@@ -237,6 +255,15 @@ def advance(sim: Simulation, cfg, state: dict, cycles: int) -> base.StepReport:
         speed = platen_speed(cfg, state["load_cycles"])
         _platens(sim, speed)
         boundary.control(sim)
+        if lo.affine_damping:
+            width_now = boundary.width(sim)
+            rate_x = 0.0
+            if "last_width" in state and sim.time > state["last_time"]:
+                rate_x = (width_now - state["last_width"]) / (sim.time - state["last_time"]) / width_now
+            state["last_width"], state["last_time"] = width_now, sim.time
+            x = sim.particles.positions[:, 0] if boundary.specimen is None else \
+                sim.particles.positions[boundary.specimen, 0]
+            _damping_frame(sim, speed, rate_x, 0.5 * (float(x.min()) + float(x.max())), True)
         sim.run(base.CONTROL_INTERVAL)
         done_cycles += base.CONTROL_INTERVAL
         state["load_cycles"] += base.CONTROL_INTERVAL
@@ -253,6 +280,7 @@ def advance(sim: Simulation, cfg, state: dict, cycles: int) -> base.StepReport:
     summary = {}
     if state["finished"]:
         sim.walls.velocity[:] = 0.0
+        sim.damping_frame[:] = 0.0
         summary = {"eps_y": eps_y, "load_cycles": state["load_cycles"]}
         if isinstance(boundary, VelocityBoundary):
             ind = boundary.columns.indentation(sim)
