@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from numba import njit
 
-from biaxcli.engine.membrane import membrane, membrane_forces, slice_grid
+from biaxcli.engine.membrane import membrane, membrane_forces, probe_stops, slice_grid
 
 R = 1.0e-3  # m
 SIGMA = 1.0e6  # Pa
@@ -353,6 +353,23 @@ def test_many_small_random_scenes_match_brute_force():
 # ---------------------------------------------------------------------------------------------
 # 5. mirror symmetry
 # ---------------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("side", [-1, 1])
+def test_probe_stops_are_the_brute_force_first_touch(rough, side):
+    """probe_stops (the columns of the velocity mode are placed with it): at each height the
+    probe centre stops where the brute-force envelope says, bit for bit, and NaN beyond reach."""
+    pos, rad, yb, yt = rough
+    rp, spacing = 0.5 * rad.min(), 0.37 * rad.min()
+    count = int((yt - yb) / spacing) + 20  # runs past the top: the last heights reach nothing
+    y0 = yb + 0.5 * spacing
+    x = probe_stops(pos, rad, side, y0, spacing, count, rp)
+    ys = (y0 - 0.5 * spacing) + (np.arange(count) + 0.5) * spacing
+    want = np.array([envelope(pos, rad, side, rp, y) for y in ys])
+    reached = np.isfinite(want)
+    assert 0 < np.count_nonzero(~reached) < count
+    np.testing.assert_array_equal(np.isnan(x), ~reached)
+    np.testing.assert_array_equal(x[reached], want[reached])
+
 
 def test_mirror_swaps_left_and_right(rough):
     pos, rad, yb, yt = rough

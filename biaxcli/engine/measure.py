@@ -89,31 +89,45 @@ def love_weber_stress(particles: Particles, walls: Walls, c: Contacts, thickness
     return 0.5 * (sigma + sigma.T)
 
 
-def unbalanced_ratio(particles: Particles, c: Contacts) -> float:
+def _subset(particles: Particles, subset) -> np.ndarray:
+    """[n] bool: the particles a measurement is over (all of them when ``subset`` is None)."""
+    return np.ones(particles.n, dtype=bool) if subset is None else np.asarray(subset, dtype=bool)
+
+
+def unbalanced_ratio(particles: Particles, c: Contacts, subset=None) -> float:
     """Mean resultant force on the free particles over the mean normal contact force (PFC's
-    measure of equilibrium); 0 when there is no contact force."""
-    free = (particles.fixed & 3) == 0
+    measure of equilibrium); 0 when there is no contact force.  ``subset`` ([n] bool) restricts
+    both means to those particles and their contacts (e.g. a specimen without held boundary
+    balls, whose contacts with it count like wall contacts)."""
+    sub = _subset(particles, subset)
+    free = sub & ((particles.fixed & 3) == 0)
     fnet = np.hypot(particles.force[free, 0], particles.force[free, 1])
-    fc = np.concatenate([c.fn[c.fn > 0], c.wall_fn[c.wall_fn > 0]])
+    pairs = (c.fn > 0) & (sub[c.pair_i] | sub[c.pair_j])
+    fc = np.concatenate([c.fn[pairs], c.wall_fn[(c.wall_fn > 0) & sub[c.wall_p]]])
     if fc.size == 0 or fnet.size == 0:
         return 0.0
     return float(fnet.mean() / fc.mean())
 
 
-def coordination_number(particles: Particles, c: Contacts, with_walls: bool = True) -> float:
-    """Mean number of contacts per particle: (2 N_ball-ball + N_ball-wall) / n."""
-    if particles.n == 0:
+def coordination_number(particles: Particles, c: Contacts, with_walls: bool = True, subset=None) -> float:
+    """Mean number of contacts per particle: (2 N_ball-ball + N_ball-wall) / n, over ``subset``
+    ([n] bool; a contact counts once for each of its ends in the subset)."""
+    sub = _subset(particles, subset)
+    count = int(np.count_nonzero(sub))
+    if count == 0:
         return 0.0
-    z = 2.0 * np.count_nonzero(c.fn > 0)
+    on = c.fn > 0
+    z = float(np.count_nonzero(sub[c.pair_i[on]]) + np.count_nonzero(sub[c.pair_j[on]]))
     if with_walls:
-        z += np.count_nonzero(c.wall_fn > 0)
-    return float(z / particles.n)
+        z += np.count_nonzero(sub[c.wall_p[c.wall_fn > 0]])
+    return float(z / count)
 
 
-def kinetic_energy(particles: Particles) -> float:
-    """Translational plus rotational kinetic energy, J (half-step velocities)."""
-    v2 = (particles.velocities**2).sum(axis=1)
-    return float(0.5 * (particles.mass * v2).sum() + 0.5 * (particles.inertia * particles.omega**2).sum())
+def kinetic_energy(particles: Particles, subset=None) -> float:
+    """Translational plus rotational kinetic energy, J (half-step velocities), of ``subset``."""
+    sub = _subset(particles, subset)
+    v2 = (particles.velocities[sub] ** 2).sum(axis=1)
+    return float(0.5 * (particles.mass[sub] * v2).sum() + 0.5 * (particles.inertia[sub] * particles.omega[sub] ** 2).sum())
 
 
 def elastic_energy(particles: Particles, walls: Walls, c: Contacts) -> float:

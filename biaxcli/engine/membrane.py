@@ -115,7 +115,7 @@ import math
 import numpy as np
 from numba import njit
 
-__all__ = ["slice_grid", "membrane", "membrane_forces"]
+__all__ = ["slice_grid", "membrane", "membrane_forces", "probe_stops"]
 
 #: fraction of (rp + r_min) that the bound of step 2 may reach from a slice centre
 _REACH = 0.75
@@ -158,18 +158,15 @@ def _min_max(a):
 
 
 @njit(cache=True)
-def _membrane_kernel(pos, radius, flip, y0, ns, dy, rp):
-    """The rolling probe in the frame ``x' = flip * x`` where the probe comes from x' = -inf.
-
-    Returns (index [b] int64 in order of the first slice won, count [b] int64 slices won,
-    vy [b] float64, m: the vertical pressure push per unit sigma t, i.e. the sum over its slices
-    of g(y_lo) - g(y_hi) on its own locus plus the steps assigned to it).
-    """
+def _probe_kernel(pos, radius, flip, y0, ns, dy, rp):
+    """Steps 1-3 of the module's cost section, in the frame ``x' = flip * x`` where the probe
+    comes from x' = -inf: for each slice s (centre y0 + (s + 1/2) dy), the probe centre's stop
+    ``best [ns]`` (x', inf where no disk is reached) and the disk it stops at ``hit [ns]`` (-1)."""
     n = radius.shape[0]
     best = np.full(ns, np.inf)
     hit = np.full(ns, -1, dtype=np.int64)
     if n == 0:
-        return np.empty(0, dtype=np.int64), np.empty(0, dtype=np.int64), np.empty(0)
+        return best, hit
 
     # 1. radius range and the outermost x' per row bin c = floor((y - y0) / dy), c in [-K, ns + K)
     r_lo, r_hi = _min_max(radius)
@@ -246,6 +243,22 @@ def _membrane_kernel(pos, radius, flip, y0, ns, dy, rp):
                 if f < best[s]:
                     best[s] = f
                     hit[s] = p
+
+    return best, hit
+
+
+@njit(cache=True)
+def _membrane_kernel(pos, radius, flip, y0, ns, dy, rp):
+    """The rolling probe in the frame ``x' = flip * x`` where the probe comes from x' = -inf.
+
+    Returns (index [b] int64 in order of the first slice won, count [b] int64 slices won,
+    vy [b] float64, m: the vertical pressure push per unit sigma t, i.e. the sum over its slices
+    of g(y_lo) - g(y_hi) on its own locus plus the steps assigned to it).
+    """
+    n = radius.shape[0]
+    best, hit = _probe_kernel(pos, radius, flip, y0, ns, dy, rp)
+    if n == 0:
+        return np.empty(0, dtype=np.int64), np.empty(0, dtype=np.int64), np.empty(0)
 
     # 4. winners in the order of the first slice each wins, their slice counts and vertical push
     slot = np.empty(n, dtype=np.int64)  # read only where set below
@@ -355,3 +368,17 @@ def membrane_forces(index, height, normal, sigma: float, thickness: float, n: in
         scale = (float(sigma) * float(thickness)) * height / np.abs(normal[:, 0])
         out[index] += scale[:, None] * normal
     return out
+
+
+def probe_stops(positions, radius, side: int, y_first: float, spacing: float, count: int,
+                probe_radius: float) -> np.ndarray:
+    """Where a probe disk of radius ``probe_radius`` coming in horizontally from ``side`` (-1:
+    from x = -inf, +1: from x = +inf) at each of the heights y_first + i spacing, i < count,
+    first touches a disk: the probe centre's x [count] (m, zero overlap), NaN where it reaches
+    none.  The same search as :func:`membrane` (O(n + count)), with the heights as slice centres."""
+    pos = np.ascontiguousarray(positions, dtype=np.float64)
+    rad = np.ascontiguousarray(radius, dtype=np.float64)
+    flip = -float(side)
+    best, _ = _probe_kernel(pos, rad, flip, float(y_first) - 0.5 * spacing, int(count), float(spacing),
+                            float(probe_radius))
+    return np.where(np.isfinite(best), flip * best, np.nan)

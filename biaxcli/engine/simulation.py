@@ -169,14 +169,15 @@ class Simulation:
         return measure.love_weber_stress(self.particles, self.walls, self.contacts, self.thickness, region,
                                          solid_fraction)
 
-    def unbalanced_ratio(self) -> float:
-        return measure.unbalanced_ratio(self.particles, self.contacts)
+    def unbalanced_ratio(self, subset=None) -> float:
+        """PFC's equilibrium measure, of the particles of ``subset`` ([n] bool) or all."""
+        return measure.unbalanced_ratio(self.particles, self.contacts, subset=subset)
 
-    def coordination(self) -> float:
-        return measure.coordination_number(self.particles, self.contacts)
+    def coordination(self, subset=None) -> float:
+        return measure.coordination_number(self.particles, self.contacts, subset=subset)
 
-    def kinetic_energy(self) -> float:
-        return measure.kinetic_energy(self.particles)
+    def kinetic_energy(self, subset=None) -> float:
+        return measure.kinetic_energy(self.particles, subset)
 
     def elastic_energy(self) -> float:
         return measure.elastic_energy(self.particles, self.walls, self.contacts)

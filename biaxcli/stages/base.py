@@ -59,6 +59,31 @@ def box_size(walls: Walls) -> tuple[float, float]:
     return float(walls.point[r, 0] - walls.point[l, 0]), float(walls.point[t, 1] - walls.point[b, 1])
 
 
+#: the lateral boundaries: (wall name, side), side -1 left (x = -inf outside), +1 right
+SIDES = (("left", -1), ("right", 1))
+
+
+def platens(sim: Simulation) -> tuple[float, float]:
+    """(y of the bottom platen, y of the top platen), m."""
+    w = sim.walls
+    return float(w.point[w.index("bottom"), 1]), float(w.point[w.index("top"), 1])
+
+
+def remove_lateral_walls(sim: Simulation) -> None:
+    """Switch the left and right walls off and stop every wall (membrane-init, both modes)."""
+    w = sim.walls
+    for name, _ in SIDES:
+        w.active[w.index(name)] = 0
+    w.velocity[:] = 0.0
+    sim.walls_changed()
+
+
+def sample_due(sim: Simulation, cfg) -> bool:
+    """True on the control interval in which a time-series row is due (every
+    ``loading.history_interval`` cycles, on the step count, so resuming does not shift it)."""
+    return sim.step_count % cfg.loading.history_interval < CONTROL_INTERVAL
+
+
 def wall_stresses(walls: Walls, thickness: float) -> dict:
     """Normal stress on each box wall, Pa, compression positive: F . (-n) / (L t), with L the
     current length of the box side the wall closes (the specimen's width or height)."""

@@ -63,40 +63,17 @@ import math
 import numpy as np
 
 from ..engine import FIX_ROT, FIX_VX, FIX_VY, Simulation, add_particles
+from ..engine.membrane import probe_stops
 from . import base, materials
 
+from .base import SIDES, platens
+
 HELD = FIX_VX | FIX_VY | FIX_ROT
-#: (wall name, side): -1 left, +1 right (as in :mod:`biaxcli.stages.membranes`)
-SIDES = (("left", -1), ("right", 1))
-
-
-def platens(sim: Simulation) -> tuple[float, float]:
-    """(y of the bottom platen, y of the top platen), m."""
-    w = sim.walls
-    return float(w.point[w.index("bottom"), 1]), float(w.point[w.index("top"), 1])
 
 
 def column_count(height: float, radius: float, strain_limit: float) -> int:
     """Balls per column: neighbours 2 R_b apart when the height reaches H (1 + eps_lim)."""
     return max(2, int(math.floor(height * (1.0 + min(strain_limit, 0.0)) / (2.0 * radius))))
-
-
-def first_touch_x(positions: np.ndarray, radius: np.ndarray, y: np.ndarray, r_ball: float, side: int,
-                  fallback: float) -> np.ndarray:
-    """x of a disk of radius ``r_ball`` at heights ``y`` [b] coming in horizontally from ``side``
-    (-1 left, +1 right) when it first touches one of the disks (positions [n, 2], radius [n]):
-    zero overlap.  ``fallback`` where no disk is within reach of a height."""
-    dy = y[:, None] - positions[None, :, 1]
-    reach = (radius + r_ball)[None, :]
-    inside = np.abs(dy) < reach
-    dx = np.sqrt(np.where(inside, reach**2 - dy**2, 0.0))
-    if side < 0:
-        cand = np.where(inside, positions[None, :, 0] - dx, np.inf)
-        x = cand.min(axis=1)
-    else:
-        cand = np.where(inside, positions[None, :, 0] + dx, -np.inf)
-        x = cand.max(axis=1)
-    return np.where(np.isfinite(x), x, fallback)
 
 
 def build(sim: Simulation, cfg) -> dict:
@@ -107,7 +84,9 @@ def build(sim: Simulation, cfg) -> dict:
     rb = cfg.boundary.boundary_radius
     y0, y1 = platens(sim)
     n_col = column_count(y1 - y0, rb, cfg.loading.strain_limit)
-    y = y0 + rb + np.arange(n_col) * ((y1 - y0 - 2.0 * rb) / (n_col - 1))
+    spacing = (y1 - y0 - 2.0 * rb) / (n_col - 1)
+    # the heights exactly as the probe search takes its slice centres (engine.membrane)
+    y = (y0 + rb - 0.5 * spacing) + (np.arange(n_col) + 0.5) * spacing
     p, w = sim.particles, sim.walls
     kn, ks = materials.ball_stiffness(cfg)
     out = {"balls_per_column": n_col, "column_spacing": float(y[1] - y[0])}
@@ -115,19 +94,17 @@ def build(sim: Simulation, cfg) -> dict:
     for name, side in SIDES:
         k = w.index(name)
         wall_x = float(w.point[k, 0])
-        x = first_touch_x(p.positions, p.radius, y, rb, side, wall_x + side * rb)
+        # the first touch of a ball coming in horizontally at each height (zero overlap); a
+        # height no particle reaches keeps the ball just outside the wall line
+        x = probe_stops(p.positions, p.radius, side, y[0], spacing, n_col, rb)
+        x = np.where(np.isnan(x), wall_x + side * rb, x)
         placed[name] = np.column_stack([x, y])
         out[f"{name}_wall_x"] = wall_x
     for name, _ in SIDES:
         idx = add_particles(sim, placed[name], rb, density=cfg.particles.density, kn=kn, ks=ks,
                             mu=cfg.particles.friction, fixed=HELD)
         out[f"{name}_index"] = idx
-    for name, _ in SIDES:
-        k = w.index(name)
-        w.active[k] = 0
-        w.velocity[k] = 0.0
-    w.velocity[:] = 0.0
-    sim.walls_changed()
+    base.remove_lateral_walls(sim)
     return out
 
 
@@ -230,6 +207,12 @@ class Columns:
             out[name] = (float(depth.mean()), float(depth.max()))
         return out
 
+    def indentation_summary(self, sim: Simulation) -> dict:
+        """``indentation_mean`` (mean of the two sides' means) and ``indentation_max``, m."""
+        ind = self.indentation(sim)
+        return {"indentation_mean": 0.5 * (ind["left"][0] + ind["right"][0]),
+                "indentation_max": max(ind["left"][1], ind["right"][1])}
+
     def servo(self, sim: Simulation, sigma: float, gain: float, max_velocity: float,
               interval: int = base.CONTROL_INTERVAL) -> dict:
         """Set every ball's velocity for the next ``interval`` steps: vx from its own servo (module
@@ -252,22 +235,3 @@ class Columns:
             p.velocities[idx, 1] = vb + (vt - vb) * (p.positions[idx, 1] - lo) / span
             p.omega[idx] = 0.0
         return f
-
-
-def specimen_measures(sim: Simulation, specimen: np.ndarray) -> dict:
-    """Unbalanced-force ratio, coordination number and kinetic energy of the specimen alone
-    (the held boundary balls excluded; their contacts with the specimen count as the specimen's
-    boundary contacts, like wall contacts)."""
-    p, c = sim.particles, sim.contacts
-    on = c.fn > 0
-    touch = on & (specimen[c.pair_i] | specimen[c.pair_j])
-    won = c.wall_fn > 0
-    fc = np.concatenate([c.fn[touch], c.wall_fn[won & specimen[c.wall_p]]])
-    free = specimen & ((p.fixed & 3) == 0)
-    fnet = np.hypot(p.force[free, 0], p.force[free, 1])
-    ratio = float(fnet.mean() / fc.mean()) if fc.size and fnet.size else 0.0
-    ends = (specimen[c.pair_i[on]].astype(np.int64) + specimen[c.pair_j[on]].astype(np.int64)).sum()
-    z = float(ends + np.count_nonzero(won & specimen[c.wall_p])) / max(int(specimen.sum()), 1)
-    v2 = (p.velocities[specimen] ** 2).sum(axis=1)
-    ke = float(0.5 * (p.mass[specimen] * v2).sum() + 0.5 * (p.inertia[specimen] * p.omega[specimen] ** 2).sum())
-    return {"unbalanced_ratio": ratio, "coordination": z, "kinetic_energy": ke}

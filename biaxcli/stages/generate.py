@@ -256,7 +256,7 @@ def advance(sim: Simulation, cfg, state: dict, cycles: int) -> base.StepReport:
         done_cycles += base.CONTROL_INTERVAL
         state["phase_cycles"] += base.CONTROL_INTERVAL
         ratio = sim.unbalanced_ratio()
-        if sim.step_count % cfg.loading.history_interval < base.CONTROL_INTERVAL:
+        if base.sample_due(sim, cfg):
             rows["cycle"].append(sim.step_count)
             rows["unbalanced_ratio"].append(ratio)
             rows["kinetic_energy"].append(sim.kinetic_energy())

@@ -145,7 +145,7 @@ class StressBoundary:
         return float(np.sum(f[sides["left"][0]])), float(-np.sum(f[sides["right"][0]]))
 
     def applied_stress(self, sim: Simulation) -> float:
-        y0, y1 = membranes.platens(sim)
+        y0, y1 = base.platens(sim)
         left, right = self.lateral_forces(sim)
         return 0.5 * (left + right) / ((y1 - y0) * sim.thickness)
 
@@ -195,7 +195,7 @@ def _platens(sim: Simulation, speed: float) -> None:
     w.velocity[w.index("top")] = (0.0, -speed)
 
 
-def _damping_frame(sim: Simulation, speed: float, rate_x: float, x_mid: float, on: bool) -> None:
+def _damping_frame(sim: Simulation, speed: float, rate_x: float, x_mid: float) -> None:
     """The frame local damping is measured against while loading (``loading.affine_damping``):
     the imposed vertical strain-rate field v_y = -(2 speed / H) (y - y_mid) and the specimen's
     lateral strain rate of the last control interval, v_x = rate_x (x - x_mid).  PFC's local
@@ -203,14 +203,8 @@ def _damping_frame(sim: Simulation, speed: float, rate_x: float, x_mid: float, o
     while straining: measured on Table 2 (stress mode, v_p = 0.05 m/s, to -0.5 %), the confining
     stress inside ran +10.8 % over the membrane's with plain damping, +10.6 % with only the
     vertical field removed, +0.7 % with both."""
-    sim.damping_frame[:] = 0.0
-    if on:
-        w = sim.walls
-        y0, y1 = float(w.point[w.index("bottom"), 1]), float(w.point[w.index("top"), 1])
-        sim.damping_frame[0] = rate_x
-        sim.damping_frame[3] = -2.0 * speed / (y1 - y0)
-        sim.damping_frame[4] = x_mid
-        sim.damping_frame[5] = 0.5 * (y0 + y1)
+    y0, y1 = base.platens(sim)
+    sim.damping_frame[:] = (rate_x, 0.0, 0.0, -2.0 * speed / (y1 - y0), x_mid, 0.5 * (y0 + y1))
 
 
 def _sample(sim: Simulation, cfg, boundary, w0: float, h0: float, speed: float) -> dict:
@@ -222,24 +216,20 @@ def _sample(sim: Simulation, cfg, boundary, w0: float, h0: float, speed: float) 
     w = sim.walls
     push = -0.5 * sum(float(w.force[w.index(n)] @ w.normal[w.index(n)]) for n in ("bottom", "top"))
     sigma_y = push / (width * sim.thickness)
-    r_all = sim.particles.radius if boundary.specimen is None else sim.particles.radius[boundary.specimen]
-    solid = float(np.sum(np.pi * r_all**2)) / (width * height)
-    inside = sim.stress(central_region(sim, specimen=boundary.specimen), solid_fraction=solid)
+    spec = boundary.specimen
+    r = sim.particles.radius if spec is None else sim.particles.radius[spec]
+    solid = float(np.sum(np.pi * r**2)) / (width * height)
+    inside = sim.stress(central_region(sim, specimen=spec), solid_fraction=solid)
     left, right = boundary.lateral_forces(sim)
-    if boundary.specimen is None:
-        m = {"unbalanced_ratio": sim.unbalanced_ratio(), "coordination": sim.coordination(),
-             "kinetic_energy": sim.kinetic_energy()}
-    else:
-        m = columns.specimen_measures(sim, boundary.specimen)
-    r = sim.particles.radius if boundary.specimen is None else sim.particles.radius[boundary.specimen]
+    applied = boundary.applied_stress(sim)
     d_mean = 2.0 * float(np.mean(r))
     rate = 2.0 * speed / height
     return {"cycle": sim.step_count, "time": sim.time, "eps_y": eps_y, "eps_x": eps_x, "eps_v": eps_x + eps_y,
             "height": height, "width": width, "platen_velocity": speed, "sigma_y_platen": sigma_y,
-            "sigma_x_applied": boundary.applied_stress(sim), "sigma_x_measured": inside[0, 0],
-            "sigma_y_measured": inside[1, 1], "deviatoric": sigma_y - boundary.applied_stress(sim),
-            "unbalanced_ratio": m["unbalanced_ratio"], "coordination": m["coordination"],
-            "kinetic_energy": m["kinetic_energy"],
+            "sigma_x_applied": applied, "sigma_x_measured": inside[0, 0],
+            "sigma_y_measured": inside[1, 1], "deviatoric": sigma_y - applied,
+            "unbalanced_ratio": sim.unbalanced_ratio(spec), "coordination": sim.coordination(spec),
+            "kinetic_energy": sim.kinetic_energy(spec),
             "inertial_number": inertial_number(rate, d_mean, cfg.particles.density, max(sigma_y, 1e-300)),
             "force_left": left, "force_right": right}
 
@@ -263,7 +253,7 @@ def advance(sim: Simulation, cfg, state: dict, cycles: int) -> base.StepReport:
             state["last_width"], state["last_time"] = width_now, sim.time
             x = sim.particles.positions[:, 0] if boundary.specimen is None else \
                 sim.particles.positions[boundary.specimen, 0]
-            _damping_frame(sim, speed, rate_x, 0.5 * (float(x.min()) + float(x.max())), True)
+            _damping_frame(sim, speed, rate_x, 0.5 * (float(x.min()) + float(x.max())))
         sim.run(base.CONTROL_INTERVAL)
         done_cycles += base.CONTROL_INTERVAL
         state["load_cycles"] += base.CONTROL_INTERVAL
@@ -271,7 +261,7 @@ def advance(sim: Simulation, cfg, state: dict, cycles: int) -> base.StepReport:
         if not math.isfinite(eps_y) or not np.all(np.isfinite(sim.particles.positions)):
             raise base.StageError(f"load: the simulation blew up at step {sim.step_count} (non-finite state)")
         end = eps_y <= lo.strain_limit
-        if sim.step_count % lo.history_interval < base.CONTROL_INTERVAL or end:
+        if base.sample_due(sim, cfg) or end:
             for k, v in _sample(sim, cfg, boundary, w0, h0, speed).items():
                 rows[k].append(v)
         if end:
@@ -283,11 +273,8 @@ def advance(sim: Simulation, cfg, state: dict, cycles: int) -> base.StepReport:
         sim.damping_frame[:] = 0.0
         summary = {"eps_y": eps_y, "load_cycles": state["load_cycles"]}
         if isinstance(boundary, VelocityBoundary):
-            ind = boundary.columns.indentation(sim)
             sl, sr = boundary.columns.stress(sim)
-            summary.update({"sigma_left": sl, "sigma_right": sr,
-                            "indentation_mean": 0.5 * (ind["left"][0] + ind["right"][0]),
-                            "indentation_max": max(ind["left"][1], ind["right"][1])})
+            summary.update({"sigma_left": sl, "sigma_right": sr, **boundary.columns.indentation_summary(sim)})
     frac = min(1.0, max(0.0, eps_y / lo.strain_limit))
     return base.StepReport(done_cycles, state["finished"], "vertical strain", eps_y, frac,
                            {k: np.asarray(v, dtype=np.float64) for k, v in rows.items()}, summary)

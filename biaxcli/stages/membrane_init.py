@@ -76,12 +76,7 @@ def advance(sim: Simulation, cfg, state: dict, cycles: int) -> base.StepReport:
     left, fl = wall_contacts(sim, "left")
     right, fr = wall_contacts(sim, "right")
     fl, fr, total = balance(fl, fr)
-    w = sim.walls
-    for name in ("left", "right"):
-        w.active[w.index(name)] = 0
-        w.velocity[w.index(name)] = 0.0
-    w.velocity[:] = 0.0
-    sim.walls_changed()
+    base.remove_lateral_walls(sim)
     p = sim.particles
     p.external_force[:] = 0.0
     p.external_force[left, 0] += fl
@@ -117,18 +112,17 @@ def _advance_velocity(sim: Simulation, cfg, state: dict, cycles: int) -> base.St
         state["settle_cycles"] += base.CONTROL_INTERVAL
         sl, sr = col.stress(sim)
         worst = max(abs(sl - sigma), abs(sr - sigma)) / sigma
-        ratio = columns.specimen_measures(sim, col.specimen)["unbalanced_ratio"]
+        ratio = sim.unbalanced_ratio(col.specimen)
         if worst <= s.tolerance and ratio <= s.equilibrium_ratio:
             state["within_cycles"] += base.CONTROL_INTERVAL
         else:
             state["within_cycles"] = 0
         settled = state["within_cycles"] >= s.sustain_cycles
         capped = state["settle_cycles"] >= b.settle_cycles
-        if sim.step_count % cfg.loading.history_interval < base.CONTROL_INTERVAL or settled or capped:
-            ind = col.indentation(sim)
-            for k, v in zip(VELOCITY_SERIES, (sim.step_count, sl, sr, ratio, worst,
-                                              0.5 * (ind["left"][0] + ind["right"][0]),
-                                              max(ind["left"][1], ind["right"][1]))):
+        if base.sample_due(sim, cfg) or settled or capped:
+            ind = col.indentation_summary(sim)
+            for k, v in zip(VELOCITY_SERIES, (sim.step_count, sl, sr, ratio, worst, ind["indentation_mean"],
+                                              ind["indentation_max"])):
                 rows[k].append(v)
         if settled or capped:
             state["settled"] = int(settled)
@@ -141,13 +135,11 @@ def _advance_velocity(sim: Simulation, cfg, state: dict, cycles: int) -> base.St
         for name, _ in columns.SIDES:
             p.velocities[col.index[name]] = 0.0
         sl, sr = col.stress(sim)
-        ind = col.indentation(sim)
         summary = {"balls_per_column": int(state["balls_per_column"]),
                    "boundary_balls": int(col.index["left"].size + col.index["right"].size),
                    "column_spacing": float(state["column_spacing"]), "settled": int(state["settled"]),
                    "settle_cycles": int(state["settle_cycles"]), "sigma_left": sl, "sigma_right": sr,
-                   "unbalanced_ratio": ratio, "indentation_mean": 0.5 * (ind["left"][0] + ind["right"][0]),
-                   "indentation_max": max(ind["left"][1], ind["right"][1]), "timestep": sim.dt}
+                   "unbalanced_ratio": ratio, **col.indentation_summary(sim), "timestep": sim.dt}
     frac = 1.0 if done else min(1.0, max(state["within_cycles"] / s.sustain_cycles,
                                          state["settle_cycles"] / b.settle_cycles))
     return base.StepReport(done_cycles, done, "column stress error", worst, frac,

@@ -11,14 +11,7 @@ import numpy as np
 
 from ..engine import Simulation
 from ..engine.membrane import membrane, membrane_forces
-
-SIDES = (("left", -1), ("right", 1))
-
-
-def platens(sim: Simulation) -> tuple[float, float]:
-    """(y of the bottom platen, y of the top platen), m."""
-    w = sim.walls
-    return float(w.point[w.index("bottom"), 1]), float(w.point[w.index("top"), 1])
+from .base import SIDES, platens  # noqa: F401  (re-exported for the membrane stages)
 
 
 def wall_contacts(sim: Simulation, name: str) -> tuple[np.ndarray, np.ndarray]:

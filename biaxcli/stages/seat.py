@@ -61,7 +61,7 @@ def advance(sim: Simulation, cfg, state: dict, cycles: int) -> base.StepReport:
             state["within_cycles"] += base.CONTROL_INTERVAL
         else:
             state["within_cycles"] = 0
-        if sim.step_count % cfg.loading.history_interval < base.CONTROL_INTERVAL:
+        if base.sample_due(sim, cfg):
             width, height = base.box_size(sim.walls)
             inner = sim.stress((sim.walls.point[2, 0], sim.walls.point[3, 0], sim.walls.point[0, 1], sim.walls.point[1, 1]))
             for k, v in zip(names, (sim.step_count, 0.5 * (stresses["left"] + stresses["right"]),
