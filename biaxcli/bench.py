@@ -37,24 +37,58 @@ def synthetic_packing(n: int, radius: float = 1e-3, seed: int = 0) -> tuple[np.n
 
 
 def read_packing(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
-    """Read a CSV with a header naming columns x, y, r (m). Rows that do not parse are errors."""
+    """Read a CSV with a header naming columns x, y, r (m).
+
+    Refused with a ValueError naming the file and line: rows that do not parse or have more
+    fields than the header, non-finite values, radii <= 0, and disks that overlap by more than
+    :data:`biaxcli.config.MAX_OVERLAP_FRACTION` of the smaller radius (what the blow-up check
+    of a run would stop at; duplicated rows overlap fully).
+    """
     rows = []
-    with open(path, newline="") as fh:
-        reader = csv.DictReader(fh)
-        missing = {"x", "y", "r"} - set(reader.fieldnames or [])
-        if missing:
-            raise ValueError(f"{path}: missing column(s) {sorted(missing)}; the header must name x, y, r")
-        for lineno, row in enumerate(reader, start=2):
-            try:
-                rows.append((float(row["x"]), float(row["y"]), float(row["r"])))
-            except (TypeError, ValueError):
-                raise ValueError(f"{path}:{lineno}: cannot read x, y, r from {row}") from None
+    try:
+        with open(path, newline="", encoding="utf-8") as fh:
+            reader = csv.DictReader(fh)
+            missing = {"x", "y", "r"} - set(reader.fieldnames or [])
+            if missing:
+                raise ValueError(f"{path}: missing column(s) {sorted(missing)}; the header must name x, y, r")
+            for lineno, row in enumerate(reader, start=2):
+                if None in row:
+                    raise ValueError(f"{path}:{reader.line_num}: more fields than the header names: {row[None]}")
+                try:
+                    rows.append((float(row["x"]), float(row["y"]), float(row["r"])))
+                except (TypeError, ValueError):
+                    raise ValueError(f"{path}:{reader.line_num}: cannot read x, y, r from {row}") from None
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"{path}: not UTF-8 text (byte {exc.start})") from None
+    except csv.Error as exc:
+        raise ValueError(f"{path}: malformed CSV: {exc}") from None
     arr = np.array(rows, dtype=np.float64).reshape(-1, 3)
     if arr.shape[0] == 0:
         raise ValueError(f"{path}: no particles")
-    if not np.all(np.isfinite(arr)) or not np.all(arr[:, 2] > 0):
-        raise ValueError(f"{path}: every x, y must be finite and every r > 0")
-    return arr[:, :2].copy(), arr[:, 2].copy()
+    bad = ~np.isfinite(arr).all(axis=1) | ~(arr[:, 2] > 0)
+    if bad.any():
+        k = int(np.argmax(bad))
+        raise ValueError(f"{path}: particle {k + 1} (data row {k + 1}): every x, y must be finite and every r > 0, "
+                         f"got x, y, r = {arr[k].tolist()}")
+    pos, r = arr[:, :2].copy(), arr[:, 2].copy()
+    _refuse_overlaps(path, pos, r)
+    return pos, r
+
+
+def _refuse_overlaps(path, pos: np.ndarray, r: np.ndarray) -> None:
+    """ValueError when two disks overlap beyond the blow-up limit (biaxcli.guard's test)."""
+    from .config import MAX_OVERLAP_FRACTION
+    from .engine.neighbors import build_contacts
+    from .guard import deepest_overlap
+
+    p = Particles.from_arrays(pos, r, density=1.0, kn=1.0, ks=1.0, mu=0.0)
+    c = build_contacts(p, Walls(), 0.0)
+    deepest = deepest_overlap(pos, r, c.pair_i, c.pair_j, MAX_OVERLAP_FRACTION)
+    if deepest is not None:
+        i, j, frac = deepest
+        raise ValueError(f"{path}: particles {i + 1} and {j + 1} (data rows {i + 1} and {j + 1}) overlap by "
+                         f"{frac:.3g} of the smaller radius, more than {MAX_OVERLAP_FRACTION}; the packing is not "
+                         f"a valid assembly")
 
 
 def write_packing(path: str | Path, positions: np.ndarray, radius: np.ndarray) -> None:

@@ -17,14 +17,17 @@ Layout (schema 1)::
         stage_state/        arrays as datasets, scalars / strings / None as attrs
     /history/<stage>/<series>   resizable float64 [rows]; a stage's series have equal length
     /stages/<stage>         attrs: completed, steps, wall_time, and summary numbers
+    /snapshots/<stage>/<step_count:012d>   particle snapshots (attrs: scalars; datasets: arrays)
 
 Atomic writes
 -------------
 Every write builds the new file at ``<name>.tmp`` next to the run file, fsyncs it and then
 ``os.replace``-s it onto the run file, so a crash leaves either the old or the new file, never a
-half-written one.  The new file is a full copy of the old one (a plain file copy, or an HDF5
-object copy that leaves out pruned checkpoints, so that their space is reclaimed).  Copying the
-whole file on every write costs O(file size); that is fine for the run sizes of now, and the API
+half-written one.  The new file is a full copy of the old one (the old file's bytes, or an HDF5
+object copy that leaves out pruned checkpoints, so that their space is reclaimed), built in
+memory and written out in one piece, so a full disk or a file-size limit fails that plain write
+(a one-line CheckpointError naming the cause) and never an HDF5 flush.  Copying the
+whole file on every write costs O(file size) in time and memory; that is fine for the run sizes of now, and the API
 (functions taking the run path, never an open file) lets a later version switch to in-place
 writes with a journal without changing callers.  Batch history rows: one ``append_history`` call
 with many rows costs one copy.
@@ -39,12 +42,13 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import datetime
+import errno
 import hashlib
+import io
 import json
 import math
 import os
 import re
-import shutil
 from pathlib import Path
 from typing import Any, Iterator
 
@@ -60,7 +64,7 @@ PARTIAL = "partial"
 
 #: simulation parameters stored as checkpoint attrs (besides the counters)
 SIM_PARAMETERS = ("local_damping", "viscous_damping", "gravity", "timestep_factor", "fixed_timestep",
-                  "skin", "thickness")
+                  "skin", "thickness", "rolling_friction", "rolling_stiffness")
 
 _NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
 
@@ -99,6 +103,26 @@ def _py(value: Any) -> Any:
 
 def _tmp_path(path: Path) -> Path:
     return path.with_name(path.name + ".tmp")
+
+
+#: errno -> what it means for a run file write (h5py reports the errno inside its message)
+_WRITE_ERRORS = {errno.ENOSPC: "the disk is full", errno.EDQUOT: "the disk quota is exceeded",
+                 errno.EFBIG: "the file size limit is reached", errno.EACCES: "no permission to write there",
+                 errno.EPERM: "no permission to write there", errno.EROFS: "the file system is read-only",
+                 errno.ENOENT: "the directory does not exist", errno.EIO: "an input/output error of the disk"}
+
+
+def _write_failure(path: Path, exc: BaseException, new: bool = False) -> str:
+    """One line for a failed write: the cause in words where the errno is known, and that the
+    run file is as it was before the write (the new contents went to ``<name>.tmp``)."""
+    code = getattr(exc, "errno", None)
+    if code is None:
+        found = re.search(r"errno = (\d+)", str(exc))
+        code = int(found.group(1)) if found else None
+    cause = _WRITE_ERRORS.get(code)
+    head = f"{path}: write failed" + (f" ({cause})" if cause else "")
+    kept = "" if new else "; the run file is unchanged (its last checkpoint is intact)"
+    return f"{head}: {_one_line(exc)}{kept}"
 
 
 # -- checksum -----------------------------------------------------------------------------------
@@ -239,6 +263,15 @@ def _fsync_dir(directory: Path) -> None:
         os.close(fd)
 
 
+def _write_image(tmp: Path, data) -> None:
+    """Write ``data`` (bytes-like) to ``tmp`` and fsync it; OSError (ENOSPC, EFBIG, EACCES...) as
+    the system reports it."""
+    with open(tmp, "wb") as fh:
+        fh.write(data)
+        fh.flush()
+        os.fsync(fh.fileno())
+
+
 @contextlib.contextmanager
 def _rewrite(path, *, drop: tuple[str, ...] = (), new: bool = False) -> Iterator[h5py.File]:
     """Yield a writable copy of the run file at ``<path>.tmp``; on success it replaces the file.
@@ -255,27 +288,26 @@ def _rewrite(path, *, drop: tuple[str, ...] = (), new: bool = False) -> Iterator
     f = None
     try:
         try:
-            if new:
-                f = h5py.File(tmp, "w")
-            elif drop:
-                f = h5py.File(tmp, "w")
-                with h5py.File(path, "r") as src:
-                    _copy_tree(src, f, set(drop))
+            # the new file is built in memory and written out by _write_image: HDF5 itself never
+            # meets a full disk (a failed HDF5 flush leaves the library's file half-closed, and
+            # the interpreter then crashed at exit: measured with RLIMIT_FSIZE, h5py 3.16)
+            if new or drop:
+                image = io.BytesIO()
+                f = h5py.File(image, "w")
+                if drop:
+                    with h5py.File(path, "r") as src:
+                        _copy_tree(src, f, set(drop))
             else:
-                shutil.copyfile(path, tmp)
-                f = h5py.File(tmp, "r+")
+                image = io.BytesIO(path.read_bytes())
+                f = h5py.File(image, "r+")
             yield f
             f.close()
             f = None
-            fd = os.open(tmp, os.O_RDONLY)
-            try:
-                os.fsync(fd)
-            finally:
-                os.close(fd)
+            _write_image(tmp, image.getbuffer())
             os.replace(tmp, path)
             _fsync_dir(path.parent if str(path.parent) else Path("."))
         except (OSError, RuntimeError) as exc:
-            raise CheckpointError(f"{path}: write failed: {_one_line(exc)}") from exc
+            raise CheckpointError(_write_failure(path, exc, new)) from exc
     except BaseException:
         if f is not None:
             with contextlib.suppress(Exception):
@@ -429,6 +461,8 @@ def save_checkpoint(path, sim, stage: str, label: str, stage_state: dict | None 
         a["fixed_timestep"] = np.float64(math.nan if sim.fixed_timestep is None else sim.fixed_timestep)
         a["skin"] = np.float64(sim.skin)
         a["thickness"] = np.float64(sim.thickness)
+        a["rolling_friction"] = np.float64(sim.rolling_friction)
+        a["rolling_stiffness"] = np.float64(sim.rolling_stiffness)
         a["saved"] = _now()
         if rng_json is not None:
             a["rng_state"] = rng_json
@@ -486,7 +520,7 @@ def load_checkpoint(path, name: str | None = None, stage: str | None = None):
     simulation gives bit-identical results to continuing the one that was saved.
     """
     from .engine import Particles, Simulation, Walls
-    from .engine.neighbors import PRIMARY_FIELDS, contacts_from_arrays
+    from .engine.neighbors import OPTIONAL_FIELDS, PRIMARY_FIELDS, contacts_from_arrays
 
     path = Path(path)
     with _reading(path) as f:
@@ -509,7 +543,7 @@ def load_checkpoint(path, name: str | None = None, stage: str | None = None):
         names = [str(s) for s in g["walls"]["names"].asstr()[()].reshape(-1).tolist()]
         wdata["names"] = names
         walls = Walls(**wdata)
-        stored = arrays("contacts", PRIMARY_FIELDS)
+        stored = arrays("contacts", [n for n in PRIMARY_FIELDS if n not in OPTIONAL_FIELDS or n in g["contacts"]])
         energy = np.array(g["energy"][()], dtype=np.float64)
         stage_state = _read_stage_state(g["stage_state"])
         rng_json = a.get("rng_state")
@@ -520,7 +554,9 @@ def load_checkpoint(path, name: str | None = None, stage: str | None = None):
                      gravity=tuple(float(x) for x in np.asarray(a["gravity"]).reshape(2)),
                      timestep_factor=float(a["timestep_factor"]),
                      timestep=None if math.isnan(fixed) else fixed,
-                     skin=float(a["skin"]), thickness=float(a["thickness"]))
+                     skin=float(a["skin"]), thickness=float(a["thickness"]),
+                     rolling_friction=float(a.get("rolling_friction", 0.0)),
+                     rolling_stiffness=float(a.get("rolling_stiffness", 1.0)))
     # the constructor rebuilt the neighbour list: restore the stored one and the counters
     sim.contacts = contacts_from_arrays(particles, walls, stored)
     sim.dt = float(a["dt"])
@@ -645,6 +681,28 @@ def read_history(path, stage: str | None = None) -> dict:
         return {s: {k: hist[s][k][()] for k in hist[s]} for s in hist}
 
 
+def truncate_history(path, stage: str, last_cycle: int, *, series: str = "cycle") -> int:
+    """Drop the rows of ``stage``'s history whose ``series`` value (the step count at which the
+    row was taken) is beyond ``last_cycle``; returns how many were dropped (0: no rewrite).
+
+    History is appended after every chunk, checkpoints less often, so a run killed in between
+    (SIGKILL, power loss) leaves rows past its last checkpoint; the resumed stage takes them
+    again, so the driver cuts them first.  Rows are in step order; a stage without the series
+    is left alone."""
+    with _reading(path) as f:
+        hist = f["history"] if "history" in f else {}
+        if stage not in hist or series not in hist[stage]:
+            return 0
+        steps = hist[stage][series][()]
+    keep = int(np.searchsorted(steps, last_cycle, side="right"))
+    if keep == steps.shape[0]:
+        return 0
+    with _rewrite(path) as f:
+        for ds in f["history"][stage].values():
+            ds.resize((keep,))
+    return int(steps.shape[0] - keep)
+
+
 # -- stage status -------------------------------------------------------------------------------
 def mark_stage(path, stage: str, completed: bool, steps: int, wall_time: float, **summary) -> None:
     """Record the status of a stage (replacing an earlier mark): completed, steps, wall_time (s)
@@ -683,3 +741,45 @@ def read_stages(path) -> dict:
     with _reading(path) as f:
         stages = f["stages"] if "stages" in f else {}
         return {s: {k: _py(v) for k, v in stages[s].attrs.items()} for s in stages}
+
+
+# -- particle snapshots (the report's local-field history) ----------------------------------------
+def _snapshot_name(step_count: int) -> str:
+    return f"{int(step_count):012d}"
+
+
+def append_snapshots(path, stage: str, snapshots: list) -> int:
+    """Store particle snapshots of ``stage`` under ``/snapshots/<stage>/<step_count:012d>``;
+    returns how many the stage has now.  Each snapshot is a flat dict with ``step_count``:
+    numbers become attrs, arrays datasets (:func:`biaxcli.report.snapshots.take`).  A snapshot at
+    a step count already stored replaces it (a resumed stage may take it again)."""
+    _check_name("stage", stage)
+    if not snapshots:
+        with _reading(path) as f:
+            return len(f["snapshots"][stage]) if "snapshots" in f and stage in f["snapshots"] else 0
+    items = []
+    for snap in snapshots:
+        if not isinstance(snap, dict) or "step_count" not in snap:
+            raise ValueError("a snapshot must be a dict with a 'step_count'")
+        items.append((_snapshot_name(snap["step_count"]), _stage_state_items(snap)))
+    with _rewrite(path) as f:
+        group = f.require_group("snapshots").require_group(stage)
+        for name, values in items:
+            if name in group:
+                del group[name]
+            g = group.create_group(name)
+            for key, kind, value in values:
+                if kind == "attr":
+                    g.attrs[key] = value
+                else:
+                    g.create_dataset(key, data=value)
+        return len(group)
+
+
+def read_snapshots(path, stage: str) -> list[dict]:
+    """The snapshots of ``stage`` in step order (dicts as stored), ``[]`` when there are none."""
+    with _reading(path) as f:
+        if "snapshots" not in f or stage not in f["snapshots"]:
+            return []
+        group = f["snapshots"][stage]
+        return [_read_stage_state(group[name]) for name in sorted(group)]

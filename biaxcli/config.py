@@ -25,6 +25,7 @@ Public API::
 from __future__ import annotations
 
 import difflib
+import json
 import math
 import tomllib
 from datetime import date, datetime, time
@@ -41,6 +42,7 @@ __all__ = [
     "load_config", "config_from_dict", "config_from_toml_text", "config_to_toml", "config_with_overrides",
     "ball_kn", "ball_ks", "contact_kn", "wall_kn", "wall_ks",
     "r_max", "mean_r2", "estimated_particle_count", "fishtank_particle_count",
+    "estimated_memory", "machine_memory", "check_resources",
 ]
 
 #: The pipeline, in the order the stages run.
@@ -61,6 +63,24 @@ DEFAULT_STAGES: tuple[str, ...] = default_stages("stress")
 
 #: Specimen must be at least this many largest radii wide (and high): 4 largest particles across.
 MIN_RMAX_ACROSS = 8.0
+
+#: Limits shared with the blow-up check (biaxcli.guard), here so that the config refuses up front
+#: what would only blow up later.  A ball-ball overlap beyond this fraction of the smaller radius
+#: is a blow-up; the config refuses contact moduli whose mean contact overlap at the largest
+#: target stress exceeds 1/FORCE_CHAIN_FACTOR of it: the strong force chains of a 2-D granular
+#: packing carry up to about 5-6 times the mean normal force (Radjai et al. 1996, Phys. Rev. Lett.
+#: 77, 274: the force distribution's exponential tail).
+MAX_OVERLAP_FRACTION = 0.5
+FORCE_CHAIN_FACTOR = 5.0
+#: A particle centre beyond the box of the four walls by more than this fraction of the box size is
+#: outside the specimen (guard); the config refuses walls so soft that the largest disk, pressed at
+#: the wall's target stress over its diameter, would sink that far into them.
+OUTSIDE_FRACTION = 0.25
+#: At most this many particles: the contact arrays index particles with int32 (engine.neighbors).
+MAX_PARTICLES = 2**31 - 1
+#: At least this many: 4 x 4 disks, what the smallest box MIN_RMAX_ACROSS allows holds when dense.
+#: Fewer cannot form a specimen (2 disks: the seat servo closed the lateral walls past each other).
+MIN_PARTICLES = 16
 
 
 class ConfigError(Exception):
@@ -163,6 +183,14 @@ class ParticlesConfig(_Section):
     stiffness_ratio: PosFloat = _f(desc="Ball stiffness ratio; ball ks = kn / ratio", unit="1",
                                    symbol="k_n/k_s")
     friction: NonNegFloat = _f(desc="Ball friction coefficient", unit="1", symbol="mu")
+    # not in the paper: Iwashita & Oda (1998) rolling resistance, the usual way to get realistic
+    # shear bands from disks (kernels.ball_ball_rolling)
+    rolling_friction: NonNegFloat = _f(
+        0.0, desc="Rolling resistance coefficient: limit moment mu_r R_r Fn with R_r = r_i r_j/(r_i + r_j); "
+                  "0 = no rolling resistance (the paper's model)", unit="1", symbol="mu_r")
+    rolling_stiffness: PosFloat = _f(
+        1.0, desc="Rolling stiffness factor: k_r = factor x ks x R_r^2 (Iwashita & Oda 1998)", unit="1",
+        symbol="beta_r")
 
 
 class WallsConfig(_Section):
@@ -218,6 +246,13 @@ class LoadingConfig(_Section):
     affine_damping: bool = _f(
         True, desc="Measure local damping against the imposed vertical strain-rate field while loading "
                    "(false: PFC's plain local damping, which also resists the imposed motion)", unit="-")
+    local_damping: Optional[_bounded(float, 0.0, 1.0, lo_closed=True)] = _f(
+        None, desc="PFC local damping coefficient while loading; unset: engine.local_damping. Local damping "
+                   "resists every non-affine motion, a sliding shear band included, and so adds to the "
+                   "confinement the specimen feels (docs/config.md, [loading])", unit="1", symbol="alpha_load")
+    snapshots: _bounded(int, 0, lo_closed=True, note="0 records none") = _f(
+        20, desc="Particle snapshots recorded over the load for the report's local-field history, the "
+                 "k-th when eps_y passes k/N of the strain limit", unit="1", symbol="N_snap")
 
     @model_validator(mode="after")
     def _stages_fit(self):
@@ -271,7 +306,11 @@ class GenerateConfig(_Section):
     """``[generate]``: the radius-expansion generation of the assembly (Eq. 14, Fig. 1)."""
 
     seed: _bounded(int, 0, lo_closed=True) = _f(1, desc="Random seed of the particle placement", unit="-")
-    initial_size_factor: _bounded(float, 0.0, 1.0, hi_closed=True) = _f(
+    # at least 0.1: placed at f of their size and expanded by ~1/f, disks overlap by up to ~2 (1 - f)
+    # of a radius, nearly on top of each other for small f; below ~1e-8 Eq. 14's measured
+    # porosity rounds to 1 and the expansion factor is a division by zero
+    initial_size_factor: _bounded(float, 0.1, 1.0, lo_closed=True, hi_closed=True,
+                                  note="smaller sizes pile the expanded disks on top of each other") = _f(
         0.5, desc="Radii are generated at this fraction of their final size (Fig. 1: half)", unit="1")
     seating_stress: Optional[PosFloat] = _f(
         None, desc="Isotropic stress installed at the end of generation, before friction is assigned; "
@@ -346,6 +385,27 @@ class Config(BaseModel):
                     f"(at least 4 of the largest particles across)")
         if problems:
             raise ValueError(" | ".join(problems))
+        count = _count(self)
+        if count < MIN_PARTICLES:
+            raise ValueError(
+                f"particles.porosity = {self.particles.porosity!r}, specimen.height = {self.specimen.height!r}, "
+                f"specimen.width = {self.specimen.width!r} with particles.r_min = {self.particles.r_min!r}: "
+                f"{count:.0f} disks; a biaxial specimen needs at least {MIN_PARTICLES} (4 across, 4 high); "
+                f"use a larger specimen, smaller particles or a lower porosity")
+        if not count <= MAX_PARTICLES:
+            raise ValueError(
+                f"specimen.height = {self.specimen.height!r}, specimen.width = {self.specimen.width!r} with "
+                f"particles.r_min = {self.particles.r_min!r}: about {count:.3g} disks, more than biax can index "
+                f"({MAX_PARTICLES}); use a smaller specimen or larger particles")
+        return self
+
+    @model_validator(mode="after")
+    def _stiff_enough(self):
+        """Refuse stiffnesses that cannot carry the target stresses with small overlaps, and a
+        gravity whose weight the platen servo cannot hold within its tolerance."""
+        problems = _stiffness_problems(self)
+        if problems:
+            raise ValueError(" | ".join(problems))
         return self
 
 
@@ -366,7 +426,7 @@ def _show(v: Any, limit: int = 80) -> str:
     elif isinstance(v, int):
         s = str(v)
     elif isinstance(v, str):
-        s = '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+        s = json.dumps(v, ensure_ascii=False)  # a TOML basic string: quotes, backslashes, newlines escaped
     elif isinstance(v, (list, tuple)):
         s = "[" + ", ".join(_show(x, limit) for x in v) + "]"
     elif isinstance(v, dict):
@@ -654,6 +714,140 @@ def fishtank_particle_count(cfg: Config) -> int:
     """The count PFC's fishtank generator uses, from the mean radius r = (R_min + R_max)/2:
     ``int(H w (1 - n) / (pi r^2))``.  For Table 2 it gives 563, the paper's "number of assembly
     balls"; the E[r^2] estimate of :func:`estimated_particle_count` gives about 552."""
+    return int(_count(cfg))
+
+
+def _count(cfg) -> float:
+    """The fishtank count as a float: inf where it overflows (validation refuses those)."""
     s = cfg.specimen
-    rbar = 0.5 * (cfg.particles.r_min + r_max(cfg))
-    return int(s.height * s.width * (1.0 - cfg.particles.porosity) / (math.pi * rbar * rbar))
+    rbar = 0.5 * (cfg.particles.r_min + cfg.particles.r_min * cfg.particles.r_ratio)
+    denom = math.pi * rbar * rbar
+    area = s.height * s.width * (1.0 - cfg.particles.porosity)
+    return math.floor(area / denom) if denom > 0.0 and math.isfinite(area / denom) else math.inf
+
+
+def _over(a: float, b: float) -> float:
+    """a / b, inf where b underflowed to 0 (tiny stiffnesses must be refused, not divide by 0)."""
+    return a / b if b > 0.0 else math.inf
+
+
+def _stiffness_problems(cfg) -> list[str]:
+    """The checks of ``Config._stiff_enough`` (one message per problem).
+
+    * Ball contacts: a contact carrying the mean force of a stress sigma over a disk's diameter,
+      F = 2 r sigma t, overlaps U = F / K^n, i.e. U / r = 2 sigma t / K^n with K^n = E_c t
+      (Eq. 12).  With sigma the largest target (servo stresses, seating stress), U / r must stay
+      below MAX_OVERLAP_FRACTION / FORCE_CHAIN_FACTOR.
+    * Walls: the largest disk against a wall at its target stress sinks U = 2 R_max sigma t / K_w
+      into it (K_w the ball-wall series stiffness); U must stay below OUTSIDE_FRACTION of the
+      specimen's width (lateral walls, sigma_x^t) or height (platens, sigma_y^t).
+    * Gravity: the platens' servo holds each platen at sigma_y^t within servo.tolerance, but the
+      bottom one also carries the weight, rho (1 - n) |g_y| H per unit area; that must stay
+      below tolerance x sigma_y^t (likewise g_x with the lateral walls and sigma_x^t).
+    """
+    sp, pa, sv = cfg.specimen, cfg.particles, cfg.servo
+    out = []
+    sigma0 = cfg.generate.seating_stress
+    stresses = {"servo.confining_stress": sv.confining_stress, "servo.vertical_stress": sv.vertical_stress}
+    if sigma0 is not None:
+        stresses["generate.seating_stress"] = sigma0
+    key, sigma = max(stresses.items(), key=lambda kv: kv[1])
+    rel = _over(2.0 * sigma * sp.thickness, contact_kn(cfg))
+    allowed = MAX_OVERLAP_FRACTION / FORCE_CHAIN_FACTOR
+    if not rel <= allowed:
+        out.append(f"particles.contact_modulus = {pa.contact_modulus!r}: too soft for {key} = {sigma!r} Pa: a contact "
+                   f"carrying the mean force would overlap {rel:.3g} of a radius (2 sigma t / K^n, K^n = E_c t with "
+                   f"specimen.thickness = {sp.thickness!r}), and the strong "
+                   f"force chains about {FORCE_CHAIN_FACTOR:g} times that; need at most {allowed:g}, i.e. "
+                   f"particles.contact_modulus >= {2.0 * sigma / allowed:.3g} Pa")
+    rmax = r_max(cfg)
+    kn_ball = ball_kn(cfg)
+    for which, factor_key, stress_key, stress, size_key, size in (
+            ("lateral", "walls.lateral_stiffness_factor", "servo.confining_stress", sv.confining_stress,
+             "specimen.width", sp.width),
+            ("vertical", "walls.vertical_stiffness_factor", "servo.vertical_stress", sv.vertical_stress,
+             "specimen.height", sp.height)):
+        kw = wall_kn(cfg, which)
+        k_contact = _over(kn_ball * kw, kn_ball + kw)
+        sink = _over(2.0 * rmax * stress * sp.thickness, k_contact)
+        if not sink <= OUTSIDE_FRACTION * size:
+            factor = getattr(cfg.walls, factor_key.split(".")[1])
+            out.append(f"{factor_key} = {factor!r}: the {'lateral walls' if which == 'lateral' else 'platens'} are "
+                       f"too soft for {stress_key} = {stress!r} Pa: the largest disk (R_max = {rmax:.3g} m) would "
+                       f"sink {sink:.3g} m into them (2 R_max sigma t / K_w, K_w = {k_contact:.3g} N/m with "
+                       f"specimen.thickness = {sp.thickness!r}), more than "
+                       f"{OUTSIDE_FRACTION:g} of {size_key} = {size!r} m; raise the factor or "
+                       f"particles.contact_modulus")
+    gx, gy = cfg.engine.gravity
+    rho = pa.density * (1.0 - pa.porosity)
+    for g, across, size_key, stress_key, stress in ((gy, sp.height, "specimen.height", "servo.vertical_stress",
+                                                     sv.vertical_stress),
+                                                    (gx, sp.width, "specimen.width", "servo.confining_stress",
+                                                     sv.confining_stress)):
+        weight = rho * abs(g) * across
+        if not weight <= sv.tolerance * stress:
+            out.append(f"engine.gravity = {_show(list(cfg.engine.gravity))}: the specimen's weight, "
+                       f"rho (1 - n) |g| {size_key.split('.')[1]} = {weight:.4g} Pa, exceeds servo.tolerance x "
+                       f"{stress_key} = {sv.tolerance * stress:.4g} Pa, so the servo cannot hold the opposite walls "
+                       f"at one target stress; lower the gravity or raise the stress")
+    return out
+
+
+#: bytes of memory per particle at the peak of a run.  Measured (scripts/hard_cases.py large,
+#: 201,307 disks): 1.5 kB a disk for the state, the contact list and its rebuild temporaries;
+#: plus the run file, which every write holds in memory once (checkpoint.py, "Atomic writes"):
+#: 0.3 kB a disk per checkpoint, and a finished run keeps up to two per stage (its end and its
+#: last partial), 3 kB.  Rounded up.
+BYTES_PER_PARTICLE = 5000
+#: memory of the interpreter, numpy, h5py and the compiled kernels, bytes (measured ~0.13 GB)
+BASE_MEMORY = 200e6
+
+
+def machine_memory() -> float:
+    """Memory this process may use, bytes: the physical memory, or less where a cgroup limit or
+    RLIMIT_AS says so (inf when unknown)."""
+    import os
+    import resource
+
+    limits = [math.inf]
+    try:
+        limits.append(os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
+    except (ValueError, OSError, AttributeError):
+        pass
+    for cg in ("/sys/fs/cgroup/memory.max", "/sys/fs/cgroup/memory/memory.limit_in_bytes"):
+        try:
+            text = Path(cg).read_text().strip()
+        except OSError:
+            continue
+        if text.isdigit():
+            limits.append(float(text))
+    soft = resource.getrlimit(resource.RLIMIT_AS)[0]
+    if soft not in (resource.RLIM_INFINITY, -1) and soft > 0:
+        limits.append(float(soft))
+    return float(min(limits))
+
+
+def estimated_memory(cfg: Config) -> float:
+    """Peak memory of a run, bytes: BASE_MEMORY + BYTES_PER_PARTICLE x (the disks generate
+    makes + the boundary balls of the ``velocity`` mode)."""
+    n = _count(cfg)
+    if cfg.boundary.mode == "velocity":
+        n += 2.0 * cfg.specimen.height / (2.0 * cfg.boundary.boundary_radius) + 2.0
+    return BASE_MEMORY + BYTES_PER_PARTICLE * n
+
+
+def check_resources(cfg: Config, available: float | None = None) -> None:
+    """Refuse, before anything is allocated, a run whose particles would not fit in memory
+    (:func:`estimated_memory` against :func:`machine_memory`, or ``available`` bytes); raises
+    :class:`ConfigError` naming the keys that set the particle count."""
+    need = estimated_memory(cfg)
+    have = machine_memory() if available is None else float(available)
+    if need <= have:
+        return
+    s, p = cfg.specimen, cfg.particles
+    balls = " and the velocity mode's boundary balls (boundary.boundary_radius)" if cfg.boundary.mode == "velocity" else ""
+    raise ConfigError([
+        f"specimen.height = {s.height!r}, specimen.width = {s.width!r}, particles.r_min = {p.r_min!r}, "
+        f"particles.r_ratio = {p.r_ratio!r}, particles.porosity = {p.porosity!r}: about {_count(cfg):.4g} disks"
+        f"{balls}, which need about {need / 1e9:.3g} GB of memory; this machine allows {have / 1e9:.3g} GB; use a "
+        f"smaller specimen or larger particles"])

@@ -15,13 +15,17 @@ from __future__ import annotations
 
 import datetime as _dt
 import json
+import signal
+import threading
 import time
+import traceback
 from pathlib import Path
 
 import numpy as np
 
 from . import checkpoint as ck
 from . import config as C
+from . import guard, lock
 from .stages import base, generate, homogenize, load, membrane_init, seat
 
 #: stage name -> module with start(sim, cfg, rng) and advance(sim, cfg, state, cycles)
@@ -50,11 +54,36 @@ MODE_STAGES = C.MODE_STAGES
 AVAILABLE_MODES = ("rigid", "stress", "velocity")
 
 CHUNK_CYCLES = 2000
+#: a chunk is also cut to about this many seconds (from the pace of the last one), so that on
+#: large specimens a signal, the blow-up check and a progress update come at least this often:
+#: a SIGTERM's checkpoint then lands within a batch scheduler's usual 30 s grace (Slurm's KillWait
+#: default), while the history append after each chunk (a rewrite of the run file, ~0.5 s at
+#: 200,000 disks) stays a few per cent of the time
+CHUNK_SECONDS = 15.0
+#: first guess of the seconds per cycle and particle, before a chunk has been timed (~2x the
+#: engine's one-thread cost with the stages' per-interval Python work)
+PACE_GUESS = 2e-7
 RUN_FILE = "run.h5"
+#: signals that stop a run with a checkpoint of the current step (SIGHUP: the terminal closed)
+STOP_SIGNALS = tuple(getattr(signal, name) for name in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, name))
 
 
 class RunError(RuntimeError):
     """A run cannot start or continue (bad directory, unknown stage, refused branch...)."""
+
+
+class RunFailure(RunError):
+    """A stage blew up (:mod:`biaxcli.guard`) or failed with an internal error; the message names
+    the stage, the step, what went wrong, the last good checkpoint and the diagnostic one."""
+
+
+class Interrupted(RunError):
+    """The run stopped on a signal after checkpointing the current step; ``signum`` is the
+    signal, ``checkpoint`` the checkpoint written (None at a stage boundary)."""
+
+    def __init__(self, message: str, signum: int, checkpoint: str | None = None):
+        super().__init__(message)
+        self.signum, self.checkpoint = signum, checkpoint
 
 
 def run_file(run_dir: Path) -> Path:
@@ -62,9 +91,14 @@ def run_file(run_dir: Path) -> Path:
 
 
 def log(run_dir: Path, message: str) -> None:
+    """Append a line to the run's log.txt; best effort (a full disk must not turn the real
+    error into a failure to log it)."""
     stamp = _dt.datetime.now().isoformat(timespec="seconds")
-    with open(Path(run_dir) / "log.txt", "a") as fh:
-        fh.write(f"{stamp} {message}\n")
+    try:
+        with open(Path(run_dir) / "log.txt", "a") as fh:
+            fh.write(f"{stamp} {message}\n")
+    except OSError:
+        pass
 
 
 def check_stages(cfg) -> None:
@@ -95,14 +129,22 @@ def check_stages(cfg) -> None:
 def create(run_dir: Path, cfg, overwrite: bool = False) -> Path:
     """Make the run directory with its run.h5, config.toml and log."""
     check_stages(cfg)
+    C.check_resources(cfg)
     run_dir = Path(run_dir)
     path = run_file(run_dir)
     if path.exists() and not overwrite:
         raise RunError(f"{run_dir} holds a run already; use `biax resume {run_dir}` or choose another -o")
-    run_dir.mkdir(parents=True, exist_ok=True)
+    try:
+        run_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise RunError(f"{run_dir}: cannot create the run directory: {exc.strerror or exc}") from None
     text = C.config_to_toml(cfg)
-    ck.create_run(path, text, overwrite=overwrite)
-    (run_dir / "config.toml").write_text(text)
+    with _locked(run_dir):  # --overwrite must not replace the file of a run in progress
+        ck.create_run(path, text, overwrite=overwrite)
+        try:
+            (run_dir / "config.toml").write_text(text)
+        except OSError as exc:
+            raise RunError(f"{run_dir}: cannot write config.toml: {exc.strerror or exc}") from None
     log(run_dir, f"created run, stages {cfg.stages}")
     return path
 
@@ -119,7 +161,7 @@ def _rng_restore(cfg, rng_state):
     return rng
 
 
-def _starting_point(path: Path, cfg, stage: str):
+def starting_point(path: Path, cfg, stage: str):
     """(sim, state, rng) to continue ``stage`` from: its newest partial checkpoint, else the end
     of the stage before it, else nothing (the first stage)."""
     cks = ck.list_checkpoints(path)
@@ -141,16 +183,139 @@ def _starting_point(path: Path, cfg, stage: str):
     return sim, state, rng
 
 
+class _locked:
+    """The run-directory lock (:mod:`biaxcli.lock`) as a context; LockError becomes RunError and
+    a stale lock taken over is logged."""
+
+    def __init__(self, run_dir: Path):
+        self.run_dir = Path(run_dir)
+
+    def __enter__(self):
+        try:
+            note = lock.acquire(self.run_dir)
+        except lock.LockError as exc:
+            raise RunError(str(exc)) from None
+        if note:
+            log(self.run_dir, note)
+        return self
+
+    def __exit__(self, *exc):
+        lock.release(self.run_dir)
+
+
+class _Signals:
+    """While active, SIGINT / SIGTERM / SIGHUP only set ``received`` (the driver checkpoints and
+    stops after the current chunk); a second signal raises KeyboardInterrupt at once (the
+    atomic checkpoint writes keep the file intact).  Signals left ignored (``nohup``) stay
+    ignored; outside the main thread nothing is installed."""
+
+    def __init__(self):
+        self.received: int | None = None
+        self.previous: dict = {}
+
+    def _handle(self, signum, frame):
+        if self.received is not None:
+            raise KeyboardInterrupt(f"second signal {signal.Signals(signum).name}")
+        self.received = signum
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():
+            for sig in STOP_SIGNALS:
+                old = signal.getsignal(sig)
+                if old is signal.SIG_IGN:
+                    continue
+                self.previous[sig] = old
+                signal.signal(sig, self._handle)
+        return self
+
+    def __exit__(self, *exc):
+        for sig, old in self.previous.items():
+            signal.signal(sig, old if old is not None else signal.SIG_DFL)
+
+
+def _chunk_cycles(budget: int | None, pace: float) -> int:
+    """Cycles of the next ``advance`` call: CHUNK_CYCLES, or fewer so that it takes about
+    CHUNK_SECONDS at ``pace`` s per cycle (whole control intervals), or what the budget leaves.
+    Where a stage is cut does not change its trajectory (module docstring), so neither does this."""
+    chunk = CHUNK_CYCLES
+    if pace > 0.0:
+        fit = int(CHUNK_SECONDS / pace) // base.CONTROL_INTERVAL * base.CONTROL_INTERVAL
+        chunk = min(chunk, max(fit, base.CONTROL_INTERVAL))
+    return chunk if budget is None else max(min(chunk, budget), 1)
+
+
+def _last_good(path: Path) -> str:
+    try:
+        cks = ck.list_checkpoints(path)
+    except ck.CheckpointError as exc:
+        return f"the run file cannot be read ({exc})"
+    if not cks:
+        return f"no checkpoint yet in {path}"
+    c = cks[-1]
+    return f"last good checkpoint {c['name']} (step {c['step_count']}) in {path}"
+
+
+def diagnostic_path(run_dir: Path, stage: str, step: int) -> Path:
+    """Where the state of a failed stage is written: ``diagnostic_<stage>_step<N>.h5`` beside
+    run.h5 (a run file of its own, so it can never replace or prune a good checkpoint)."""
+    return Path(run_dir) / f"diagnostic_{stage}_step{int(step):012d}.h5"
+
+
+def _write_diagnostic(run_dir: Path, sim, stage: str, state: dict, rng, reason: str, problem=None) -> str:
+    """Save the failing state beside the run file; returns the clause for the error message."""
+    target = diagnostic_path(run_dir, stage, sim.step_count)
+    extra = {"diagnostic.reason": reason}
+    if problem is not None:
+        extra.update({"diagnostic.kind": problem.kind, "diagnostic.quantity": problem.quantity,
+                      "diagnostic.particle": problem.particle, "diagnostic.other": problem.other,
+                      "diagnostic.value": float(problem.value), "diagnostic.limit": float(problem.limit)})
+    try:
+        ck.create_run(target, ck.read_config_toml(run_file(run_dir)), overwrite=True)
+        ck.save_checkpoint(target, sim, stage, "diagnostic", {**state, **extra}, rng.bit_generator.state,
+                           prune=False)
+    except Exception as exc:  # the diagnosis must not hide the failure it diagnoses
+        return f"no diagnostic checkpoint ({type(exc).__name__}: {exc})"
+    return f"diagnostic checkpoint of the failing state: {target}"
+
+
+def _failure(run_dir: Path, path: Path, sim, stage: str, state: dict, rng, text: str, problem=None) -> str:
+    """The full message of a failed stage, after writing its diagnostic checkpoint and logging."""
+    message = f"{text}; {_last_good(path)}; {_write_diagnostic(run_dir, sim, stage, state, rng, text, problem)}"
+    log(run_dir, f"{stage}: failed: {message}")
+    return message
+
+
 def execute(run_dir: Path, progress=None, max_cycles: int | None = None, checkpoint_seconds: float = 300.0) -> bool:
     """Run (or continue) every unfinished stage of the run in ``run_dir``.
 
     ``max_cycles`` stops the run after about that many cycles in this call, with a partial
     checkpoint (for time-sliced batch jobs); returns True when all stages are complete.
+
+    Failure handling (ARCHITECTURE.md, "Failure handling"): the run directory is locked for the
+    call (:mod:`biaxcli.lock`; a second run refuses with :class:`RunError`); after every chunk the
+    state is checked for a blow-up (:mod:`biaxcli.guard`), which stops the run with
+    :class:`RunFailure` and a diagnostic checkpoint beside run.h5 (a stage's own failure keeps its
+    :class:`~biaxcli.stages.base.StageError`, with the same additions); SIGINT, SIGTERM and SIGHUP
+    checkpoint the current step and raise :class:`Interrupted`.
     """
     run_dir = Path(run_dir)
     path = run_file(run_dir)
     cfg = load_config(run_dir)
     check_stages(cfg)
+    C.check_resources(cfg)
+    with _locked(run_dir), _Signals() as signals:
+        return _run_stages(run_dir, path, cfg, signals, progress, max_cycles, checkpoint_seconds)
+
+
+def _stop(run_dir: Path, signals: _Signals, stage: str, step: int, name: str | None) -> Interrupted:
+    sig = signal.Signals(signals.received).name
+    where = f"checkpoint {name} written" if name else "at the end of the stage"
+    log(run_dir, f"{stage}: stopped by {sig} at step {step} ({where})")
+    return Interrupted(f"stopped by {sig} in stage {stage} at step {step}, {where}; continue with "
+                       f"`biax resume {run_dir}`", signals.received, name)
+
+
+def _run_stages(run_dir: Path, path: Path, cfg, signals: _Signals, progress, max_cycles, checkpoint_seconds) -> bool:
     records = ck.read_stages(path)
     budget = max_cycles
     for stage in cfg.stages:
@@ -160,21 +325,56 @@ def execute(run_dir: Path, progress=None, max_cycles: int | None = None, checkpo
             log(run_dir, f"{stage}: not started (cycle budget spent)")
             return False
         module = STAGES[stage]
-        sim, state, rng = _starting_point(path, cfg, stage)
+        try:
+            sim, state, rng = starting_point(path, cfg, stage)
+        except base.StageError as exc:
+            log(run_dir, f"{stage}: failed: {exc}")
+            raise
+        except (ck.CheckpointError, C.ConfigError, KeyboardInterrupt, MemoryError):
+            raise
+        except Exception as exc:  # a bug: no state to keep yet, the traceback in the log
+            log(run_dir, f"{stage}: internal error while starting:\n{traceback.format_exc()}")
+            raise RunFailure(f"{stage}: internal error while starting the stage: {type(exc).__name__}: {exc} "
+                             f"(traceback in {Path(run_dir) / 'log.txt'}); {_last_good(path)}") from exc
+        dropped = ck.truncate_history(path, stage, sim.step_count)
+        if dropped:  # a run killed between checkpoints had recorded them; they come again
+            log(run_dir, f"{stage}: dropped {dropped} history rows past step {sim.step_count} (the run was "
+                         f"stopped after its last checkpoint)")
         prior = records.get(stage, {})
         steps0 = sim.step_count - int(prior.get("steps", 0))
         wall0 = time.perf_counter() - float(prior.get("wall_time", 0.0))
         log(run_dir, f"{stage}: starting at step {sim.step_count}")
+        unstable = guard.critical_timestep_problem(sim)
+        if unstable is not None:
+            raise C.ConfigError([unstable.text])
         last_save = time.perf_counter()
+        pace = PACE_GUESS * max(sim.particles.n, 1)
+        max_overlap = guard.overlap_limit(sim)  # generate starts from Eq. 14's deep overlaps
         while True:
-            chunk = CHUNK_CYCLES if budget is None else max(min(CHUNK_CYCLES, budget), 1)
+            chunk = _chunk_cycles(budget, pace)
+            started = time.perf_counter()
             try:
                 report = module.advance(sim, cfg, state, chunk)
+                guard.raise_if_blown(sim, stage, max_overlap)
+            except guard.BlowUp as exc:
+                raise RunFailure(_failure(run_dir, path, sim, stage, state, rng, str(exc), exc.problem)) from None
             except base.StageError as exc:
-                log(run_dir, f"{stage}: failed: {exc}")
+                # a blow-up is often what keeps a stage from converging: say so first
+                blown = guard.check(sim, max_overlap)
+                text = str(exc) if blown is None else f"{guard.BlowUp(blown, stage, sim.step_count)} (then: {exc})"
+                raise base.StageError(_failure(run_dir, path, sim, stage, state, rng, text, blown)) from None
+            except (KeyboardInterrupt, MemoryError):
                 raise
+            except Exception as exc:  # a bug: keep the state for a diagnosis, the traceback in the log
+                log(run_dir, f"{stage}: internal error:\n{traceback.format_exc()}")
+                text = (f"{stage}: internal error at step {sim.step_count}: {type(exc).__name__}: {exc} "
+                        f"(traceback in {Path(run_dir) / 'log.txt'})")
+                raise RunFailure(_failure(run_dir, path, sim, stage, state, rng, text)) from exc
+            pace = (time.perf_counter() - started) / max(report.cycles, 1)
             if report.history and len(next(iter(report.history.values()))):
                 ck.append_history(path, stage, report.history)
+            if report.snapshots:  # particle snapshots for the report's local fields
+                ck.append_snapshots(path, stage, report.snapshots)
             if progress is not None:
                 progress(stage, report, sim)
             if budget is not None:
@@ -186,6 +386,11 @@ def execute(run_dir: Path, progress=None, max_cycles: int | None = None, checkpo
                 ck.mark_stage(path, stage, False, sim.step_count - steps0, time.perf_counter() - wall0)
                 log(run_dir, f"{stage}: paused at step {sim.step_count} (cycle budget spent)")
                 return False
+            if signals.received is not None:
+                name = ck.save_checkpoint(path, sim, stage, f"step{sim.step_count:012d}", state,
+                                          rng.bit_generator.state)
+                ck.mark_stage(path, stage, False, sim.step_count - steps0, time.perf_counter() - wall0)
+                raise _stop(run_dir, signals, stage, sim.step_count, name)
             if time.perf_counter() - last_save > checkpoint_seconds:
                 ck.save_checkpoint(path, sim, stage, f"step{sim.step_count:012d}", state, rng.bit_generator.state)
                 last_save = time.perf_counter()
@@ -194,6 +399,8 @@ def execute(run_dir: Path, progress=None, max_cycles: int | None = None, checkpo
         summary = {k: v for k, v in report.summary.items() if isinstance(v, (int, float))}
         ck.mark_stage(path, stage, True, sim.step_count - steps0, wall, **summary)
         log(run_dir, f"{stage}: completed at step {sim.step_count} in {wall:.1f} s {json.dumps(summary)}")
+        if signals.received is not None and stage != cfg.stages[-1]:
+            raise _stop(run_dir, signals, stage, sim.step_count, None)
     return True
 
 

@@ -5,7 +5,7 @@ Every test compares a measured figure with a closed-form answer of the linear co
 history makes it fail.  Scenes are small (<= 144 disks) so the file runs in a few seconds once
 the numba kernels are compiled (the whole file took ~25 s cold, ~6 s warm, on two cores).
 
-The kernels run on one numba thread here (set by the module fixture) except in the thread-count
+The kernels run on one numba thread here (set by tests/conftest.py) except in the thread-count
 test: on a small shared machine two threads that wait on each other at every parallel region
 can slow a step down a hundredfold when another process holds a core.
 """
@@ -20,56 +20,9 @@ import numpy as np
 import pytest
 
 from biaxcli.engine import FIX_ROT, FIX_VX, FIX_VY, Particles, Simulation, Walls, critical_timestep
+from biaxcli.scenes import KN, MASS, RHO, R, head_on_pair, hex_box, series, shake, sliding_disk
 
-RHO = 2630.0  # kg/m^3
-R = 1.0e-3  # m
-KN = 1.0e8  # N/m
-MASS = RHO * math.pi * R**2  # kg, thickness 1 m
 FIX_ALL = FIX_VX | FIX_VY | FIX_ROT
-
-
-@pytest.fixture(autouse=True, scope="module")
-def one_thread():
-    before = numba.get_num_threads()
-    numba.set_num_threads(1)
-    yield
-    numba.set_num_threads(before)
-
-
-def series(a: float, b: float) -> float:
-    return a * b / (a + b)
-
-
-def hex_box(n_side=12, spread=0.02, seed=1, kn=KN, ks=KN, mu=0.5, wall_mu=0.5, squeeze=0.01, thickness=1.0):
-    """A dense random assembly: a hexagonal lattice of n_side x n_side disks of nominal radius R
-    with radii uniform in R (1 +- spread) (so neighbours overlap by up to ~2 spread R) inside four
-    fixed walls pushed in by ``squeeze`` of the lattice's width and height.
-
-    Returns (particles, walls, (x0, x1, y0, y1) the box between the walls).
-    """
-    rng = np.random.default_rng(seed)
-    s = 2.0 * R
-    xy = np.array([(i * s + (0.5 * s if j % 2 else 0.0) + R, R + j * s * math.sqrt(3.0) / 2.0)
-                   for j in range(n_side) for i in range(n_side)])
-    radius = R * (1.0 + spread * (2.0 * rng.random(len(xy)) - 1.0))
-    x0, x1 = 0.0, (n_side + 0.5) * s
-    y0, y1 = 0.0, (n_side - 1) * s * math.sqrt(3.0) / 2.0 + s
-    dx, dy = 0.5 * squeeze * (x1 - x0), 0.5 * squeeze * (y1 - y0)
-    x0, x1, y0, y1 = x0 + dx, x1 - dx, y0 + dy, y1 - dy
-    p = Particles.from_arrays(xy, radius, density=RHO, kn=kn, ks=ks, mu=mu, thickness=thickness)
-    w = Walls()
-    w.add("bottom", (0.0, y0), (0.0, 1.0), kn=kn, ks=ks, mu=wall_mu)
-    w.add("top", (0.0, y1), (0.0, -1.0), kn=kn, ks=ks, mu=wall_mu)
-    w.add("left", (x0, 0.0), (1.0, 0.0), kn=kn, ks=ks, mu=wall_mu)
-    w.add("right", (x1, 0.0), (-1.0, 0.0), kn=kn, ks=ks, mu=wall_mu)
-    return p, w, (x0, x1, y0, y1)
-
-
-def shake(p: Particles, seed: int, speed: float = 0.5) -> None:
-    """Random translational (m/s) and angular (rad/s) velocities of order ``speed``."""
-    rng = np.random.default_rng(seed)
-    p.velocities[:] = rng.normal(scale=speed, size=(p.n, 2))
-    p.omega[:] = rng.normal(scale=speed / R, size=p.n)
 
 
 def state_arrays(sim: Simulation) -> dict:
@@ -86,9 +39,7 @@ def state_arrays(sim: Simulation) -> dict:
 @pytest.mark.parametrize("kn2", [KN, 3.0 * KN])
 def test_head_on_collision_duration_and_restitution(kn2):
     gap, v_in = 1.3e-5, 0.1  # m, m/s (closing speed)
-    p = Particles.from_arrays([[0.0, 0.0], [2 * R + gap, 0.0]], [R, R], density=RHO,
-                              kn=[KN, kn2], ks=[KN, kn2], mu=0.5)
-    p.velocities[:] = [(0.5 * v_in, 0.0), (-0.5 * v_in, 0.0)]
+    p = head_on_pair(kn2, gap, v_in)
     sim = Simulation(p, local_damping=0.0)  # default timestep_factor
     assert sim.contacts.n_pairs == 1
     times, gaps, touching = [], [], []
@@ -117,12 +68,7 @@ def test_head_on_collision_duration_and_restitution(kn2):
 
 def test_sliding_disk_settles_to_rolling():
     g, v0, kw = 9.81, 0.1, 3.0 * KN
-    kn_series = series(KN, kw)
-    overlap = MASS * g / kn_series  # start in vertical equilibrium, so it does not bounce
-    p = Particles.from_arrays([[0.0, R - overlap]], [R], density=RHO, kn=KN, ks=KN, mu=0.3)
-    p.velocities[0] = (v0, 0.0)
-    w = Walls()
-    w.add("bottom", (0.0, 0.0), (0.0, 1.0), kn=kw, ks=kw, mu=0.5)
+    p, w = sliding_disk(v0, g, kw, mu=0.3)  # starts in vertical equilibrium, so it does not bounce
     sim = Simulation(p, w, local_damping=0.0, gravity=(0.0, -g))
     slip_steps = (v0 / 3.0) / (0.3 * g) / sim.dt  # friction decelerates by mu g until v = 2/3 v0
     sim.run(int(1.5 * slip_steps))

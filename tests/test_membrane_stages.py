@@ -419,6 +419,24 @@ def test_specimen_at_rest_under_the_membranes(homogenized, cfg):
     assert moved < 0.1 * sim.particles.radius.min()
 
 
+def test_homogenize_ends_isotropic(homogenized, seated, cfg):
+    """The platens' servo holds the vertical stress while the specimen settles under the
+    membranes, so loading starts from sigma_y = sigma_x (with the platens fixed it started at a
+    deviator of -0.07 MPa under 1 MPa), and both platens move at the same speed, so the specimen
+    does not drift (servoing each platen alone, the unequal vertical part of the membranes'
+    pressure pushed it up at ~3 cm/s)."""
+    sim = homogenized["sim"]
+    sides = membranes.apply_pressure(copy.deepcopy(sim), cfg, cfg.servo.confining_stress)
+    width = membranes.membrane_width(sim, sides)
+    st = base.wall_stresses(sim.walls, sim.thickness, width)
+    mean = 0.5 * (st["bottom"] + st["top"])
+    assert abs(mean / cfg.servo.vertical_stress - 1.0) <= cfg.servo.tolerance
+    y0, y1 = membranes.platens(sim)
+    seated_y0, seated_y1 = membranes.platens(seated[0])
+    # the platens moved symmetrically: the mid-height stayed put
+    assert abs(0.5 * (y0 + y1) - 0.5 * (seated_y0 + seated_y1)) < 1e-9 * (y1 - y0) + 1e-12
+
+
 # ---------------------------------------------------------------------------------------------
 # 4. a buried boundary particle
 # ---------------------------------------------------------------------------------------------

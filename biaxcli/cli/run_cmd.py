@@ -49,15 +49,31 @@ class _Progress:
 
 
 def _execute(run_dir: Path, quiet: bool, max_cycles: Optional[int]) -> None:
+    """Run the stages; exit 0 (finished or paused), 1 (the run failed: blow-up, stage failure,
+    unreadable or unwritable run file, locked directory), 2 (bad input), 128 + the signal's
+    number when stopped by SIGINT / SIGTERM / SIGHUP after a checkpoint (130, 143, 129)."""
     from .. import checkpoint as ck
+    from .. import config as C
     from .. import pipeline
     from ..stages.base import StageError
 
     try:
         with _Progress(quiet) as progress:
             finished = pipeline.execute(run_dir, progress=progress, max_cycles=max_cycles)
+    except pipeline.Interrupted as exc:
+        typer.echo(str(exc), err=True)
+        raise typer.Exit(128 + int(exc.signum))
+    except C.ConfigError as exc:
+        for problem in exc.problems:
+            typer.echo(f"error: {problem}", err=True)
+        raise typer.Exit(2)
     except (StageError, pipeline.RunError, ck.CheckpointError) as exc:
         _fail(str(exc), 1)
+    except KeyboardInterrupt:
+        _fail(f"interrupted again: stopped at once, without a checkpoint of the current step; the checkpoints "
+              f"in {pipeline.run_file(run_dir)} are intact (`biax resume {run_dir}` continues from the last)", 130)
+    except OSError as exc:
+        _fail(f"{run_dir}: {exc.strerror or exc}" + (f": {exc.filename}" if exc.filename else ""), 1)
     rows = pipeline.status(run_dir)
     if not quiet:
         _print_status(rows)
@@ -130,11 +146,12 @@ def register(app: typer.Typer) -> None:
                as_json: Annotated[bool, typer.Option("--json", help="print JSON")] = False) -> None:
         """Each stage of a run: completed or not, steps and wall time."""
         from .. import checkpoint as ck
+        from .. import config as C
         from .. import pipeline
 
         try:
             rows = pipeline.status(run_dir)
-        except ck.CheckpointError as exc:
+        except (ck.CheckpointError, C.ConfigError) as exc:
             _fail(str(exc))
         if as_json:
             typer.echo(json.dumps(rows))

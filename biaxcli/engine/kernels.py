@@ -84,13 +84,16 @@ def _shear_update(fs_old, ks, mu, fn, du, cs, vt):
 
 
 @njit(parallel=True, cache=True, fastmath=FAST)
-def ball_ball_forces(pos, vel, omega, radius, mass, pair_i, pair_j, pair_par, fs, pair_out, pair_fn, dt, visc_ratio):
+def ball_ball_forces(pos, vel, omega, radius, mass, pair_i, pair_j, pair_par, fs, pair_out, pair_fn, dt, visc_ratio,
+                     shear=True):
     """Forces of every candidate pair at time t; parallel over the pairs.
 
     Shapes: pos, vel [n, 2]; omega, radius, mass [n]; pair_i, pair_j, fs [m];
     pair_par [m, 3] = (Kn Eq. 12, ks Eq. 13, mu); writes fs (history), pair_out [m, 4] =
     (force on j x, y in N; moment on i, on j in N m) and pair_fn [m] (normal force, N).
-    Returns (slip dissipation, viscous dissipation) of this step in J.
+    Returns (slip dissipation, viscous dissipation) of this step in J.  ``shear = False`` (a scene
+    where every pair has ks = 0 or mu = 0, e.g. frictionless generation) skips the tangential
+    law: the same forces, without its arithmetic (Simulation decides, see ``shear_active``).
 
     One flat loop over the pairs rather than rows of the half list: rows hold 2-4 pairs, and the
     exit of such a short inner loop is mispredicted about once a row.  Measured in the full step
@@ -148,22 +151,28 @@ def ball_ball_forces(pos, vel, omega, radius, mass, pair_i, pair_j, pair_par, fs
             fnd = max(fnd, -fn) if fn > 0.0 else 0.0  # a dashpot never pulls the disks together
             cs = 2.0 * visc_ratio * math.sqrt(meff * ks) if fn > 0.0 else 0.0
             visc_total += -fnd * vn * dt
+        fnt = fn + fnd
+        pair_fn[k] = fn
+        if not shear:  # the same for every pair: predicted
+            pair_out[k, OUT_FX] = fnt * nx
+            pair_out[k, OUT_FY] = fnt * ny
+            pair_out[k, OUT_TQI] = 0.0
+            pair_out[k, OUT_TQJ] = 0.0
+            continue
         fs_store, fs_tot, slip, pd = _shear_update(fs[k], ks, mu, fn, vt * dt, cs, vt)
         fs[k] = fs_store
         slip_total += slip
         visc_total += -pd * dt
-        fnt = fn + fnd
         pair_out[k, OUT_FX] = fnt * nx + fs_tot * tx
         pair_out[k, OUT_FY] = fnt * ny + fs_tot * ty
         pair_out[k, OUT_TQI] = -arm_i * fs_tot
         pair_out[k, OUT_TQJ] = -arm_j * fs_tot
-        pair_fn[k] = fn
     return slip_total, visc_total
 
 
 @njit(cache=True)
 def ball_wall_forces(pos, vel, omega, radius, mass, wall_p, wall_w, wall_par, wall_fs, wall_out,
-                     w_point, w_normal, w_vel, w_force, dt, visc_ratio, energy):
+                     w_point, w_normal, w_vel, w_force, dt, visc_ratio, energy, shear=True):
     """Forces between particles and walls at time t (Eqs. 1-3 and 10-13, ball-wall case).
 
     The overlap is ``r - d`` with d the signed distance of the centre from the wall line.
@@ -209,10 +218,12 @@ def ball_wall_forces(pos, vel, omega, radius, mass, wall_p, wall_w, wall_par, wa
                 fnd = -fn
             cs = 2.0 * visc_ratio * math.sqrt(mass[p] * ks)
             energy[E_VISCOUS] += -fnd * vn * dt
-        fs_store, fs_tot, slip, pd = _shear_update(wall_fs[c], ks, wall_par[c, PAR_MU], fn, vt * dt, cs, vt)
-        wall_fs[c] = fs_store
-        energy[E_FRICTION] += slip
-        energy[E_VISCOUS] += -pd * dt
+        fs_tot = 0.0
+        if shear:
+            fs_store, fs_tot, slip, pd = _shear_update(wall_fs[c], ks, wall_par[c, PAR_MU], fn, vt * dt, cs, vt)
+            wall_fs[c] = fs_store
+            energy[E_FRICTION] += slip
+            energy[E_VISCOUS] += -pd * dt
         fnt = fn + fnd
         fx = fnt * nx + fs_tot * tx
         fy = fnt * ny + fs_tot * ty
@@ -225,17 +236,80 @@ def ball_wall_forces(pos, vel, omega, radius, mass, wall_p, wall_w, wall_par, wa
         energy[E_BOUNDARY_WORK] += (fx * w_vel[w, 0] + fy * w_vel[w, 1]) * dt
 
 
+@njit(cache=True, inline="always")
+def rolling_radius(ri, rj):
+    """Rolling radius R_r = r_i r_j / (r_i + r_j) of a ball-ball contact (r_j = inf: a wall, R_r = r_i)."""
+    return ri * rj / (ri + rj)
+
+
+@njit(cache=True, inline="always")
+def _rolling_update(m_old, kr, limit_per_fn, fn, du):
+    """One step of a rolling spring: (new moment N m, slip dissipation J).  The elastic-plastic
+    law of the shear spring (:func:`_shear_update`) with k_r, the relative rotation ``du`` (rad)
+    and the limit ``limit_per_fn`` x Fn; an open contact (Fn <= 0) releases the spring."""
+    if fn <= 0.0:
+        return 0.0, _shear_update(m_old, kr, 0.0, 0.0, du, 0.0, 0.0)[2] if m_old != 0.0 else 0.0
+    m_new, _, slip, _ = _shear_update(m_old, kr, limit_per_fn, fn, du, 0.0, 0.0)
+    return m_new, slip
+
+
+@njit(parallel=True, cache=True, fastmath=FAST)
+def ball_ball_rolling(omega, radius, pair_i, pair_j, pair_par, pair_fn, mr, pair_out, dt, mu_r, kr_factor):
+    """Rolling resistance of every candidate pair (optional; run only when ``mu_r > 0``).
+
+    Elastic-plastic rolling spring after Iwashita & Oda (1998, J. Eng. Mech. 124(3)) in the form
+    of Ai et al. (2011, Powder Technol. 206, "EPSD" model): the moment on j grows with the relative
+    rotation of j to i, M <- M - k_r (omega_j - omega_i) dt, with k_r = ``kr_factor`` ks R_r^2
+    (R_r the rolling radius), limited to |M| <= ``mu_r`` R_r Fn (the limit moment); the moment
+    on i is -M.  Adds to the moments of ``pair_out`` written by :func:`ball_ball_forces` in this
+    step and keeps the spring history in ``mr [m]`` (N m), released when the contact opens.
+    Returns the rolling slip dissipation of this step, J (booked with friction).
+    """
+    m = pair_j.shape[0]
+    slip_total = 0.0
+    for k in prange(m):
+        i = pair_i[k]
+        j = pair_j[k]
+        rr = rolling_radius(radius[i], radius[j])
+        m_new, slip = _rolling_update(mr[k], kr_factor * pair_par[k, PAR_KS] * rr * rr, mu_r * rr, pair_fn[k],
+                                      (omega[j] - omega[i]) * dt)
+        mr[k] = m_new
+        slip_total += slip
+        pair_out[k, OUT_TQI] -= m_new
+        pair_out[k, OUT_TQJ] += m_new
+    return slip_total
+
+
+@njit(cache=True)
+def ball_wall_rolling(omega, radius, wall_p, wall_par, wall_mr, wall_out, dt, mu_r, kr_factor):
+    """Rolling resistance of ball-wall contacts (a wall does not rotate; R_r = r), as
+    :func:`ball_ball_rolling`; ``wall_mr [k]`` is the moment on the particle.  Returns the
+    rolling slip dissipation, J."""
+    slip_total = 0.0
+    for c in range(wall_p.shape[0]):
+        p = wall_p[c]
+        rr = radius[p]
+        m_new, slip = _rolling_update(wall_mr[c], kr_factor * wall_par[c, PAR_KS] * rr * rr, mu_r * rr,
+                                      wall_out[c, WOUT_FN], omega[p] * dt)
+        wall_mr[c] = m_new
+        slip_total += slip
+        wall_out[c, WOUT_TQ] += m_new
+    return slip_total
+
+
 @njit(parallel=True, cache=True, fastmath=FAST)
 def gather_and_integrate(pos, vel, omega, theta, mass, inertia, force, moment, ext_force, fixed,
                          row_ptr, col_ptr, col_pair, pair_out, wall_ptr, wall_out, gx, gy, alpha, dt, ref_pos,
-                         damp_frame):
+                         damp_frame, rotation=True):
     """Sum forces per particle, damp, and advance by one central-difference step (Eqs. 4-8).
 
     Local damping (PFC): each degree of freedom's force F becomes F - alpha |F| sign(v), with v
     the velocity relative to the affine field ``damp_frame`` [6] = (L_xx, L_xy, L_yx, L_yy, x_c,
     y_c): v - L (x - x_c) (all zero: plain PFC; the load stage sets the imposed strain rate, so
     that damping acts on the deviation from the imposed motion, not on the motion itself).
-    Fixed components (``fixed`` bits 1, 2, 4) keep their velocity.  Returns
+    Fixed components (``fixed`` bits 1, 2, 4) keep their velocity.  ``rotation = False`` (no
+    moment anywhere and every omega zero: frictionless scenes) skips the moment sums and the
+    rotation update, which would leave omega and theta at zero.  Returns
     (local damping dissipation J, boundary work J, largest displacement since ``ref_pos`` m).
     """
     n = pos.shape[0]
@@ -249,16 +323,19 @@ def gather_and_integrate(pos, vel, omega, theta, mass, inertia, force, moment, e
         for k in range(row_ptr[p], row_ptr[p + 1]):
             fxp -= pair_out[k, OUT_FX]
             fyp -= pair_out[k, OUT_FY]
-            mp += pair_out[k, OUT_TQI]
+            if rotation:
+                mp += pair_out[k, OUT_TQI]
         for c in range(col_ptr[p], col_ptr[p + 1]):
             k = col_pair[c]
             fxp += pair_out[k, OUT_FX]
             fyp += pair_out[k, OUT_FY]
-            mp += pair_out[k, OUT_TQJ]
+            if rotation:
+                mp += pair_out[k, OUT_TQJ]
         for c in range(wall_ptr[p], wall_ptr[p + 1]):
             fxp += wall_out[c, WOUT_FX]
             fyp += wall_out[c, WOUT_FY]
-            mp += wall_out[c, WOUT_TQ]
+            if rotation:
+                mp += wall_out[c, WOUT_TQ]
         force[p, 0] = fxp
         force[p, 1] = fyp
         moment[p] = mp
@@ -290,17 +367,18 @@ def gather_and_integrate(pos, vel, omega, theta, mass, inertia, force, moment, e
             work_total += (ext_force[p, 1] + mass[p] * gy) * vm * dt
             vel[p, 1] = v1
         # rotation
-        w0 = omega[p]
-        if fl & 4:
-            work_total += -mp * w0 * dt
-        else:
-            md = mp - alpha * abs(mp) * np.sign(w0)
-            w1 = w0 + md / inertia[p] * dt
-            damp_total += (md - mp) * -0.5 * (w0 + w1) * dt
-            omega[p] = w1
+        if rotation:
+            w0 = omega[p]
+            if fl & 4:
+                work_total += -mp * w0 * dt
+            else:
+                md = mp - alpha * abs(mp) * np.sign(w0)
+                w1 = w0 + md / inertia[p] * dt
+                damp_total += (md - mp) * -0.5 * (w0 + w1) * dt
+                omega[p] = w1
+            theta[p] += omega[p] * dt
         pos[p, 0] += vel[p, 0] * dt  # Eq. 8
         pos[p, 1] += vel[p, 1] * dt
-        theta[p] += omega[p] * dt
         ddx = pos[p, 0] - ref_pos[p, 0]
         ddy = pos[p, 1] - ref_pos[p, 1]
         max_disp2 = max(max_disp2, ddx * ddx + ddy * ddy)
@@ -312,23 +390,32 @@ def run_steps(nsteps, pos, vel, omega, theta, radius, mass, inertia, force, mome
               row_ptr, pair_i, pair_j, col_ptr, col_pair, pair_par, fs, pair_out, pair_fn,
               wall_p, wall_w, wall_ptr, wall_par, wall_fs, wall_out,
               w_point, w_normal, w_vel, w_force, ref_pos, ref_wall,
-              gx, gy, alpha, visc_ratio, dt, skin, energy, damp_frame):
+              gx, gy, alpha, visc_ratio, dt, skin, energy, damp_frame, pair_mr, wall_mr, mu_r, kr_factor,
+              shear=True):
     """Advance up to ``nsteps`` steps; stop early when the neighbour list must be rebuilt.
 
     The list stays valid while no particle has moved more than skin/2 and no particle plus wall
-    displacement exceeds the skin since the last rebuild.  Returns the number of steps done.
+    displacement exceeds the skin since the last rebuild.  Rolling resistance (``pair_mr``,
+    ``wall_mr`` histories) runs only when ``mu_r > 0``; ``shear = False`` skips the tangential
+    law and the rotation (``Simulation.shear_active``).  Returns the number of steps done.
     """
     nw = w_point.shape[0]
     for s in range(nsteps):
         slip, visc = ball_ball_forces(pos, vel, omega, radius, mass, pair_i, pair_j, pair_par, fs,
-                                      pair_out, pair_fn, dt, visc_ratio)
+                                      pair_out, pair_fn, dt, visc_ratio, shear)
         energy[E_FRICTION] += slip
         energy[E_VISCOUS] += visc
         ball_wall_forces(pos, vel, omega, radius, mass, wall_p, wall_w, wall_par, wall_fs, wall_out,
-                         w_point, w_normal, w_vel, w_force, dt, visc_ratio, energy)
+                         w_point, w_normal, w_vel, w_force, dt, visc_ratio, energy, shear)
+        if mu_r > 0.0:
+            energy[E_FRICTION] += ball_ball_rolling(omega, radius, pair_i, pair_j, pair_par, pair_fn, pair_mr,
+                                                    pair_out, dt, mu_r, kr_factor)
+            energy[E_FRICTION] += ball_wall_rolling(omega, radius, wall_p, wall_par, wall_mr, wall_out, dt, mu_r,
+                                                    kr_factor)
         damp, work, max_p = gather_and_integrate(pos, vel, omega, theta, mass, inertia, force, moment,
                                                  ext_force, fixed, row_ptr, col_ptr, col_pair, pair_out,
-                                                 wall_ptr, wall_out, gx, gy, alpha, dt, ref_pos, damp_frame)
+                                                 wall_ptr, wall_out, gx, gy, alpha, dt, ref_pos, damp_frame,
+                                                 shear or mu_r > 0.0)
         energy[E_LOCAL_DAMPING] += damp
         energy[E_BOUNDARY_WORK] += work
         max_w = 0.0

@@ -66,8 +66,44 @@ def contact_dyads(particles: Particles, walls: Walls, c: Contacts):
     return out
 
 
+#: Gauss-Legendre nodes and weights on [-1, 1] for the area of a disk clipped by a rectangle
+_GL_X, _GL_W = np.polynomial.legendre.leggauss(48)
+
+
+def disk_area_in_rectangle(positions: np.ndarray, radius: np.ndarray, region) -> np.ndarray:
+    """Area (m^2) of each disk inside the rectangle ``region = (x0, x1, y0, y1)``: [n].
+
+    Disks wholly inside get pi r^2 exactly, disks wholly outside 0; a disk crossing an edge is
+    integrated over x, the chord clipped to [y0, y1], with 48-point Gauss-Legendre quadrature on
+    the part of its diameter inside [x0, x1] (relative error ~1e-4 of that disk's area).
+    """
+    x0, x1, y0, y1 = region
+    cx, cy, r = positions[:, 0], positions[:, 1], radius
+    out = np.zeros(radius.shape[0])
+    inside = (cx - r >= x0) & (cx + r <= x1) & (cy - r >= y0) & (cy + r <= y1)
+    out[inside] = np.pi * r[inside] ** 2
+    cut = ~inside & (cx + r > x0) & (cx - r < x1) & (cy + r > y0) & (cy - r < y1)
+    if np.any(cut):
+        cxc, cyc, rc = cx[cut], cy[cut], r[cut]
+        a, b = np.maximum(x0, cxc - rc), np.minimum(x1, cxc + rc)
+        xs = 0.5 * (a + b)[:, None] + 0.5 * (b - a)[:, None] * _GL_X[None, :]
+        h = np.sqrt(np.maximum(rc[:, None] ** 2 - (xs - cxc[:, None]) ** 2, 0.0))
+        chord = np.clip(cyc[:, None] + h, y0, y1) - np.clip(cyc[:, None] - h, y0, y1)
+        out[cut] = 0.5 * (b - a) * (chord * _GL_W[None, :]).sum(axis=1)
+    return out
+
+
+def local_solid_fraction(particles: Particles, region, subset=None) -> float:
+    """Fraction of the rectangle ``region`` covered by the disks (of ``subset``, [n] bool), the
+    local porosity's complement 1 - n, as PFC's measurement circles use it."""
+    sub = _subset(particles, subset)
+    x0, x1, y0, y1 = region
+    area = disk_area_in_rectangle(particles.positions[sub], particles.radius[sub], region).sum()
+    return float(area / ((x1 - x0) * (y1 - y0)))
+
+
 def love_weber_stress(particles: Particles, walls: Walls, c: Contacts, thickness: float = 1.0,
-                      region=None, solid_fraction: float | None = None) -> np.ndarray:
+                      region=None, solid_fraction: float | str | None = None) -> np.ndarray:
     """Average stress tensor [2, 2], Pa, compression positive, of the particles whose centres lie
     in ``region = (x0, x1, y0, y1)`` (m), default the disks' extent:
 
@@ -78,10 +114,19 @@ def love_weber_stress(particles: Particles, walls: Walls, c: Contacts, thickness
     specimen: the particles whose centres fall in a rectangle do not tile it exactly (their
     cells straddle its edges), and dividing by the rectangle's area biases a small region by
     several per cent (measured +6 % on a 120-disk specimen at rest under 1 MPa); with phi of the
-    whole specimen the estimate over the whole specimen is unchanged.
+    whole specimen the estimate over the whole specimen is unchanged.  ``solid_fraction =
+    "local"`` takes phi of the region itself (:func:`local_solid_fraction`), as PFC's
+    measurement circles correct with the porosity inside the circle: a specimen is looser next
+    to its boundaries than inside, so the whole specimen's phi overstates the area of central
+    particles (measured on Table 2 at rest under the membrane: phi 0.828 whole, 0.842 central
+    80 % x 80 %, inside sigma_xx -2.9 % with the whole's phi, -1.2 % with the local one).
     """
     region = extent(particles) if region is None else region
     inside, area = region_mask(particles, region)
+    if isinstance(solid_fraction, str):
+        if solid_fraction != "local":
+            raise ValueError(f"solid_fraction = {solid_fraction!r}: a number in (0, 1], 'local' or None")
+        solid_fraction = local_solid_fraction(particles, region)
     if solid_fraction is not None:
         area = float(np.sum(np.pi * particles.radius[inside] ** 2)) / solid_fraction
     s = contact_dyads(particles, walls, c)[inside].sum(axis=0)
@@ -130,14 +175,25 @@ def kinetic_energy(particles: Particles, subset=None) -> float:
     return float(0.5 * (particles.mass[sub] * v2).sum() + 0.5 * (particles.inertia[sub] * particles.omega[sub] ** 2).sum())
 
 
-def elastic_energy(particles: Particles, walls: Walls, c: Contacts) -> float:
+def elastic_energy(particles: Particles, walls: Walls, c: Contacts, rolling_stiffness: float = 0.0) -> float:
     """Energy stored in the contact springs, J: Kn U^2 / 2 + Fs^2 / (2 ks), U from the current
-    positions and Fs the stored shear force."""
+    positions and Fs the stored shear force, plus M_r^2 / (2 k_r) of the rolling springs
+    (k_r = ``rolling_stiffness`` ks R_r^2, kernels.ball_ball_rolling) when that is > 0."""
     _, overlap = pair_geometry(particles, c)
     on = overlap > 0
     e = 0.5 * (c.pair_kn[on] * overlap[on] ** 2).sum()
     sh = c.pair_ks > 0
     e += (c.fs[sh] ** 2 / (2.0 * c.pair_ks[sh])).sum()
+    r = particles.radius
+    if rolling_stiffness > 0.0:
+        rr = r[c.pair_i] * r[c.pair_j] / (r[c.pair_i] + r[c.pair_j])
+        kr = rolling_stiffness * c.pair_ks * rr**2
+        on = kr > 0
+        e += (c.pair_mr[on] ** 2 / (2.0 * kr[on])).sum()
+        if c.n_wall:
+            kw = rolling_stiffness * c.wall_ks * r[c.wall_p] ** 2
+            on = kw > 0
+            e += (c.wall_mr[on] ** 2 / (2.0 * kw[on])).sum()
     if c.n_wall:
         ov = wall_overlaps(particles, walls, c)
         on = ov > 0

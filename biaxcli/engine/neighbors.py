@@ -260,15 +260,16 @@ def build_contacts(particles: Particles, walls: Walls, skin: float, previous: Co
         fs, pair_out = _carried(previous.fs, pidx), _carried(previous.pair_out, pidx, 4)
         pair_fn = _carried(previous.pair_fn, pidx)
         wall_fs, wall_out = _carried(previous.wall_fs, widx), _carried(previous.wall_out, widx, 4)
+        pair_mr, wall_mr = _carried(previous.pair_mr, pidx), _carried(previous.wall_mr, widx)
     else:
         fs, pair_out, wall_fs, wall_out = np.zeros(m), np.zeros((m, 4)), np.zeros(k), np.zeros((k, 4))
-        pair_fn = np.zeros(m)
+        pair_fn, pair_mr, wall_mr = np.zeros(m), np.zeros(m), np.zeros(k)
     # history and last forces are carried, so measurements right after a rebuild stay valid
     c = Contacts(pair_i=pair_i, pair_j=pair_j, row_ptr=row_ptr, col_ptr=col_ptr, col_pair=col_pair,
                  pair_par=np.zeros((m, 3)), fs=fs, pair_out=pair_out, pair_fn=pair_fn, wall_p=wall_p,
                  wall_w=wall_w,
                  wall_ptr=wall_ptr, wall_par=np.zeros((k, 3)), wall_fs=wall_fs, wall_out=wall_out,
-                 ref_positions=pos.copy(), ref_wall_points=walls.point.copy())
+                 ref_positions=pos.copy(), ref_wall_points=walls.point.copy(), pair_mr=pair_mr, wall_mr=wall_mr)
     _compact_indices(c)
     pair_parameters(particles, walls, c)
     return c
@@ -289,7 +290,9 @@ def _compact_indices(c: Contacts) -> None:
 
 #: Contacts fields that are state (stored in checkpoints); the others are derived from them.
 PRIMARY_FIELDS = ("pair_i", "pair_j", "fs", "pair_out", "pair_fn", "wall_p", "wall_w", "wall_fs", "wall_out",
-                  "ref_positions", "ref_wall_points")
+                  "ref_positions", "ref_wall_points", "pair_mr", "wall_mr")
+#: PRIMARY_FIELDS a stored state may lack (written by biax versions before they existed): zeros
+OPTIONAL_FIELDS = ("pair_mr", "wall_mr")
 
 
 def contacts_from_arrays(particles: Particles, walls: Walls, stored: dict) -> Contacts:
@@ -311,7 +314,9 @@ def contacts_from_arrays(particles: Particles, walls: Walls, stored: dict) -> Co
                  wall_p=wall_p, wall_w=np.asarray(stored["wall_w"], dtype=np.int64).reshape(-1),
                  wall_ptr=wall_ptr, wall_par=np.zeros((k, 3)), wall_fs=f64("wall_fs", (k,)),
                  wall_out=f64("wall_out", (k, 4)), ref_positions=f64("ref_positions", (n, 2)),
-                 ref_wall_points=f64("ref_wall_points", (-1, 2)))
+                 ref_wall_points=f64("ref_wall_points", (-1, 2)),
+                 pair_mr=f64("pair_mr", (m,)) if "pair_mr" in stored else None,
+                 wall_mr=f64("wall_mr", (k,)) if "wall_mr" in stored else None)
     _compact_indices(c)
     pair_parameters(particles, walls, c)
     return c

@@ -27,7 +27,7 @@ _PARTICLE_FIELDS = ("positions", "velocities", "omega", "theta", "radius", "mass
 
 
 @njit(cache=True)
-def _critical_timestep(mass, inertia, radius, kn, ks, pair_i, pair_j, pair_par, wall_p, wall_par):
+def _critical_timestep(mass, inertia, radius, kn, ks, pair_i, pair_j, pair_par, wall_p, wall_par, kr_factor):
     n = mass.shape[0]
     kt = np.zeros(n)
     kr = np.zeros(n)
@@ -35,11 +35,14 @@ def _critical_timestep(mass, inertia, radius, kn, ks, pair_i, pair_j, pair_par, 
         both = pair_par[k, 0] + pair_par[k, 1]
         kt[pair_i[k]] += both
         kt[pair_j[k]] += both
-        kr[pair_i[k]] += pair_par[k, 1]
-        kr[pair_j[k]] += pair_par[k, 1]
+        ri = radius[pair_i[k]]
+        rj = radius[pair_j[k]]
+        rr2 = kr_factor * (ri * rj / (ri + rj)) ** 2  # rolling spring, k_r = beta_r ks R_r^2
+        kr[pair_i[k]] += pair_par[k, 1] * (1.0 + rr2 / ri**2)
+        kr[pair_j[k]] += pair_par[k, 1] * (1.0 + rr2 / rj**2)
     for c in range(wall_p.shape[0]):
         kt[wall_p[c]] += wall_par[c, 0] + wall_par[c, 1]
-        kr[wall_p[c]] += wall_par[c, 1]
+        kr[wall_p[c]] += wall_par[c, 1] * (1.0 + kr_factor)
     best = np.inf
     for p in range(n):
         t = kt[p]
@@ -53,19 +56,20 @@ def _critical_timestep(mass, inertia, radius, kn, ks, pair_i, pair_j, pair_par, 
     return best
 
 
-def critical_timestep(particles: Particles, contacts: Contacts) -> float:
+def critical_timestep(particles: Particles, contacts: Contacts, rolling_stiffness: float = 0.0) -> float:
     """Critical time step of Eq. (9), s: min over particles of sqrt(m / k_t) and sqrt(I / k_r).
 
     ``k_t`` sums ``Kn + ks`` over the particle's candidate contacts (ball-ball and ball-wall),
     so that a contact which forms before the next rebuild is already covered; ``k_r`` sums
-    ``ks r^2``.  A particle without candidates uses its own ``kn + ks`` (the series stiffness of
+    ``ks r^2`` (plus the rolling springs ``rolling_stiffness ks R_r^2`` when rolling resistance is
+    on).  A particle without candidates uses its own ``kn + ks`` (the series stiffness of
     any future contact is below it).
     """
     p, c = particles, contacts
     if p.n == 0:
         return math.inf
     return float(_critical_timestep(p.mass, p.inertia, p.radius, p.kn, p.ks, c.pair_i, c.pair_j, c.pair_par,
-                                    c.wall_p, c.wall_par))
+                                    c.wall_p, c.wall_par, float(rolling_stiffness)))
 
 
 class Simulation:
@@ -81,11 +85,15 @@ class Simulation:
     timestep : a fixed step in s; overrides the factor when given.
     skin : Verlet skin in m; default 0.2 x mean radius.
     thickness : out-of-plane thickness t (m), used by the stress measurements.
+    rolling_friction : rolling resistance coefficient mu_r (limit moment mu_r R_r Fn); 0 (the
+        default) switches rolling resistance off and its kernels are not run.
+    rolling_stiffness : beta_r in the rolling stiffness k_r = beta_r ks R_r^2 (Iwashita & Oda 1998).
     """
 
     def __init__(self, particles: Particles, walls: Walls | None = None, *, local_damping: float = 0.7,
                  viscous_damping: float = 0.0, gravity=(0.0, 0.0), timestep_factor: float = 0.3,
-                 timestep: float | None = None, skin: float | None = None, thickness: float = 1.0):
+                 timestep: float | None = None, skin: float | None = None, thickness: float = 1.0,
+                 rolling_friction: float = 0.0, rolling_stiffness: float = 1.0):
         self.particles = particles
         self.walls = walls if walls is not None else Walls()
         self.local_damping = float(local_damping)
@@ -99,6 +107,8 @@ class Simulation:
         mean_r = float(particles.radius.mean()) if particles.n else 1.0
         self.skin = float(skin) if skin is not None else 0.2 * mean_r
         self.thickness = float(thickness)
+        self.rolling_friction = float(rolling_friction)
+        self.rolling_stiffness = float(rolling_stiffness)
         self.step_count = 0
         self.time = 0.0
         self.rebuilds = 0
@@ -119,7 +129,8 @@ class Simulation:
         if self.fixed_timestep is not None:
             self.dt = self.fixed_timestep
         else:
-            self.dt = self.timestep_factor * critical_timestep(self.particles, self.contacts)
+            kr = self.rolling_stiffness if self.rolling_friction > 0.0 else 0.0
+            self.dt = self.timestep_factor * critical_timestep(self.particles, self.contacts, kr)
 
     def properties_changed(self) -> None:
         """Call after changing kn, ks, mu of particles or walls: refreshes Eqs. 12-13 and dt."""
@@ -131,10 +142,20 @@ class Simulation:
         self.rebuild()
 
     # -- stepping ---------------------------------------------------------------------------
+    def shear_active(self) -> bool:
+        """False when no contact can carry a shear force or moment (every candidate has ks = 0 or
+        mu = 0, rolling resistance off) and no disk spins: the step then skips the tangential
+        law and the rotation, with the same result (kernels.ball_ball_forces).  O(n + m)."""
+        c = self.contacts
+        return bool(np.any((c.pair_par[:, 1] > 0) & (c.pair_par[:, 2] > 0))
+                    or np.any((c.wall_par[:, 1] > 0) & (c.wall_par[:, 2] > 0))
+                    or np.any(self.particles.omega != 0.0))
+
     def run(self, nsteps: int) -> None:
         """Advance ``nsteps`` steps of size ``dt``, rebuilding the neighbour list when needed."""
         p, w = self.particles, self.walls
         left = int(nsteps)
+        shear = self.shear_active()
         while left > 0:
             c = self.contacts
             done = kernels.run_steps(
@@ -145,12 +166,14 @@ class Simulation:
                 c.wall_p, c.wall_w, c.wall_ptr, c.wall_par, c.wall_fs, c.wall_out,
                 w.point, w.normal, w.velocity, w.force, c.ref_positions, c.ref_wall_points,
                 self.gravity[0], self.gravity[1], self.local_damping, self.viscous_damping,
-                self.dt, self.skin, self.energy, self.damping_frame)
+                self.dt, self.skin, self.energy, self.damping_frame, c.pair_mr, c.wall_mr,
+                self.rolling_friction, self.rolling_stiffness, shear)
             self.step_count += done
             self.time += done * self.dt
             left -= done
             if left > 0 or self._list_stale():
                 self.rebuild()
+                shear = self.shear_active()  # new candidates may carry friction
 
     def _list_stale(self) -> bool:
         c = self.contacts
@@ -164,8 +187,8 @@ class Simulation:
     def stress(self, region=None, solid_fraction: float | None = None) -> np.ndarray:
         """Love-Weber average stress [2, 2] (Pa, compression positive) of a rectangle
         ``(x0, x1, y0, y1)`` (m); default: the bounding box of the particles' extent.  With
-        ``solid_fraction`` the area is that of the particles inside over it
-        (:func:`measure.love_weber_stress`)."""
+        ``solid_fraction`` (a number, or "local" for the rectangle's own) the area is that of the
+        particles inside over it (:func:`measure.love_weber_stress`)."""
         return measure.love_weber_stress(self.particles, self.walls, self.contacts, self.thickness, region,
                                          solid_fraction)
 
@@ -180,7 +203,8 @@ class Simulation:
         return measure.kinetic_energy(self.particles, subset)
 
     def elastic_energy(self) -> float:
-        return measure.elastic_energy(self.particles, self.walls, self.contacts)
+        kr = self.rolling_stiffness if self.rolling_friction > 0.0 else 0.0
+        return measure.elastic_energy(self.particles, self.walls, self.contacts, kr)
 
     def energy_balance(self) -> dict:
         """Energy accounts in J.  ``total`` = kinetic + elastic + dissipated - boundary work is

@@ -208,6 +208,8 @@ class Contacts:
     wall_par : [k, 3] float64, (Kn, ks, mu) of ball-wall candidates
     wall_fs : [k] float64, N, shear history of ball-wall contacts
     wall_out : [k, 4] float64, last step's (force on the particle x, y N; moment N m; normal force N)
+    pair_mr, wall_mr : [m], [k] float64, N m, rolling-spring history (moment on j / on the
+        particle; zero unless rolling resistance is on, kernels.ball_ball_rolling)
     ref_positions : [n, 2] float64, m, positions at the last rebuild
     ref_wall_points : [w, 2] float64, m, wall points at the last rebuild
     """
@@ -229,6 +231,14 @@ class Contacts:
     wall_out: np.ndarray
     ref_positions: np.ndarray
     ref_wall_points: np.ndarray
+    pair_mr: np.ndarray = None
+    wall_mr: np.ndarray = None
+
+    def __post_init__(self):
+        if self.pair_mr is None:
+            self.pair_mr = np.zeros(self.pair_j.shape[0])
+        if self.wall_mr is None:
+            self.wall_mr = np.zeros(self.wall_p.shape[0])
 
     @property
     def n_pairs(self) -> int:

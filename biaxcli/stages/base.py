@@ -27,7 +27,9 @@ BOX_WALLS = ("bottom", "top", "left", "right")
 class StepReport:
     """What one ``advance`` call did: cycles run, whether the stage is finished, a convergence
     measure for the progress bar (``measure`` with its ``label``; ``fraction`` in [0, 1]), and
-    time-series rows (equal-length 1-D arrays per series name)."""
+    time-series rows (equal-length 1-D arrays per series name); ``snapshots``: particle
+    snapshots taken in the call (dicts of :func:`biaxcli.report.snapshots.take`), which the
+    pipeline appends to the run file."""
 
     cycles: int
     done: bool
@@ -36,6 +38,7 @@ class StepReport:
     fraction: float
     history: dict = field(default_factory=dict)
     summary: dict = field(default_factory=dict)
+    snapshots: list = field(default_factory=list)
 
 
 class StageError(RuntimeError):
@@ -84,10 +87,13 @@ def sample_due(sim: Simulation, cfg) -> bool:
     return sim.step_count % cfg.loading.history_interval < CONTROL_INTERVAL
 
 
-def wall_stresses(walls: Walls, thickness: float) -> dict:
+def wall_stresses(walls: Walls, thickness: float, width: float | None = None) -> dict:
     """Normal stress on each box wall, Pa, compression positive: F . (-n) / (L t), with L the
-    current length of the box side the wall closes (the specimen's width or height)."""
-    width, height = box_size(walls)
+    current length of the box side the wall closes (the specimen's width or height).
+    ``width`` (m) replaces the lateral walls' distance where membranes, not walls, bound the
+    specimen."""
+    box_width, height = box_size(walls)
+    width = box_width if width is None else width
     out = {}
     for name in BOX_WALLS:
         k = walls.index(name)
@@ -105,7 +111,7 @@ def wall_contact_counts(sim: Simulation) -> np.ndarray:
 
 
 def servo_velocities(sim: Simulation, targets: dict, gain: float, max_velocity: float,
-                     interval: int) -> dict:
+                     interval: int, width: float | None = None) -> dict:
     """PFC-fishtank wall servo: the wall speed along its inward normal that would remove the
     stress error ``gain`` x within one control interval,
 
@@ -120,11 +126,13 @@ def servo_velocities(sim: Simulation, targets: dict, gain: float, max_velocity: 
     step with the per-step alpha; that is ``interval`` times stronger on a compliant specimen but
     costs a Python call per step here (measured ~3x the time per cycle on Table 2), and was not
     needed once the specimen is seated from a jammed packing: see docs/config.md, ``[servo]``,
-    for the measurements behind keeping gain = 0.5, max_velocity = 1 m/s.
+    for the measurements behind keeping gain = 0.5, max_velocity = 1 m/s.  ``width``: as in
+    :func:`wall_stresses`.
     """
     walls = sim.walls
-    stresses = wall_stresses(walls, sim.thickness)
-    width, height = box_size(walls)
+    stresses = wall_stresses(walls, sim.thickness, width)
+    box_width, height = box_size(walls)
+    width = box_width if width is None else width
     counts = wall_contact_counts(sim)
     c = sim.contacts
     for name, target in targets.items():

@@ -231,10 +231,12 @@ def isotropic_step(sim: Simulation, state: dict) -> None:
 
 def assign_friction(sim: Simulation, cfg) -> None:
     """Step 6: give the walls their Table 1 normal stiffness (beta_x, beta_y), and the particles
-    and walls their shear stiffness and friction (Table 1)."""
+    and walls their shear stiffness and friction (Table 1), and switch on rolling resistance
+    when ``particles.rolling_friction`` > 0."""
     kn, ks = ball_stiffness(cfg)
     sim.particles.ks[:] = ks
     sim.particles.mu[:] = cfg.particles.friction
+    sim.rolling_friction = cfg.particles.rolling_friction
     kn_lat, kn_ver, ks_lat, ks_ver = wall_stiffness(cfg)
     for name in base.BOX_WALLS:
         k = sim.walls.index(name)

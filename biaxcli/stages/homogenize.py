@@ -21,8 +21,12 @@ with the same end point and a bounded number of iterations:
 
 Then the boundary particles are released and the membranes push with the confining stress
 exactly as in loading (:func:`membranes.apply_pressure`, re-detected every control interval),
-platens fixed, until the unbalanced-force ratio is below ``servo.equilibrium_ratio`` (at most
-``boundary.settle_cycles``).  The load stage starts from that equilibrium rather than from the
+while the platens' servo holds the vertical stress (over the membranes' width) at
+``servo.vertical_stress``, until the unbalanced-force ratio is below ``servo.equilibrium_ratio``
+and the mean platen stress within ``servo.tolerance`` (at most ``boundary.settle_cycles``).  With
+the platens fixed instead, the lateral creep under the new boundary relaxed the vertical
+stress: measured on quick.toml, a deviator of -0.07 MPa at the start of loading under 1 MPa and
+-0.34 MPa under 2 MPa.  The load stage starts from that equilibrium rather than from the
 jolt of releasing held particles.  The paper's loading rule of zeroing the boundary particles'
 velocity every cycle is not used: it is an unphysical damping of the boundary.
 """
@@ -33,7 +37,7 @@ import numpy as np
 
 from ..engine import FIX_VX, Simulation
 from . import base
-from .membranes import SIDES, apply_pressure, platens, probe
+from .membranes import SIDES, apply_pressure, membrane_width, platens, probe
 
 
 def start(sim: Simulation, cfg, rng):
@@ -117,20 +121,34 @@ def advance(sim: Simulation, cfg, state: dict, cycles: int) -> base.StepReport:
                               "std_height_left": stds["left"][1], "std_height_right": stds["right"][1],
                               "phase": "settle"})
                 _release(sim, state)
-        else:  # settle under the membrane pressure
-            apply_pressure(sim, cfg, sigma)
+        else:  # settle under the membrane pressure, the platens' servo at the vertical stress
+            sv = cfg.servo
+            sides = apply_pressure(sim, cfg, sigma)
+            goal = {"bottom": sv.vertical_stress, "top": sv.vertical_stress}
+            stresses = base.servo_velocities(sim, goal, sv.gain, sv.max_velocity, base.CONTROL_INTERVAL,
+                                             width=membrane_width(sim, sides))
+            # both platens at the mean speed: the membrane's pressure has a net vertical part
+            # sigma t (W_top - W_bottom) where the specimen is not a rectangle, which the platens
+            # take unequally; servoing each alone would let the specimen drift
+            w = sim.walls
+            b, t = w.index("bottom"), w.index("top")
+            speed = 0.5 * (w.velocity[b] @ w.normal[b] + w.velocity[t] @ w.normal[t])
+            w.velocity[b], w.velocity[t] = speed * w.normal[b], speed * w.normal[t]
             sim.run(base.CONTROL_INTERVAL)
             done_cycles += base.CONTROL_INTERVAL
             state["settle_cycles"] += base.CONTROL_INTERVAL
             measure = sim.unbalanced_ratio()
-            if measure <= cfg.servo.equilibrium_ratio:
+            off = abs(0.5 * (stresses["bottom"] + stresses["top"]) / sv.vertical_stress - 1.0)
+            if measure <= sv.equilibrium_ratio and off <= sv.tolerance:
+                sim.walls.velocity[:] = 0.0
                 apply_pressure(sim, cfg, sigma)
                 state["phase"] = "done"
             elif state["settle_cycles"] >= cfg.boundary.settle_cycles:
                 raise base.StageError(
                     f"homogenize: no equilibrium under the membrane pressure after boundary.settle_cycles = "
-                    f"{cfg.boundary.settle_cycles} cycles (unbalanced ratio {measure:.3g} > "
-                    f"servo.equilibrium_ratio = {cfg.servo.equilibrium_ratio})")
+                    f"{cfg.boundary.settle_cycles} cycles (unbalanced ratio {measure:.3g}, "
+                    f"servo.equilibrium_ratio = {sv.equilibrium_ratio}; mean platen stress off its target by "
+                    f"{off:.2%}, servo.tolerance = {sv.tolerance:.2%})")
     done = state["phase"] == "done"
     summary = {}
     if done:

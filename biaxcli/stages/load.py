@@ -38,6 +38,7 @@ import math
 import numpy as np
 
 from ..engine import Simulation
+from ..report import snapshots
 from . import base, columns, membranes
 
 #: series recorded every ``loading.history_interval`` cycles (one float64 dataset each)
@@ -186,6 +187,8 @@ def start(sim: Simulation, cfg, rng):
     if mode not in BOUNDARIES:
         raise base.StageError(f"boundary.mode = {mode!r}: the load stage of this version supports "
                               f"{sorted(BOUNDARIES)}")
+    if cfg.loading.local_damping is not None:
+        sim.local_damping = cfg.loading.local_damping
     return sim, {"load_cycles": 0, "finished": False}
 
 
@@ -218,8 +221,8 @@ def _sample(sim: Simulation, cfg, boundary, w0: float, h0: float, speed: float) 
     sigma_y = push / (width * sim.thickness)
     spec = boundary.specimen
     r = sim.particles.radius if spec is None else sim.particles.radius[spec]
-    solid = float(np.sum(np.pi * r**2)) / (width * height)
-    inside = sim.stress(central_region(sim, specimen=spec), solid_fraction=solid)
+    # the region's own solid fraction, as PFC's measurement circles (measure.love_weber_stress)
+    inside = sim.stress(central_region(sim, specimen=spec), solid_fraction="local")
     left, right = boundary.lateral_forces(sim)
     applied = boundary.applied_stress(sim)
     d_mean = 2.0 * float(np.mean(r))
@@ -239,6 +242,7 @@ def advance(sim: Simulation, cfg, state: dict, cycles: int) -> base.StepReport:
     boundary = BOUNDARIES[cfg.boundary.mode](sim, cfg, state)
     w0, h0 = reference_dimensions(sim, state, boundary)
     rows = {k: [] for k in SERIES}
+    snaps = []  # particle snapshots for the report (loading.snapshots)
     done_cycles = 0
     eps_y = (base.box_size(sim.walls)[1] - h0) / h0
     while done_cycles < cycles:
@@ -264,6 +268,9 @@ def advance(sim: Simulation, cfg, state: dict, cycles: int) -> base.StepReport:
         if base.sample_due(sim, cfg) or end:
             for k, v in _sample(sim, cfg, boundary, w0, h0, speed).items():
                 rows[k].append(v)
+        snap = snapshots.take_if_due(sim, cfg, state, eps_y)
+        if snap is not None:
+            snaps.append(snap)
         if end:
             state["finished"] = True
             break
@@ -277,4 +284,5 @@ def advance(sim: Simulation, cfg, state: dict, cycles: int) -> base.StepReport:
             summary.update({"sigma_left": sl, "sigma_right": sr, **boundary.columns.indentation_summary(sim)})
     frac = min(1.0, max(0.0, eps_y / lo.strain_limit))
     return base.StepReport(done_cycles, state["finished"], "vertical strain", eps_y, frac,
-                           {k: np.asarray(v, dtype=np.float64) for k, v in rows.items()}, summary)
+                           {k: np.asarray(v, dtype=np.float64) for k, v in rows.items()}, summary,
+                           snapshots=snaps)

@@ -23,4 +23,6 @@ def engine_options(cfg, radius: np.ndarray) -> dict:
     e = cfg.engine
     return {"local_damping": e.local_damping, "viscous_damping": e.viscous_damping,
             "gravity": tuple(e.gravity), "timestep_factor": e.timestep_factor, "timestep": e.timestep,
-            "skin": e.skin_factor * float(np.mean(radius)), "thickness": cfg.specimen.thickness}
+            "skin": e.skin_factor * float(np.mean(radius)), "thickness": cfg.specimen.thickness,
+            # rolling resistance starts off: generate assigns it with friction (assign_friction)
+            "rolling_friction": 0.0, "rolling_stiffness": cfg.particles.rolling_stiffness}

@@ -1,0 +1,81 @@
+"""`biax report` and `biax export`: thin wrappers over biaxcli.report."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated, List, Optional
+
+import typer
+
+from .run_cmd import _fail
+
+
+def _run_dir(run_dir: Path) -> None:
+    from .. import pipeline
+
+    if not pipeline.run_file(run_dir).exists():
+        _fail(f"{run_dir}: no {pipeline.RUN_FILE} here; is this a biax run directory?")
+
+
+def register(app: typer.Typer) -> None:
+    @app.command()
+    def report(run_dir: Annotated[Path, typer.Argument(help="run directory")],
+               cell_size: Annotated[Optional[float], typer.Option(
+                   help="measurement-cell size, mean diameters  [default: 4]")] = None,
+               cg_width: Annotated[Optional[float], typer.Option(
+                   help="coarse-graining width w, mean diameters  [default: 1]")] = None,
+               kernel: Annotated[Optional[str], typer.Option(
+                   help="coarse-graining kernel: gaussian or lucy  [default: gaussian]")] = None,
+               with_: Annotated[Optional[List[Path]], typer.Option(
+                   "--with", help="another run whose curves join the stress-strain figure (repeatable)")] = None,
+               family: Annotated[bool, typer.Option(
+                   help="all runs of the branch family (beside DIR) on the stress-strain figure")] = False,
+               figures: Annotated[bool, typer.Option(help="draw the PNG figures")] = True,
+               as_json: Annotated[bool, typer.Option("--json", help="print summary.json")] = False) -> None:
+        """Write DIR/report/: summary.json, figures, data files and report.md (a partial run
+        reports what exists)."""
+        from .. import checkpoint as ck
+        from ..report import page
+        from ..report.analysis import Options
+
+        _run_dir(run_dir)
+        for other in with_ or []:
+            _run_dir(other)
+        given = {"cell_size": cell_size, "cg_width": cg_width, "kernel": kernel}
+        opt = Options(**{k: v for k, v in given.items() if v is not None})
+        try:
+            opt.check()
+        except ValueError as exc:
+            _fail(str(exc))
+        compare = list(with_ or [])
+        try:
+            if family:
+                compare += [d for d in page.family(run_dir)[1:] if d not in compare]
+            result = page.write_report(run_dir, opt, compare, figures=figures)
+        except ck.CheckpointError as exc:
+            _fail(str(exc), 1)
+        if as_json:
+            typer.echo(json.dumps(result["summary"], indent=2))
+        else:
+            typer.echo(f"report: {result['dir']} ({len(result['files'])} files: {', '.join(result['files'])})")
+
+    @app.command()
+    def export(run_dir: Annotated[Path, typer.Argument(help="run directory")],
+               stage: Annotated[str, typer.Option(help="stage whose end state is written")],
+               output: Annotated[Path, typer.Option("-o", "--output", help="directory to write into")],
+               format_: Annotated[str, typer.Option("--format", help="vtk (ParaView) or csv")] = "vtk",
+               snapshots: Annotated[bool, typer.Option(help="also the load snapshots (stage load)")] = False) -> None:
+        """Write the particles (position, radius, velocity, rotation, force) and contacts of a
+        stage for ParaView (VTK) or as CSV."""
+        from .. import checkpoint as ck
+        from ..report.export import ExportError, export as write
+
+        _run_dir(run_dir)
+        try:
+            files = write(run_dir, stage, format_, output, snapshots=snapshots)
+        except ExportError as exc:
+            _fail(str(exc))
+        except ck.CheckpointError as exc:
+            _fail(str(exc), 1)
+        typer.echo(f"wrote {len(files)} files to {output}")

@@ -1,0 +1,59 @@
+"""`biax sweep`: a parametric study, thin over biaxcli.sweep."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+
+
+def _fail(problems, code: int = 2):
+    for problem in problems:
+        typer.echo(f"error: {problem}", err=True)
+    raise typer.Exit(code)
+
+
+def register(app: typer.Typer) -> None:
+    @app.command()
+    def sweep(spec: Annotated[Path, typer.Argument(metavar="SWEEP.toml", help="sweep spec (docs/sweep.md)")],
+              output: Annotated[Optional[Path], typer.Option("-o", "--output", help="study directory (created; "
+                                                             "rerun to resume)")] = None,
+              scheduler: Annotated[Optional[str], typer.Option(
+                  help="Dask scheduler address (tcp://host:8786); its workers must see -o at the same path. "
+                       "Default: this machine")] = None,
+              workers: Annotated[Optional[int], typer.Option(min=1, help="local worker processes (default: one "
+                                                                         "per core)")] = None,
+              threads: Annotated[int, typer.Option(min=1, help="numba threads per run")] = 1,
+              retry_failed: Annotated[bool, typer.Option(help="run again the runs that failed before")] = False,
+              dry_run: Annotated[bool, typer.Option(help="print the plan (runs, shared stages) and stop")] = False,
+              quiet: Annotated[bool, typer.Option("--quiet", "-q", help="no line per finished task")] = False) -> None:
+        """Run a parametric study: each distinct specimen once, the runs branched from it."""
+        from .. import sweep as S
+
+        try:
+            if dry_run:
+                typer.echo(S.describe(S.plan_sweep(spec)))
+                return
+            if output is None:
+                _fail(["-o/--output: the study directory is required (or pass --dry-run)"])
+            count = {"n": 0}
+
+            def progress(name, res):
+                count["n"] += 1
+                if not quiet:
+                    what = res["action"] if res["status"] == "done" else f"{res['status'].upper()}: {res['error']}"
+                    typer.echo(f"[{count['n']}] {name}: {what} ({res['wall_s']:.1f} s)")
+
+            result = S.run_sweep(spec, output, scheduler=scheduler, workers=workers, threads=threads,
+                                 retry_failed=retry_failed, on_result=progress)
+        except S.SweepError as exc:
+            _fail(exc.problems)
+        except KeyboardInterrupt:
+            _fail([f"interrupted; the running runs checkpointed: rerun the same command to resume"], 130)
+        done = sum(r["status"] == "done" for r in result.rows)
+        typer.echo(f"{done} of {len(result.rows)} runs done; table: {result.out_dir / S.TABLE_FILE}")
+        for r in result.failed:
+            typer.echo(f"  {r['status']}: {r['run']}: {r['error']}", err=True)
+        if result.failed:
+            raise typer.Exit(1)

@@ -1,0 +1,129 @@
+"""The report's computations on a run's frames: local fields over the load, the shear band, the
+cells' history (no file writes; figures and files are :mod:`.figures` and :mod:`.page`).
+
+Over the load: displacements, rotations and strains are from the ``start`` frame (the end of the
+stage before load) to the ``end`` frame (the end of load, or the last checkpoint of a cut run);
+stresses, porosity and coordination are those of the end frame.  The cells and the
+coarse-graining grid cover the end frame's specimen (its disks' horizontal extent, between the
+platens); at each snapshot the same nx x ny cells cover that snapshot's specimen.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from . import band as B
+from . import fields as F
+from .data import Frame, RunFrames, load_frames
+
+
+@dataclass(frozen=True)
+class Options:
+    """Report options: measurement-cell size and coarse-graining width in mean diameters, the
+    kernel (``gaussian`` | ``lucy``)."""
+
+    cell_size: float = F.DEFAULT_CELL_SIZE
+    cg_width: float = F.DEFAULT_CG_WIDTH
+    kernel: str = "gaussian"
+
+    def check(self) -> None:
+        """ValueError naming the option when one is out of range."""
+        if not self.cell_size > 0:
+            raise ValueError(f"--cell-size = {self.cell_size}: must be > 0 (mean diameters)")
+        if not self.cg_width > 0:
+            raise ValueError(f"--cg-width = {self.cg_width}: must be > 0 (mean diameters)")
+        if self.kernel not in F.KERNELS:
+            raise ValueError(f"--kernel = {self.kernel!r}: allowed {', '.join(F.KERNELS)}")
+
+
+@dataclass
+class Analysis:
+    """Everything the figures and the summary need; pieces missing in a partial run are None."""
+
+    frames: RunFrames
+    options: Options
+    mean_diameter: float | None = None
+    bounds: tuple | None = None
+    cells: dict | None = None          # cell_fields of the end frame over the load
+    cell_grid: F.Grid | None = None
+    cg: dict | None = None             # cg_fields of the end frame over the load
+    cg_grid: F.Grid | None = None
+    band: dict = field(default_factory=dict)
+    history: list = field(default_factory=list)   # per snapshot: eps_y, step_count, cells, grid
+    in_band: np.ndarray | None = None  # [ny, nx] bool, cells whose centre is in the band
+
+
+def no_band(reason: str) -> dict:
+    """The ``shear_band`` of a run that has no load to look at: detected None, with the reason."""
+    return {"detected": None, "count": None, "inclination_deg": None, "direction_deg": None,
+            "thickness_m": None, "thickness_d": None, "position": None, "offset_m": None, "contrast": None,
+            "line": None, "bands": [], "reason": reason}
+
+
+def _load_fields(fr: RunFrames, start: Frame, end: Frame, opt: Options, a: Analysis) -> None:
+    mask = fr.specimen(end)
+    p = end.particles
+    d = F.mean_diameter(p.radius[mask])
+    bounds = F.specimen_bounds(p.positions[mask], p.radius[mask], end.platens)
+    width = opt.cg_width * d
+    a.mean_diameter, a.bounds = d, bounds
+    a.cell_grid = F.cell_grid(bounds, opt.cell_size * d)
+    a.cells = F.cell_fields(a.cell_grid, p, end.walls, end.contacts, end.thickness, mask,
+                            reference=start.particles.positions, reference_theta=start.particles.theta)
+    a.cg_grid = F.node_grid(bounds, width / F.CG_NODES_PER_WIDTH)
+    a.cg = F.cg_fields(a.cg_grid, p, end.walls, end.contacts, end.thickness, mask,
+                       reference=start.particles.positions, reference_theta=start.particles.theta,
+                       kind=opt.kernel, width=width)
+    a.band = B.detect(a.cg_grid, a.cg["shear"], a.cg["inside"], d, width)
+    a.band["field"] = f"coarse-grained max shear strain over the load ({opt.kernel}, w = {opt.cg_width:g} d)"
+
+
+def band_membership(grid: F.Grid, band: dict) -> np.ndarray:
+    """[ny, nx] bool: cells whose centre lies within half a thickness of any detected band's
+    centre line."""
+    cx, cy = grid.centres()
+    X, Y = np.meshgrid(cx, cy)
+    out = np.zeros(X.shape, dtype=bool)
+    for b in band.get("bands", []):
+        a = np.radians(b["direction_deg"])
+        s = -np.sin(a) * (X - b["position"]["x"]) + np.cos(a) * (Y - b["position"]["y"])
+        out |= np.abs(s) <= 0.5 * b["thickness_m"]
+    return out
+
+
+def analyse(run_dir: Path, options: Options | None = None, frames: RunFrames | None = None) -> Analysis:
+    """Local fields, shear band and cell history of the run in ``run_dir`` (what exists)."""
+    opt = options or Options()
+    opt.check()
+    fr = frames if frames is not None else load_frames(run_dir)
+    a = Analysis(fr, opt)
+    if fr.start is None or fr.end is None:
+        a.band = no_band("no load stage state in the run" if fr.end is None else
+                         "no end checkpoint of the stage before load")
+        return a
+    _load_fields(fr, fr.start, fr.end, opt, a)
+    a.in_band = band_membership(a.cell_grid, a.band)
+    mask = fr.specimen(fr.start)
+    for s in fr.snapshots:
+        # the same cells (nx x ny) over the snapshot's own specimen: a cell follows the specimen's
+        # box as it shortens and bulges, so no cell takes in outside void as the boundary moves
+        p = s.particles
+        grid = F.cell_grid_like(a.cell_grid, F.specimen_bounds(p.positions[mask], p.radius[mask], s.platens))
+        cf = F.cell_fields(grid, p, s.walls, s.contacts, s.thickness, mask, reference=fr.start.particles.positions)
+        a.history.append({"eps_y": s.eps_y, "step_count": s.step_count, "cells": cf, "grid": grid})
+    return a
+
+
+def band_from_run(run_dir: Path, options: Options | None = None) -> dict:
+    """The ``shear_band`` section of the summary for the run in ``run_dir`` (no cell history)."""
+    opt = options or Options()
+    fr = load_frames(run_dir, snapshots=False)
+    if fr.start is None or fr.end is None:
+        return no_band("no load stage state in the run" if fr.end is None else
+                       "no end checkpoint of the stage before load")
+    a = Analysis(fr, opt)
+    _load_fields(fr, fr.start, fr.end, opt, a)
+    return a.band

@@ -1,0 +1,255 @@
+"""The report's figures (PNG, matplotlib with the Agg backend).  Each function draws one figure
+from arrays and writes it to ``path``; none reads the run file.
+
+Units on the figures: lengths mm, stresses MPa, strains %, rotations deg.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from matplotlib.collections import LineCollection, PatchCollection  # noqa: E402
+from matplotlib.patches import Circle  # noqa: E402
+
+from . import fields as F  # noqa: E402
+
+DPI = 130
+MM = 1e3
+PANEL = (3.6, 5.6)  # inches per specimen panel (about 1 : 2, the specimen's shape)
+
+
+def _save(fig, path: Path) -> Path:
+    fig.savefig(path, dpi=DPI)
+    plt.close(fig)
+    return Path(path)
+
+
+def _panels(n: int, title: str):
+    fig, axes = plt.subplots(1, n, figsize=(PANEL[0] * n + 0.6, PANEL[1]), squeeze=False, layout="constrained")
+    fig.suptitle(title)
+    return fig, list(axes[0])
+
+
+def _specimen_axes(ax, bounds):
+    x0, x1, y0, y1 = (v * MM for v in bounds)
+    pad = 0.02 * (y1 - y0)
+    ax.set_xlim(x0 - pad, x1 + pad)
+    ax.set_ylim(y0 - pad, y1 + pad)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (mm)")
+    ax.set_ylabel("y (mm)")
+
+
+def _disks(ax, positions, radius, values=None, cmap="viridis", norm=None, face="0.85", edge="0.6", lw=0.3):
+    patches = [Circle((x * MM, y * MM), r * MM) for (x, y), r in zip(positions, radius)]
+    pc = PatchCollection(patches, linewidths=lw, edgecolors=edge)
+    if values is None:
+        pc.set_facecolor(face)
+    else:
+        pc.set_array(np.asarray(values))
+        pc.set_cmap(cmap)
+        if norm is not None:
+            pc.set_norm(norm)
+    ax.add_collection(pc)
+    return pc
+
+
+def _band_lines(ax, band: dict | None, color="k"):
+    """The detected bands: centre line dashed, its edges (half a thickness either side) dotted."""
+    for b in (band or {}).get("bands", []):
+        line = np.asarray(b["line"]) * MM
+        ax.plot(line[:, 0], line[:, 1], "--", color=color, lw=1.2)
+        a = np.radians(b["direction_deg"])
+        n = np.array([-np.sin(a), np.cos(a)]) * 0.5 * b["thickness_m"] * MM
+        for sgn in (-1, 1):
+            ax.plot(line[:, 0] + sgn * n[0], line[:, 1] + sgn * n[1], ":", color=color, lw=1.0)
+
+
+def stress_strain(curves: list, path: Path, title: str = "Macro response") -> Path:
+    """Deviatoric stress q = sigma_y - sigma_x and volumetric strain eps_v against the vertical
+    strain, one line per ``(label, history)`` in ``curves`` (history: the load series)."""
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(6.4, 7.0), sharex=True, layout="constrained")
+    for label, h in curves:
+        if not h or "eps_y" not in h or h["eps_y"].size == 0:
+            continue
+        x = -100.0 * h["eps_y"]
+        (line,) = a1.plot(x, h["deviatoric"] / 1e6, lw=1.4, label=label)
+        k = int(np.argmax(h["deviatoric"]))
+        a1.plot(x[k], h["deviatoric"][k] / 1e6, "o", color=line.get_color(), ms=5)
+        a2.plot(x, 100.0 * h["eps_v"], lw=1.4, color=line.get_color(), label=label)
+    a1.set_ylabel("deviatoric stress q = σ_y − σ_x (MPa)")
+    a1.set_title(title)
+    a2.set_ylabel("volumetric strain ε_v (%)  (+ dilation)")
+    a2.set_xlabel("axial strain −ε_y (%)")
+    a2.axhline(0.0, color="0.6", lw=0.8)
+    for a in (a1, a2):
+        a.grid(alpha=0.3)
+    if len(curves) > 1:
+        a1.legend(fontsize=8)
+    return _save(fig, path)
+
+
+def force_chains(positions, radius, pair_i, pair_j, fn, bounds, path: Path, title: str = "Force chains") -> Path:
+    """Touching ball-ball contacts as lines between centres, width proportional to the normal
+    force (the largest 4 pt)."""
+    fig, (ax,) = _panels(1, title)
+    _disks(ax, positions, radius, face="0.93", edge="0.75", lw=0.2)
+    on = fn > 0
+    seg = np.stack([positions[pair_i[on]], positions[pair_j[on]]], axis=1) * MM
+    fmax = float(fn[on].max()) if np.any(on) else 1.0
+    ax.add_collection(LineCollection(seg, linewidths=4.0 * fn[on] / fmax, colors="k", capstyle="round"))
+    _specimen_axes(ax, bounds)
+    ax.text(0.02, 0.005, f"max normal force {fmax:.3g} N", transform=ax.transAxes, fontsize=7)
+    return _save(fig, path)
+
+
+def displacement(positions, radius, disp, bounds, path: Path, title: str = "Displacement over the load") -> Path:
+    """Arrows of the particles' displacement (at the end positions), coloured by magnitude (mm),
+    drawn to scale times a factor written on the figure."""
+    fig, (ax,) = _panels(1, title)
+    _disks(ax, positions, radius, face="0.95", edge="0.8", lw=0.2)
+    mag = np.hypot(disp[:, 0], disp[:, 1])
+    span = bounds[3] - bounds[2]
+    scale = 0.06 * span / max(float(mag.max()), 1e-30)
+    q = ax.quiver(positions[:, 0] * MM, positions[:, 1] * MM, disp[:, 0] * MM * scale, disp[:, 1] * MM * scale,
+                  mag * MM, angles="xy", scale_units="xy", scale=1.0, width=0.006, cmap="plasma")
+    fig.colorbar(q, ax=ax, shrink=0.7, label="|u| (mm)")
+    ax.text(0.02, 0.005, f"arrows x{scale:.3g}", transform=ax.transAxes, fontsize=7)
+    _specimen_axes(ax, bounds)
+    return _save(fig, path)
+
+
+def rotations(positions, radius, rotation, bounds, path: Path, title: str = "Particle rotations over the load") -> Path:
+    """Disks coloured by their rotation (deg, counter-clockwise positive), a diverging scale
+    symmetric about 0 (the 99th percentile of |rotation|)."""
+    from matplotlib.colors import Normalize
+
+    fig, (ax,) = _panels(1, title)
+    deg = np.degrees(rotation)
+    lim = max(float(np.percentile(np.abs(deg), 99)), 1e-12)
+    pc = _disks(ax, positions, radius, deg, cmap="RdBu_r", norm=Normalize(-lim, lim), edge="none")
+    fig.colorbar(pc, ax=ax, shrink=0.7, label="rotation (deg, ccw +)")
+    _specimen_axes(ax, bounds)
+    return _save(fig, path)
+
+
+def _node_image(ax, grid: F.Grid, values, inside, cmap, vmin=None, vmax=None):
+    v = np.where(inside, values, np.nan)
+    x0, x1 = (grid.x0 - 0.5 * grid.dx) * MM, (grid.x0 + (grid.nx - 0.5) * grid.dx) * MM
+    y0, y1 = (grid.y0 - 0.5 * grid.dy) * MM, (grid.y0 + (grid.ny - 0.5) * grid.dy) * MM
+    return ax.imshow(v, origin="lower", extent=(x0, x1, y0, y1), cmap=cmap, vmin=vmin, vmax=vmax,
+                     interpolation="nearest")
+
+
+def _cell_image(ax, grid: F.Grid, values, cmap, vmin=None, vmax=None):
+    x0, x1, y0, y1 = (b * MM for b in grid.bounds)
+    return ax.imshow(values, origin="lower", extent=(x0, x1, y0, y1), cmap=cmap, vmin=vmin, vmax=vmax,
+                     interpolation="nearest")
+
+
+def _robust(values, mask, lo=1, hi=99):
+    v = values[mask & np.isfinite(values)]
+    if v.size == 0:
+        return None, None
+    return float(np.percentile(v, lo)), float(np.percentile(v, hi))
+
+
+def field_maps(grid: F.Grid, maps: list, inside, bounds, path: Path, title: str, band: dict | None = None) -> Path:
+    """Coarse-grained fields side by side: ``maps`` = [(values [ny, nx], label, cmap, symmetric)],
+    masked outside ``inside``; colour range the 1st-99th percentiles (symmetric about 0 where
+    asked); the detected bands drawn over each."""
+    fig, axes = _panels(len(maps), title)
+    for ax, (values, label, cmap, symmetric) in zip(axes, maps):
+        lo, hi = _robust(values, inside)
+        if symmetric and lo is not None:
+            m = max(abs(lo), abs(hi))
+            lo, hi = -m, m
+        im = _node_image(ax, grid, values, inside, cmap, lo, hi)
+        fig.colorbar(im, ax=ax, shrink=0.7, label=label)
+        _band_lines(ax, band)
+        _specimen_axes(ax, bounds)
+    return _save(fig, path)
+
+
+def cell_maps(grid: F.Grid, cells: dict, bounds, path: Path, title: str = "Measurement cells (end of load)") -> Path:
+    """The measurement cells: max shear strain (%), void ratio, coordination, q = sigma_1 -
+    sigma_3 (MPa), one value per cell."""
+    s1, s3 = F.principal(cells["stress"])
+    maps = [(100.0 * cells["shear"], "max shear strain (%)", "magma"), (cells["void_ratio"], "void ratio", "cividis"),
+            (cells["coordination"], "coordination", "viridis"), ((s1 - s3) / 1e6, "σ1 − σ3 (MPa)", "inferno")]
+    fig, axes = _panels(len(maps), title)
+    for ax, (values, label, cmap) in zip(axes, maps):
+        lo, hi = _robust(values, np.isfinite(values), 0, 100)
+        im = _cell_image(ax, grid, values, cmap, lo, hi)
+        fig.colorbar(im, ax=ax, shrink=0.7, label=label)
+        _specimen_axes(ax, bounds)
+    return _save(fig, path)
+
+
+def band_figure(positions, radius, shear_at_particles, band: dict, profile_data, bounds, path: Path,
+                title: str = "Shear band") -> Path:
+    """Disks coloured by the local shear strain at their centre (%), with the detected bands
+    (centre dashed, edges dotted); beside it the shear-strain profile across the strongest band
+    (``profile_data`` = (s [b] m, mean [b]) or None)."""
+    if profile_data is None:
+        fig, axes = _panels(1, title)
+    else:
+        fig, axes = plt.subplots(1, 2, figsize=(PANEL[0] * 2 + 1.0, PANEL[1]),
+                                 gridspec_kw={"width_ratios": [1.0, 0.9]}, layout="constrained")
+        fig.suptitle(title)
+    ax = axes[0]
+    v = 100.0 * shear_at_particles
+    lo, hi = _robust(v, np.ones(v.shape, dtype=bool))
+    from matplotlib.colors import Normalize
+
+    pc = _disks(ax, positions, radius, v, cmap="magma", norm=Normalize(lo or 0.0, hi or 1.0), edge="none")
+    fig.colorbar(pc, ax=ax, shrink=0.7, label="max shear strain (%)")
+    _band_lines(ax, band, color="c")
+    _specimen_axes(ax, bounds)
+    if band.get("detected"):
+        text = (f"inclination {band['inclination_deg']:.1f}° from σ3 (horizontal)\n"
+                f"thickness {band['thickness_d']:.1f} d")
+    else:
+        text = "no band detected" if band.get("detected") is False else "not analysed"
+    ax.set_title(text, fontsize=9)
+    if profile_data is not None:
+        ax2 = axes[1]
+        s, mean = profile_data
+        ax2.plot(s * MM, 100.0 * mean, "-", color="k")
+        b = band["bands"][0]
+        off = b["offset_m"]
+        ax2.axvspan((off - 0.5 * b["thickness_m"]) * MM, (off + 0.5 * b["thickness_m"]) * MM, color="c", alpha=0.3)
+        ax2.set_xlabel("distance across the band (mm)")
+        ax2.set_ylabel("line-mean max shear strain (%)")
+        ax2.grid(alpha=0.3)
+    return _save(fig, path)
+
+
+def cell_history(eps_y, inside: dict, outside: dict, macro: tuple | None, path: Path,
+                 title: str = "Inside and outside the band") -> Path:
+    """Evolution over the load of the cells' mean q = sigma_1 - sigma_3 and void ratio, inside
+    and outside the band (dicts with ``q`` [k] Pa and ``void_ratio`` [k]); ``macro`` = (eps_y,
+    q) of the whole specimen for reference."""
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(6.4, 7.0), sharex=True, layout="constrained")
+    x = -100.0 * np.asarray(eps_y)
+    outside_label = "outside the band" if inside is not None else "all cells (no band)"
+    for d, label, style in ((inside, "inside the band", "-o"), (outside, outside_label, "-s")):
+        if d is None:
+            continue
+        a1.plot(x, np.asarray(d["q"]) / 1e6, style, ms=3, label=label)
+        a2.plot(x, d["void_ratio"], style, ms=3, label=label)
+    if macro is not None:
+        a1.plot(-100.0 * macro[0], macro[1] / 1e6, "-", color="0.5", lw=1, label="specimen (platens)")
+    a1.set_ylabel("mean cell σ1 − σ3 (MPa)")
+    a1.set_title(title)
+    a2.set_ylabel("mean cell void ratio")
+    a2.set_xlabel("axial strain −ε_y (%)")
+    for a in (a1, a2):
+        a.grid(alpha=0.3)
+        a.legend(fontsize=8)
+    return _save(fig, path)

@@ -1,0 +1,326 @@
+"""``biax report DIR``: writes ``DIR/report/`` -- summary.json, the figures, the data files and
+``report.md``, the page that puts them together.  Works on a partial run: it writes what the run
+has and lists only that (the page says what is missing).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import re
+from pathlib import Path
+
+import numpy as np
+
+from .. import checkpoint as ck
+from . import band as B
+from . import fields as F
+from .analysis import Analysis, Options, analyse
+from .data import frame_from_checkpoint, load_frames
+from .summary import dilatancy_angles, friction_angle, summarize, DILATANCY_MIN_ROWS, DILATANCY_WINDOW
+
+REPORT_DIR = "report"
+#: every file the report writes; those left from an earlier report are removed first, so the
+#: directory holds only what this report found
+REPORT_FILES = ("summary.json", "report.md", "history_load.csv", "cells_end.csv", "cell_history.csv", "fields.npz",
+                "stress_strain.png", "force_chains.png", "displacement.png", "rotations.png", "shear_strain.png",
+                "void_ratio.png", "stress_fields.png", "cells.png", "band.png", "cell_history.png")
+_BRANCH_RE = re.compile(r"branched from (.+?) at the end of ")
+
+
+# -- branch families -------------------------------------------------------------------------------
+def _parent(run_dir: Path) -> Path | None:
+    log = Path(run_dir) / "log.txt"
+    if not log.exists():
+        return None
+    for line in log.read_text(errors="replace").splitlines():
+        m = _BRANCH_RE.search(line)
+        if m:
+            return Path(m.group(1))
+    return None
+
+
+def _root(run_dir: Path) -> Path:
+    seen = set()
+    cur = Path(run_dir).resolve()
+    while cur not in seen:
+        seen.add(cur)
+        parent = _parent(cur)
+        if parent is None:
+            break
+        parent = parent if parent.is_absolute() else (Path.cwd() / parent)
+        cur = parent.resolve()
+    return cur
+
+
+def family(run_dir: Path) -> list[Path]:
+    """The runs of ``run_dir``'s branch family: run directories beside it (and beside the run
+    the family was branched from) that branch, through ``biax branch``, from the same first run.
+    The run itself comes first."""
+    from ..pipeline import run_file
+
+    me = Path(run_dir).resolve()
+    root = _root(me)
+    out = [me]
+    for parent in {me.parent, root.parent}:
+        for d in sorted(parent.iterdir()):
+            if d.is_dir() and d.resolve() != me and run_file(d).exists() and _root(d) == root:
+                out.append(d.resolve())
+    return out
+
+
+# -- data files --------------------------------------------------------------------------------------
+def _write_csv(path: Path, header: list, rows) -> Path:
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(header)
+        for r in rows:
+            w.writerow([("" if (isinstance(v, float) and not math.isfinite(v)) else v) for v in r])
+    return path
+
+
+def history_csv(history: dict, path: Path) -> Path:
+    """The load series with the mobilised friction angle and the dilatancy angle (deg) added."""
+    h = dict(history)
+    h["phi_mobilised_deg"] = friction_angle(h["sigma_y_platen"], h["sigma_x_applied"])
+    n = h["eps_y"].size
+    h["dilatancy_deg"] = dilatancy_angles(h["eps_v"], h["eps_y"], h["eps_x"],
+                                          max(DILATANCY_MIN_ROWS, int(DILATANCY_WINDOW * n)))
+    keys = list(h)
+    return _write_csv(path, keys, zip(*(h[k].tolist() for k in keys)))
+
+
+def _cell_rows(grid: F.Grid, cells: dict, in_band):
+    cx, cy = grid.centres()
+    s1, s3 = F.principal(cells["stress"])
+    for iy in range(grid.ny):
+        for ix in range(grid.nx):
+            st, e = cells["stress"][iy, ix], cells.get("strain")
+            yield [ix, iy, cx[ix], cy[iy], int(cells["count"][iy, ix]), st[0, 0], st[1, 1], st[0, 1],
+                   s1[iy, ix], s3[iy, ix], cells["porosity"][iy, ix], cells["void_ratio"][iy, ix],
+                   cells["coordination"][iy, ix],
+                   *((e[iy, ix, 0, 0], e[iy, ix, 1, 1], e[iy, ix, 0, 1], cells["shear"][iy, ix],
+                      cells["volumetric"][iy, ix]) if e is not None else (math.nan,) * 5),
+                   int(bool(in_band[iy, ix])) if in_band is not None else ""]
+
+
+CELL_HEADER = ["ix", "iy", "x_m", "y_m", "particles", "sigma_xx_pa", "sigma_yy_pa", "sigma_xy_pa", "sigma_1_pa",
+               "sigma_3_pa", "porosity", "void_ratio", "coordination", "eps_xx", "eps_yy", "eps_xy",
+               "max_shear_strain", "volumetric_strain", "in_band"]
+
+
+# -- the report --------------------------------------------------------------------------------------
+def _fmt(v, spec: str = ".4g", scale: float = 1.0, unit: str = "") -> str:
+    if v is None:
+        return "—"
+    v = v if scale == 1.0 else v * scale
+    return f"{v:{spec}}{(' ' + unit) if unit else ''}"
+
+
+def _inside_outside(a: Analysis):
+    """Mean q = sigma_1 - sigma_3 and void ratio of the interior cells inside / outside the band,
+    per snapshot."""
+    if not a.history or a.in_band is None:
+        return None
+    res = {"eps_y": [], "in": {"q": [], "void_ratio": []}, "out": {"q": [], "void_ratio": []}}
+    # the outer ring of cells takes in void beyond the specimen's rough boundary: left out
+    ny, nx = a.in_band.shape
+    interior = np.zeros((ny, nx), dtype=bool)
+    interior[1 if ny > 2 else 0: ny - 1 if ny > 2 else ny, 1 if nx > 2 else 0: nx - 1 if nx > 2 else nx] = True
+    for h in a.history:
+        c = h["cells"]
+        s1, s3 = F.principal(c["stress"])
+        q = s1 - s3
+        res["eps_y"].append(h["eps_y"])
+        for key, sel in (("in", a.in_band), ("out", ~a.in_band)):
+            ok = sel & interior & (c["count"] > 0)
+            res[key]["q"].append(float(np.nanmean(q[ok])) if np.any(ok) else math.nan)
+            res[key]["void_ratio"].append(float(np.nanmean(c["void_ratio"][ok])) if np.any(ok) else math.nan)
+    if not np.any(a.in_band & interior):
+        res["in"] = None
+    return res
+
+
+def write_report(run_dir: Path, options: Options | None = None, compare: list | None = None,
+                 figures: bool = True) -> dict:
+    """Write ``run_dir/report/``; returns {"dir", "summary", "files": [names written]}.
+    ``compare``: other run directories whose macro curves join the stress-strain figure."""
+    from . import figures as G
+    from ..pipeline import run_file
+
+    run_dir = Path(run_dir)
+    opt = options or Options()
+    opt.check()
+    out = run_dir / REPORT_DIR
+    out.mkdir(exist_ok=True)
+    for name in REPORT_FILES:
+        (out / name).unlink(missing_ok=True)
+    written: dict = {}
+    frames = load_frames(run_dir)
+    a = analyse(run_dir, opt, frames)
+    summary = summarize(run_dir, band=a.band)
+    summary["options"] = {"cell_size_d": opt.cell_size, "cg_width_d": opt.cg_width, "kernel": opt.kernel}
+    hist = frames.history.get("load", {})
+    has_hist = bool(hist) and hist.get("eps_y", np.zeros(0)).size > 0
+
+    def fig(name, caption, fn, *args, **kw):
+        if figures:
+            fn(*args, out / name, **kw)
+            written[name] = caption
+
+    if has_hist:
+        written["history_load.csv"] = "load time series with phi_mobilised_deg and dilatancy_deg"
+        history_csv(hist, out / "history_load.csv")
+        curves = [(run_dir.name, hist)]
+        for other in compare or []:
+            try:
+                curves.append((Path(other).name, ck.read_history(run_file(other)).get("load", {})))
+            except ck.CheckpointError:
+                continue
+        fig("stress_strain.png", "Deviatoric stress and volumetric strain against the axial strain"
+            + (f" ({len(curves)} runs)" if len(curves) > 1 else ""), G.stress_strain, curves)
+
+    end, start = frames.end, frames.start
+    chain_frame = end
+    if chain_frame is None:  # a run without load: the force chains of its latest state
+        cks = ck.list_checkpoints(run_file(run_dir))
+        if cks:
+            chain_frame = frame_from_checkpoint(run_file(run_dir), cks[-1]["name"], cks[-1]["label"])
+    if chain_frame is not None:
+        p, c = chain_frame.particles, chain_frame.contacts
+        bounds = F.specimen_bounds(p.positions, p.radius, chain_frame.platens)  # boundary balls too
+        stage = "load" if chain_frame is end else ck.list_checkpoints(run_file(run_dir))[-1]["stage"]
+        fig("force_chains.png", f"Force chains ({stage}, {chain_frame.label}); line width proportional to the "
+            "normal force", G.force_chains, p.positions, p.radius, c.pair_i, c.pair_j, c.pair_fn, bounds,
+            title=f"Force chains ({stage})")
+
+    if a.cg is not None:
+        p = end.particles
+        mask = frames.specimen(end)
+        pos, rad = p.positions[mask], p.radius[mask]
+        disp = (p.positions - start.particles.positions)[mask]
+        rot = (p.theta - start.particles.theta)[mask]
+        cg, grid, inside = a.cg, a.cg_grid, a.cg["inside"]
+        fig("displacement.png", "Particle displacements over the load", G.displacement, pos, rad, disp, a.bounds)
+        fig("rotations.png", "Particle rotations over the load", G.rotations, pos, rad, rot, a.bounds)
+        fig("shear_strain.png", "Coarse-grained max shear strain, volumetric strain and rotation over the load, "
+            "detected bands dashed", G.field_maps, grid,
+            [(100 * cg["shear"], "max shear strain (%)", "magma", False),
+             (100 * cg["volumetric"], "volumetric strain (%)", "RdBu_r", True),
+             (np.degrees(cg["rotation"]), "rotation (deg)", "RdBu_r", True)], inside, a.bounds,
+            title=f"Local strain ({opt.kernel}, w = {opt.cg_width:g} d)", band=a.band)
+        fig("void_ratio.png", "Coarse-grained local void ratio at the end of load", G.field_maps, grid,
+            [(cg["void_ratio"], "void ratio", "cividis", False)], inside, a.bounds, title="Local void ratio",
+            band=a.band)
+        s = cg["stress"]
+        s1, s3 = F.principal(s)
+        fig("stress_fields.png", "Coarse-grained stress at the end of load (compression positive)", G.field_maps,
+            grid, [(s[..., 0, 0] / 1e6, "σ_xx (MPa)", "viridis", False),
+                   (s[..., 1, 1] / 1e6, "σ_yy (MPa)", "viridis", False),
+                   (s[..., 0, 1] / 1e6, "σ_xy (MPa)", "RdBu_r", True),
+                   ((s1 - s3) / 1e6, "σ1 − σ3 (MPa)", "inferno", False)], inside, a.bounds,
+            title="Local stress", band=a.band)
+        fig("cells.png", f"Measurement cells of {opt.cell_size:g} d: shear strain, void ratio, coordination, "
+            "σ1 − σ3", G.cell_maps, a.cell_grid, a.cells, a.bounds)
+        # shear strain at each particle: the nearest node
+        ix = np.clip(np.rint((pos[:, 0] - grid.x0) / grid.dx).astype(int), 0, grid.nx - 1)
+        iy = np.clip(np.rint((pos[:, 1] - grid.y0) / grid.dy).astype(int), 0, grid.ny - 1)
+        prof = None
+        if a.band.get("detected"):
+            xs, ys = grid.nodes()
+            X, Y = np.meshgrid(xs, ys)
+            ok = inside & np.isfinite(cg["shear"])
+            b0 = a.band["bands"][0]
+            sb, mean, valid = B.profile(X[ok], Y[ok], cg["shear"][ok], b0["direction_deg"], min(grid.dx, grid.dy))
+            centre = -np.sin(np.radians(b0["direction_deg"])) * 0.5 * (xs[0] + xs[-1]) + \
+                np.cos(np.radians(b0["direction_deg"])) * 0.5 * (ys[0] + ys[-1])
+            prof = (sb[valid] - centre, mean[valid])
+        fig("band.png", "The detected shear band over the specimen, and the shear-strain profile across it",
+            G.band_figure, pos, rad, cg["shear"][iy, ix], a.band, prof, a.bounds)
+        written["cells_end.csv"] = "measurement cells at the end of load"
+        _write_csv(out / "cells_end.csv", CELL_HEADER, _cell_rows(a.cell_grid, a.cells, a.in_band))
+        xs, ys = grid.nodes()
+        np.savez_compressed(out / "fields.npz", x=xs, y=ys, inside=inside, solid_fraction=cg["solid_fraction"],
+                            void_ratio=cg["void_ratio"], stress=cg["stress"], displacement=cg["displacement"],
+                            strain=cg["strain"], shear=cg["shear"], volumetric=cg["volumetric"],
+                            rotation=cg["rotation"], width=cg["width"])
+        written["fields.npz"] = "coarse-grained fields on the node grid (x [nx], y [ny], fields [ny, nx, ...])"
+
+    io = _inside_outside(a)
+    if a.history:
+        rows = []
+        for k, h in enumerate(a.history):
+            for r in _cell_rows(h["grid"], h["cells"], a.in_band):
+                rows.append([k, h["step_count"], h["eps_y"], *r])
+        _write_csv(out / "cell_history.csv", ["snapshot", "step_count", "eps_y", *CELL_HEADER], rows)
+        written["cell_history.csv"] = f"measurement cells at each of the {len(a.history)} load snapshots"
+        if io is not None:
+            macro = (hist["eps_y"], hist["deviatoric"]) if has_hist else None
+            what = "inside and outside the band" if io["in"] is not None else "(no band: all cells)"
+            fig("cell_history.png", f"Mean σ1 − σ3 and void ratio of the measurement cells {what} over the load",
+                G.cell_history, io["eps_y"], io["in"], io["out"], macro, title=f"Measurement cells {what}")
+
+    (out / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n")
+    written = {"summary.json": "the numbers (keys: docs/report.md)", **written}
+    (out / "report.md").write_text(page(summary, written, a))
+    written["report.md"] = "this page"
+    return {"dir": out, "summary": summary, "files": list(written)}
+
+
+def page(summary: dict, written: dict, a: Analysis) -> str:
+    """The Markdown page of the report."""
+    s = summary
+    L = [f"# biax report: {s['run']}", "",
+         f"Run directory `{s['run_dir']}`, boundary mode `{s['boundary_mode']}`, biax {s['biax_version']}. "
+         f"{'All stages completed.' if s['complete'] else 'A partial run: this page shows what exists.'}", "",
+         "## Stages", "", "| stage | completed | steps | wall time (s) |", "|---|---|---|---|"]
+    for st in s["stages_configured"]:
+        L.append(f"| {st} | {'yes' if st in s['stages_completed'] else 'no'} | {s['steps'].get(st, 0):,} | "
+                 f"{_fmt(s['wall_time_s'].get(st), '.1f')} |")
+    L += ["", "## Macro response", "", "| quantity | value |", "|---|---|",
+          f"| particles | {_fmt(s['particles'], 'd')} |",
+          f"| porosity after generate | {_fmt(s['porosity_after_generate'], '.4f')} |",
+          f"| peak deviatoric stress q | {_fmt(s['peak_deviatoric_stress'], '.4g', 1e-6, 'MPa')} |",
+          f"| vertical strain at peak | {_fmt(s['eps_y_at_peak'], '.3f', 100, '%')} |",
+          f"| peak friction angle φ | {_fmt(s['phi_peak_deg'], '.2f', 1, '°')} |",
+          f"| residual friction angle | {_fmt(s['phi_residual_deg'], '.2f', 1, '°')} |",
+          f"| dilatancy angle ψ (max) | {_fmt(s['dilatancy_angle_deg'], '.2f', 1, '°')} |",
+          f"| E50 | {_fmt(s['E50'], '.4g', 1e-6, 'MPa')} |",
+          f"| largest confining-stress error inside | {_fmt(s['confining_stress_error_max'], '.2f', 100, '%')} |",
+          f"| final vertical strain | {_fmt(s['eps_y_final'], '.3f', 100, '%')} |", ""]
+    sb = s["shear_band"]
+    L += ["## Shear band", ""]
+    if sb.get("detected"):
+        L += [f"{sb['count']} band(s) detected in the {sb.get('field', 'local shear strain')}.", "",
+              "| quantity | value |", "|---|---|",
+              f"| inclination from σ3 (horizontal) | {_fmt(sb['inclination_deg'], '.1f', 1, '°')} |",
+              f"| thickness | {_fmt(sb['thickness_d'], '.1f', 1, 'mean diameters')} ({_fmt(sb['thickness_m'], '.3g', 1e3, 'mm')}) |",
+              f"| centre point (x, y) | ({_fmt(sb['position']['x'], '.2f', 1e3)}, {_fmt(sb['position']['y'], '.2f', 1e3)}) mm |"]
+    elif sb.get("detected") is False:
+        L += [f"No band detected in the {sb.get('field', 'local shear strain')}.", "", "| quantity | value |",
+              "|---|---|"]
+    else:
+        L += [f"Not analysed: {sb.get('reason', 'no load state')}.", "", "| quantity | value |", "|---|---|"]
+    L += [f"| Mohr-Coulomb 45 + φ/2 | {_fmt(sb['mohr_coulomb_deg'], '.1f', 1, '°')} |",
+          f"| Roscoe 45 + ψ/2 | {_fmt(sb['roscoe_deg'], '.1f', 1, '°')} |",
+          f"| Arthur 45 + (φ + ψ)/4 | {_fmt(sb['arthur_deg'], '.1f', 1, '°')} |", ""]
+    figs = [n for n in written if n.endswith(".png")]
+    if figs:
+        L += ["## Figures", ""]
+        for n in figs:
+            L += [f"### {written[n]}", "", f"![{n}]({n})", ""]
+    L += ["## Files", ""] + [f"- `{n}`: {d}" for n, d in written.items() if not n.endswith(".png")]
+    missing = []
+    if not s["load_completed"]:
+        missing.append("the load stage has not completed: macro values are over the rows recorded so far"
+                       if s["load_rows"] else "no load history: no macro response")
+    if a.cg is None:
+        missing.append("no load state: no local fields, band or displacement figures")
+    elif not a.history:
+        missing.append("no load snapshots (loading.snapshots = 0 or a run from before they existed): no cell "
+                       "history")
+    if missing:
+        L += ["", "## Not in this report", ""] + [f"- {m}" for m in missing]
+    L += ["", "Definitions of every number: `docs/report.md` of biax.", ""]
+    return "\n".join(L)

@@ -1,0 +1,207 @@
+"""``summary.json``: the numbers of a run, from its run file, as one JSON-serialisable dict.
+
+:func:`summarize` is the stable entry point (the sweep codes against it).  Every key is
+documented, with its unit, definition and source, in ``docs/report.md``.  A partial run gives the
+keys it can: a value that needs a piece the run does not have yet is ``None`` (JSON null), never
+an exception.  Errors of the run file itself (missing, not a biax run, corrupted) raise
+:class:`biaxcli.checkpoint.CheckpointError`.
+
+Conventions (as in the load stage): stresses compression positive, strains compression negative;
+sigma_1 = the platen stress ``sigma_y_platen``, sigma_3 = the confining stress applied by the
+lateral boundary ``sigma_x_applied``; eps_1 = eps_y, eps_3 = eps_x.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from .. import checkpoint as ck
+from .. import config as C
+
+#: the fraction of the load's vertical-strain range at its end over which the residual friction
+#: angle is averaged
+RESIDUAL_FRACTION = 0.1
+#: the fraction of the history's rows in the centred moving average of the stresses before their
+#: peaks are taken
+PEAK_SMOOTHING = 0.02
+#: the fraction of the history's rows in the moving window of the dilatancy-rate fit (at least
+#: DILATANCY_MIN_ROWS rows)
+DILATANCY_WINDOW = 0.1
+DILATANCY_MIN_ROWS = 5
+
+
+def _finite(x) -> float | None:
+    """A plain float, or None for a missing / non-finite value (JSON has no NaN)."""
+    if x is None:
+        return None
+    x = float(x)
+    return x if math.isfinite(x) else None
+
+
+def friction_angle(sigma_1, sigma_3) -> np.ndarray:
+    """Mobilised friction angle, deg: asin((s1 - s3) / (s1 + s3)) (Mohr-Coulomb, cohesionless),
+    elementwise on arrays in Pa (compression positive)."""
+    s1, s3 = np.asarray(sigma_1, dtype=float), np.asarray(sigma_3, dtype=float)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ratio = (s1 - s3) / (s1 + s3)
+    return np.degrees(np.arcsin(np.clip(ratio, -1.0, 1.0)))
+
+
+def dilatancy_angles(eps_v, eps_1, eps_3, window: int) -> np.ndarray:
+    """Dilatancy angle, deg, at each row: psi = asin(-d eps_v / d gamma) with gamma = eps_1 -
+    eps_3 (Vermeer & de Borst 1984; plane strain), the rate from a least-squares line of eps_v
+    against gamma over ``window`` rows centred on the row (NaN where gamma does not change).  The
+    formula reads the same with compression positive or negative (both eps_v and gamma change
+    sign): dilation gives psi > 0."""
+    ev, g = np.asarray(eps_v, dtype=float), np.asarray(eps_1, dtype=float) - np.asarray(eps_3, dtype=float)
+    n = ev.shape[0]
+    out = np.full(n, np.nan)
+    half = max(window // 2, 1)
+    for k in range(n):  # post-processing over the history rows (tens to thousands)
+        lo, hi = max(0, k - half), min(n, k + half + 1)
+        gg, ee = g[lo:hi], ev[lo:hi]
+        if hi - lo < 2 or np.ptp(gg) <= 0:
+            continue
+        gc = gg - gg.mean()
+        slope = float(gc @ (ee - ee.mean()) / (gc @ gc))
+        out[k] = math.degrees(math.asin(min(1.0, max(-1.0, -slope))))
+    return out
+
+
+def moving_average(a, window: int) -> np.ndarray:
+    """Centred moving average of ``a`` [n] over ``window`` rows (odd; shrinking at the ends)."""
+    a = np.asarray(a, dtype=float)
+    half = max(int(window) // 2, 0)
+    if half == 0 or a.size == 0:
+        return a.copy()
+    c = np.concatenate([[0.0], np.cumsum(a)])
+    k = np.arange(a.size)
+    lo, hi = np.maximum(k - half, 0), np.minimum(k + half + 1, a.size)
+    return (c[hi] - c[lo]) / (hi - lo)
+
+
+def secant_modulus_50(eps_y, q, q_peak: float | None = None) -> float | None:
+    """E50, Pa: the secant modulus at half the peak deviator, (q_peak - q_0) / 2 over |eps_y| at
+    the first row where q - q_0 reaches half of q_peak - q_0 (linear interpolation between rows);
+    q_0 the first row's deviator, eps_y measured from the start of loading (so it starts near 0);
+    ``q_peak`` default the largest q.  None when the deviator never rises."""
+    e, q = np.asarray(eps_y, dtype=float), np.asarray(q, dtype=float)
+    if q.size < 2:
+        return None
+    k_peak = int(np.argmax(q)) if q_peak is None else int(np.argmax(q >= q_peak)) if np.any(q >= q_peak) else -1
+    if k_peak < 0:
+        return None
+    dq = q - q[0]
+    half = 0.5 * ((q[k_peak] if q_peak is None else q_peak) - q[0])
+    if not half > 0:
+        return None
+    k = int(np.argmax(dq[: k_peak + 1] >= half))
+    if k == 0:
+        eps50 = abs(e[0])
+    else:
+        t = (half - dq[k - 1]) / (dq[k] - dq[k - 1])
+        eps50 = abs(e[k - 1] + t * (e[k] - e[k - 1]))
+    return None if eps50 <= 0 else half / eps50
+
+
+def macro(history: dict, confining_target: float | None) -> dict:
+    """Macro response of the load stage's history (``load.SERIES``) as summary keys."""
+    keys = ("load_rows", "eps_y_final", "peak_deviatoric_stress", "eps_y_at_peak", "eps_v_at_peak",
+            "phi_peak_deg", "phi_residual_deg", "dilatancy_angle_deg", "dilatancy_angle_at_peak_deg",
+            "E50", "confining_stress_error_max", "confining_stress_error_mean", "confining_stress_target")
+    out: dict = dict.fromkeys(keys)
+    out["confining_stress_target"] = _finite(confining_target)
+    if not history or "deviatoric" not in history or history["deviatoric"].size == 0:
+        out["load_rows"] = 0
+        return out
+    h = history
+    q, ey, ex, ev = h["deviatoric"], h["eps_y"], h["eps_x"], h["eps_v"]
+    n = int(q.size)
+    out["load_rows"] = n
+    out["eps_y_final"] = _finite(ey[-1])
+    # the platen stress fluctuates (elastic waves): peaks of the smoothed series
+    window = max(1, int(PEAK_SMOOTHING * n)) | 1
+    qs = moving_average(q, window)
+    k = int(np.argmax(qs))
+    out["peak_deviatoric_stress"] = _finite(qs[k])
+    out["eps_y_at_peak"] = _finite(ey[k])
+    out["eps_v_at_peak"] = _finite(ev[k])
+    phi = friction_angle(moving_average(h["sigma_y_platen"], window), moving_average(h["sigma_x_applied"], window))
+    out["phi_peak_deg"] = _finite(np.nanmax(phi)) if np.any(np.isfinite(phi)) else None
+    span = float(ey[0] - ey[-1])
+    tail = ey <= ey[-1] + RESIDUAL_FRACTION * span if span > 0 else np.arange(n) == n - 1
+    out["phi_residual_deg"] = _finite(np.nanmean(phi[tail])) if np.any(np.isfinite(phi[tail])) else None
+    psi = dilatancy_angles(ev, ey, ex, max(DILATANCY_MIN_ROWS, int(DILATANCY_WINDOW * n)))
+    if np.any(np.isfinite(psi)):
+        out["dilatancy_angle_deg"] = _finite(np.nanmax(psi))
+        out["dilatancy_angle_at_peak_deg"] = _finite(psi[k])
+    out["E50"] = _finite(secant_modulus_50(ey, q, qs[k]))
+    if confining_target:
+        err = np.abs(h["sigma_x_measured"] - confining_target) / confining_target
+        out["confining_stress_error_max"] = _finite(np.max(err))
+        out["confining_stress_error_mean"] = _finite(np.mean(err))
+    return out
+
+
+def band_angles(phi_deg: float | None, psi_deg: float | None) -> dict:
+    """The classical shear-band inclinations, deg from the minor principal stress direction:
+    Mohr-Coulomb 45 + phi/2, Roscoe 45 + psi/2, Arthur et al. 45 + (phi + psi)/4 (Vardoulakis &
+    Sulem 1995, ch. 4; phi the peak friction angle, psi the dilatancy angle)."""
+    return {"mohr_coulomb_deg": None if phi_deg is None else 45.0 + phi_deg / 2.0,
+            "roscoe_deg": None if psi_deg is None else 45.0 + psi_deg / 2.0,
+            "arthur_deg": None if phi_deg is None or psi_deg is None else 45.0 + (phi_deg + psi_deg) / 4.0}
+
+
+def _stage_table(cfg, records: dict) -> tuple[list, list, dict, dict]:
+    configured = list(cfg.stages) if cfg is not None else list(records)
+    completed = [s for s in configured if records.get(s, {}).get("completed")]
+    wall = {s: _finite(records[s].get("wall_time")) for s in configured if s in records}
+    steps = {s: int(records[s].get("steps", 0)) for s in configured if s in records}
+    return configured, completed, wall, steps
+
+
+def summarize(run_dir: Path, *, band: dict | None = None) -> dict:
+    """The content of ``summary.json`` for the run in ``run_dir`` (keys: ``docs/report.md``).
+
+    Works on a finished and on a partial run: what needs a missing piece is None.  ``band``: the
+    shear-band result of :func:`biaxcli.report.analysis.band_from_run` when the caller has it
+    already (the report command); otherwise it is computed here with the default options.
+    """
+    from .. import __version__
+    from ..pipeline import run_file
+
+    run_dir = Path(run_dir)
+    path = run_file(run_dir)
+    cfg = C.config_from_toml_text(ck.read_config_toml(path))
+    records = ck.read_stages(path)
+    history = ck.read_history(path)
+    configured, completed, wall, steps = _stage_table(cfg, records)
+    gen = records.get("generate", {}) if records.get("generate", {}).get("completed") else {}
+
+    out: dict = {
+        "biax_version": __version__,
+        "run": cfg.name,
+        "run_dir": str(run_dir),
+        "boundary_mode": cfg.boundary.mode,
+        "stages_configured": configured,
+        "stages_completed": completed,
+        "complete": len(completed) == len(configured),
+        "wall_time_s": wall,
+        "steps": steps,
+        "particles": int(gen["particles"]) if "particles" in gen else None,
+        "porosity_after_generate": _finite(gen.get("porosity_final")),
+        "porosity_expansion": _finite(gen.get("porosity")),
+        "load_completed": "load" in completed,
+    }
+    out.update(macro(history.get("load", {}), cfg.servo.confining_stress))
+    if band is None:
+        from .analysis import band_from_run
+
+        band = band_from_run(run_dir)
+    sb = dict(band)
+    sb.update(band_angles(out["phi_peak_deg"], out["dilatancy_angle_deg"]))
+    out["shear_band"] = sb
+    return out

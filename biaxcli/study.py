@@ -1,0 +1,1078 @@
+"""Speed against error: what each accuracy choice costs in wall time and in error
+(``biax bench --study``, ``scripts/speed_vs_error.sh``, ``docs/speed-vs-error.md``).
+
+Choices varied: the time-step safety factor f (``engine.timestep_factor``, a fraction of the
+critical step of Eq. 9), the local damping coefficient alpha (``engine.local_damping``), the
+Verlet skin (``engine.skin_factor``, mean radii), the platen velocity v_p
+(``loading.platen_velocity``, given through the nominal inertial number I) and the number of
+particles (the specimen scaled in width and height).  Three parts:
+
+* **engine**: the closed-form cases of :mod:`biaxcli.scenes` as functions of (f, skin, alpha):
+  head-on collision duration pi sqrt(m_eff / Kn) and restitution 1 (:func:`collision_case`),
+  a sliding disk that ends rolling at 2/3 v0 (:func:`rolling_case`), and the energy drift of
+  the frictional box (:func:`energy_case`, whose time over a fixed simulated time is the part's
+  cost).  The analytic answers are the undamped ones, so a damped row shows what local
+  damping does to a dynamic event.
+* **test**: the whole biaxial test.  One specimen (``configs/quick.toml`` by default) is
+  generated, seated and homogenized once by the pipeline (:func:`build_specimen`); the load stage
+  then runs many times from the end checkpoint of the stage before it (:func:`run_load`), one
+  variant per choice: a grid of f x I, then alpha and the skin one at a time at the defaults.
+  Errors (:func:`curve_errors`) against the converged reference run (smallest f, smallest I):
+  peak deviatoric stress, volumetric strain at the strain limit, mean confining stress measured
+  inside.
+* **size**: specimens scaled by s in width and height (~s^2 as many disks), loaded with the
+  default choices at the same nominal I; time per percent of strain and the errors against the
+  largest specimen.
+
+Trajectories of a granular assembly are chaotic: a change far below any accuracy concern (here
+the time-step factor changed by 0.1 %) gives another sequence of slips and another curve.  The
+study measures that scatter at the default settings (:func:`run_test_part`, ``floor``) and treats
+errors that differ by less than it as equal (:func:`dominance`'s ``error_tolerance``).
+
+Times: wall (``time.perf_counter``) and CPU (``time.process_time``) of the timed part, medians
+of ``repeats`` where a run is cheap.  The front compares :attr:`Result.cost`: on one numba thread
+the CPU time, which is the wall time of a quiet machine and, on a shared one, leaves out other
+jobs' work.  Nothing here knows the CLI; :func:`write_doc` renders the tables and the figure.
+"""
+
+from __future__ import annotations
+
+import math
+import shutil
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from . import config as C
+from . import guard, pipeline, scenes
+from .engine import Simulation
+from .report import summary
+from .stages import base, load
+
+#: error kinds of each part: key -> (column title, what it is)
+TEST_ERRORS = {
+    "peak_deviatoric": ("e_q", "|q_peak - q_peak,ref| / q_peak,ref (q = sigma_y,platen - sigma_x,applied, "
+                                "peak of the smoothed series as in summary.json)"),
+    "eps_v_limit": ("e_v", "|eps_v - eps_v,ref| at the strain limit, over |strain limit|"),
+    "confining": ("e_s3", "|<sigma_x,measured> - <sigma_x,measured>_ref| / sigma_x^t, <> the mean over "
+                          "the test's rows (Love-Weber stress inside, central 80 % x 80 %)"),
+}
+ENGINE_ERRORS = {
+    "duration": ("e_T", "head-on collision: |T / (pi sqrt(m_eff / Kn)) - 1|"),
+    "restitution": ("e_e", "head-on collision: |v_out / v_in - 1| (undamped answer 1)"),
+    "rolling": ("e_roll", "sliding disk: |v_roll / (2/3 v0) - 1|"),
+    "energy_drift": ("e_E", "frictional box: |E_total(T) - E_total(0)| / (E_kin + E_el)(0), "
+                            "E_total counting friction and damping work"),
+}
+#: relative timing scatter below which two costs count as equal on the front (measured on the
+#: shared development machine: repeats of one run differ by up to ~10 %)
+TIME_TOLERANCE = 0.10
+#: relative changes of the time-step factor of the floor runs: a change whose systematic effect
+#: is nil (the step's error goes as f^2, so 0.1 % of f moves it by 0.2 % of itself) but which
+#: decorrelates the trajectory from the first step on, as any real change of a choice does
+#: (moving the particles by 1e-6 to 1e-4 mean radii instead gave an e_q floor 3-10 times
+#: smaller on quick.toml: such a perturbation apparently has not fully grown within one test)
+TIMESTEP_PERTURBATIONS = (1e-3, -1e-3, 2e-3, -2e-3)
+
+
+@dataclass(frozen=True)
+class Settings:
+    """What the study varies.  ``inertial_numbers`` are nominal I = (2 v_p / H0) d sqrt(rho / p)
+    with p the confining stress (:func:`biaxcli.stages.load.inertial_number`); the config's own
+    v_p is always added.  ``size_scales`` multiply the specimen's width and height."""
+
+    timestep_factors: tuple = (0.1, 0.2, 0.3, 0.5, 0.7, 1.0)
+    inertial_numbers: tuple = (1e-5, 1e-4, 1e-3, 1e-2)
+    local_dampings: tuple = (0.0, 0.1, 0.3, 0.5, 0.7, 0.9)
+    skin_factors: tuple = (0.05, 0.1, 0.2, 0.4, 0.8)
+    size_scales: tuple = (1.0, 1.5, 2.0, 3.0, 4.0, 5.0)
+    #: timed repeats of a run (median), for runs faster than ``repeat_below`` seconds
+    repeats: int = 3
+    repeat_below: float = 3.0
+    #: floor runs (the default run with TIMESTEP_PERTURBATIONS[:floor_runs])
+    floor_runs: int = 4
+    #: the reference run repeated with these local dampings (does the reference depend on alpha?)
+    reference_dampings: tuple = (0.0, 0.3, 0.9)
+    #: simulated time of the energy case, in steps at the default factor
+    energy_steps: int = 100_000
+    #: samples per load history (loading.history_interval is chosen to give about this many)
+    history_rows: int = 200
+    label: str = "default"
+
+
+FULL = Settings()
+FAST = Settings(timestep_factors=(0.15, 0.3, 0.6, 1.0), inertial_numbers=(1e-4, 1e-3, 1e-2),
+                local_dampings=(0.0, 0.4, 0.7, 0.9), skin_factors=(0.1, 0.2, 0.4), size_scales=(1.0, 2.0),
+                repeats=1, floor_runs=2, reference_dampings=(0.0,), energy_steps=20_000, label="fast")
+
+
+@dataclass
+class Defaults:
+    """The shipped defaults the study checks (from the config model and the base config)."""
+
+    timestep_factor: float
+    local_damping: float
+    skin_factor: float
+    platen_velocity: float
+
+    @classmethod
+    def of(cls, cfg) -> "Defaults":
+        e = C.EngineConfig()
+        return cls(e.timestep_factor, e.local_damping, e.skin_factor, cfg.loading.platen_velocity)
+
+
+# ------------------------------------------------------------------------------------------------
+# Pareto front
+
+
+def dominance(cost, error, cost_tolerance: float = 0.0, error_tolerance: float = 0.0) -> np.ndarray:
+    """[n, n] bool, ``m[a, b]``: point b dominates point a among (cost [n], error [n]), both to be
+    minimised.  b dominates a when it is no more expensive, c_b <= c_a (1 + cost_tolerance), no
+    less accurate, e_b <= e_a + error_tolerance, and better in one of them beyond the
+    tolerances, c_b < c_a (1 - cost_tolerance) or e_b < e_a - error_tolerance.  The tolerances
+    are the resolution of the measurements (timing scatter, relative; the scatter of a single
+    run's result, absolute); a point whose cost or error is not finite (a run that blew up)
+    dominates nothing and is dominated by every finite point.  With both tolerances 0 this is
+    the usual Pareto dominance.  (With them, no cycle a1 > a2 > ... > a1 can form, so some point
+    is always undominated: along such a chain the costs could not come back.)"""
+    c = np.asarray(cost, dtype=float)
+    e = np.asarray(error, dtype=float)
+    bad = ~np.isfinite(c) | ~np.isfinite(e)
+    ca, cb = c[:, None], c[None, :]
+    ea, eb = e[:, None], e[None, :]
+    with np.errstate(invalid="ignore"):
+        no_worse = (cb <= ca * (1.0 + cost_tolerance)) & (eb <= ea + error_tolerance)
+        better = (cb < ca * (1.0 - cost_tolerance)) | (eb < ea - error_tolerance)
+    m = no_worse & better
+    m |= bad[:, None] & ~bad[None, :]
+    m &= ~bad[None, :]
+    np.fill_diagonal(m, False)
+    return m
+
+
+def pareto_front(cost, error, cost_tolerance: float = 0.0, error_tolerance: float = 0.0) -> np.ndarray:
+    """[n] bool: the points that no other point dominates (:func:`dominance`); a point that is
+    not finite is never on the front."""
+    c, e = np.asarray(cost, dtype=float), np.asarray(error, dtype=float)
+    return ~dominance(c, e, cost_tolerance, error_tolerance).any(axis=1) & np.isfinite(c) & np.isfinite(e)
+
+
+# ------------------------------------------------------------------------------------------------
+# timing
+
+
+def repeated(fn, repeats: int = 1, repeat_below: float = math.inf) -> tuple[dict, float, float, int]:
+    """Call ``fn()``, which returns a dict with its own ``wall_time`` and ``cpu_time`` (s, of the
+    timed part), once, and ``repeats - 1`` more times when the first took less than
+    ``repeat_below`` s; returns (the last result, median wall time, median CPU time, calls)."""
+    outs = []
+    for _ in range(max(1, repeats)):
+        outs.append(fn())
+        if outs[0]["wall_time"] >= repeat_below:
+            break
+    return (outs[-1], float(np.median([o["wall_time"] for o in outs])),
+            float(np.median([o["cpu_time"] for o in outs])), len(outs))
+
+
+class _Clock:
+    """Wall (perf_counter) and CPU (process_time) seconds since it was made."""
+
+    def __init__(self):
+        self.wall0, self.cpu0 = time.perf_counter(), time.process_time()
+
+    def read(self) -> dict:
+        return {"wall_time": time.perf_counter() - self.wall0, "cpu_time": time.process_time() - self.cpu0}
+
+
+# ------------------------------------------------------------------------------------------------
+# part 1: the engine's closed-form cases (biaxcli.scenes)
+
+
+def collision_case(timestep_factor: float, skin_factor: float, local_damping: float,
+                   max_steps: int = 100_000) -> dict:
+    """Head-on collision of :func:`scenes.head_on_pair` (equal disks): its duration from the
+    free-flight lines before and after (onset t0 + gap0 / v_in, release t1 - gap1 / v_out) against
+    pi sqrt(m_eff / Kn), Kn = KN / 2 (Eq. 12), and the restitution v_out / v_in against 1.
+
+    Returns duration, restitution (the relative errors, >= 0) and contact_steps; a pair that has
+    not separated after ``max_steps`` gives a NaN duration."""
+    gap0, v_in = 1.3e-5, 0.1
+    p = scenes.head_on_pair(scenes.KN, gap0, v_in)
+    sim = Simulation(p, local_damping=local_damping, timestep_factor=timestep_factor,
+                     skin=skin_factor * scenes.R)
+    touched = steps = 0
+    while steps < max_steps:
+        sim.run(1)
+        steps += 1
+        on = bool(sim.contacts.n_pairs and sim.contacts.fn[0] > 0)
+        touched += on
+        if touched and not on:
+            break
+    v_out = p.velocities[1, 0] - p.velocities[0, 0]
+    gap1 = p.positions[1, 0] - p.positions[0, 0] - 2 * scenes.R
+    if not (touched and gap1 > 0 and v_out > 0):
+        return {"duration": math.nan, "restitution": abs(v_out / v_in - 1.0), "contact_steps": touched}
+    duration = (sim.time - gap1 / v_out) - gap0 / v_in
+    expected = math.pi * math.sqrt(0.5 * scenes.MASS / scenes.series(scenes.KN, scenes.KN))
+    return {"duration": abs(duration / expected - 1.0), "restitution": abs(v_out / v_in - 1.0),
+            "contact_steps": touched}
+
+
+def rolling_case(timestep_factor: float, skin_factor: float, local_damping: float) -> dict:
+    """:func:`scenes.sliding_disk` (mu 0.3, g 9.81 m/s^2): slide for 1.5 times the undamped
+    slip time, then average the speed over 1000 samples 3 x 10^3 critical steps long in all
+    (the stick phase oscillates on the shear spring).  Returns rolling, the relative error of the
+    mean speed against the undamped answer 2/3 v0, and rolling_resolution, the standard error of
+    that mean over 2/3 v0 (what the average leaves of the oscillation).  Local damping lowers that speed twice: while
+    sliding it adds alpha of the friction force (which opposes v) and removes alpha of the
+    friction moment, and once rolling it drags against v whenever the shear spring's force
+    oscillates."""
+    g, v0, mu = 9.81, 0.1, 0.3
+    p, w = scenes.sliding_disk(v0, g, 3.0 * scenes.KN, mu)
+    sim = Simulation(p, w, local_damping=local_damping, gravity=(0.0, -g), timestep_factor=timestep_factor,
+                     skin=skin_factor * scenes.R)
+    sim.run(int(1.5 * (v0 / 3.0) / (mu * g) / sim.dt))
+    every = max(1, round(3.0 / timestep_factor))  # 3 critical steps a sample
+    vx = np.empty(1000)
+    for k in range(vx.size):
+        sim.run(every)
+        vx[k] = p.velocities[0, 0]
+    v = float(vx.mean())
+    # the mean's resolution: its standard error, the samples taken as independent
+    return {"rolling": abs(v / (2.0 / 3.0 * v0) - 1.0),
+            "rolling_resolution": float(vx.std()) / math.sqrt(vx.size) / (2.0 / 3.0 * v0)}
+
+
+def energy_case(timestep_factor: float, skin_factor: float, local_damping: float, steps_at_default: int,
+                default_factor: float = 0.3) -> dict:
+    """The frictional box of :func:`scenes.hex_box` (144 disks, mu 0.5, shaken) run for the
+    simulated time of ``steps_at_default`` steps at ``default_factor``; returns energy_drift,
+    |E_total(T) - E_total(0)| / (kinetic + elastic)(0), with E_total counting friction and
+    damping work (``Simulation.energy_balance``), energy_steps, and the wall and CPU time of
+    the stepping (s)."""
+    p, w, _ = scenes.hex_box(spread=0.02, seed=1, mu=0.5, wall_mu=0.5)
+    scenes.shake(p, seed=11)
+    sim = Simulation(p, w, local_damping=local_damping, timestep_factor=timestep_factor,
+                     skin=skin_factor * scenes.R)
+    e0 = sim.energy_balance()
+    mech0 = e0["kinetic"] + e0["elastic"]
+    horizon = steps_at_default * default_factor * sim.dt / timestep_factor
+    clock = _Clock()
+    while sim.time < horizon * (1.0 - 1e-12):
+        sim.run(max(1, int(math.ceil((horizon - sim.time) / sim.dt))))
+    spent = clock.read()
+    e = sim.energy_balance()
+    return {"energy_drift": abs(e["total"] - e0["total"]) / mech0, "energy_steps": sim.step_count, **spent}
+
+
+def engine_variants(s: Settings, d: Defaults) -> list[dict]:
+    """The engine part's choices: f (undamped, default skin), the skin (undamped, default f),
+    alpha (default f and skin)."""
+    out = [{"axis": "timestep_factor", "timestep_factor": f, "skin_factor": d.skin_factor, "local_damping": 0.0}
+           for f in s.timestep_factors]
+    out += [{"axis": "skin_factor", "timestep_factor": d.timestep_factor, "skin_factor": k, "local_damping": 0.0}
+            for k in s.skin_factors if k != d.skin_factor]
+    out += [{"axis": "local_damping", "timestep_factor": d.timestep_factor, "skin_factor": d.skin_factor,
+             "local_damping": a} for a in s.local_dampings if a != 0.0]
+    return out
+
+
+def run_engine_part(s: Settings, d: Defaults, log=print) -> list[dict]:
+    """One row per :func:`engine_variants` entry: the case errors and the box's wall time."""
+    energy_case(d.timestep_factor, d.skin_factor, 0.0, 100)  # compile / load the kernels
+    rows = []
+    for v in engine_variants(s, d):
+        f, k, a = v["timestep_factor"], v["skin_factor"], v["local_damping"]
+        res, wall, cpu, calls = repeated(lambda: energy_case(f, k, a, s.energy_steps, d.timestep_factor),
+                                         s.repeats, s.repeat_below)
+        hit, roll = collision_case(f, k, a), rolling_case(f, k, a)
+        row = {**v, "wall_time": wall, "cpu_time": cpu, "calls": calls, "steps": res["energy_steps"],
+               "contact_steps": hit["contact_steps"], "rolling_resolution": roll["rolling_resolution"],
+               "errors": {"duration": hit["duration"], "restitution": hit["restitution"], "rolling": roll["rolling"],
+                          "energy_drift": res["energy_drift"]},
+               "default": (f, k, a) == (d.timestep_factor, d.skin_factor, 0.0)}
+        rows.append(row)
+        log(f"engine {v['axis']:16s} f={f:<5g} skin={k:<5g} alpha={a:<4g} wall {wall:7.3f} s  "
+            + "  ".join(f"{ENGINE_ERRORS[key][0]}={val:.2e}" for key, val in row["errors"].items()))
+    return rows
+
+
+# ------------------------------------------------------------------------------------------------
+# part 2: the whole test
+
+
+@dataclass
+class Specimen:
+    """A specimen built up to the stage before load.  ``cfg`` includes the load stage."""
+
+    run_dir: Path
+    cfg: object
+    particles: int
+    build_time: float  # s, generate .. the stage before load, wall
+    height: float  # H0, m
+    mean_diameter: float  # m
+    skin_per_factor: float  # m: the pipeline's skin over engine.skin_factor
+
+    def platen_velocity(self, inertial_number: float) -> float:
+        """v_p (m/s) whose nominal I, with p the confining stress, is ``inertial_number``."""
+        cfg = self.cfg
+        per_unit = load.inertial_number(2.0 / self.height, self.mean_diameter, cfg.particles.density,
+                                        cfg.servo.confining_stress)
+        return inertial_number / per_unit
+
+    def inertial_number(self, platen_velocity: float) -> float:
+        cfg = self.cfg
+        return load.inertial_number(2.0 * platen_velocity / self.height, self.mean_diameter,
+                                    cfg.particles.density, cfg.servo.confining_stress)
+
+
+def build_specimen(base_cfg, run_dir: Path, scale: float = 1.0) -> Specimen:
+    """Run the pipeline of ``base_cfg``'s boundary mode up to the stage before load in
+    ``run_dir``, the specimen's width and height multiplied by ``scale``."""
+    stages = list(C.default_stages(base_cfg.boundary.mode))
+    over = [f"specimen.width={base_cfg.specimen.width * scale!r}",
+            f"specimen.height={base_cfg.specimen.height * scale!r}"]
+    full = C.config_with_overrides(base_cfg, over + [f"stages={stages!r}".replace("'", '"')])
+    pre = C.config_with_overrides(full, [f"stages={stages[:-1]!r}".replace("'", '"')])
+    t0 = time.perf_counter()
+    pipeline.create(run_dir, pre, overwrite=True)
+    pipeline.execute(run_dir)
+    build = time.perf_counter() - t0
+    sim, state, _ = _load_start(run_dir, full)
+    spec = load.BOUNDARIES[full.boundary.mode](sim, full, state).specimen
+    spec = np.ones(sim.particles.n, dtype=bool) if spec is None else spec
+    return Specimen(Path(run_dir), full, int(spec.sum()), build, base.box_size(sim.walls)[1],
+                    2.0 * float(sim.particles.radius[spec].mean()), sim.skin / full.engine.skin_factor)
+
+
+def _load_start(run_dir: Path, cfg):
+    """(sim, state, rng) at the start of load: the pipeline's own starting point (the end
+    checkpoint of the stage before, its state carried on)."""
+    return pipeline.starting_point(pipeline.run_file(run_dir), cfg, "load")
+
+
+def _history_interval(spec: Specimen, cfg, rows: int, dt: float) -> int:
+    lo = cfg.loading
+    travel = abs(lo.strain_limit) * spec.height / 2.0  # m, each platen
+    steps = travel / (lo.platen_velocity * dt) + 0.5 * lo.acceleration_cycles
+    return max(base.CONTROL_INTERVAL, base.CONTROL_INTERVAL * int(round(steps / rows / base.CONTROL_INTERVAL)))
+
+
+def run_load(spec: Specimen, *, timestep_factor: float, skin_factor: float, local_damping: float,
+             platen_velocity: float, history_rows: int = 200, max_cycles: int = 50_000_000) -> dict:
+    """Run the load stage of ``spec`` once with these choices, from the pipeline's starting point,
+    through ``load.advance`` in the pipeline's chunks with its blow-up check.
+
+    Returns {"history": the load's series (``load.SERIES`` -> [rows]), "status": "ok" or what
+    stopped it, "steps", "dt" (s, at the start), "wall_time" and "cpu_time" (s, the load stage
+    alone)}."""
+    cfg = C.config_with_overrides(spec.cfg, [
+        f"engine.timestep_factor={timestep_factor!r}", f"engine.skin_factor={skin_factor!r}",
+        f"engine.local_damping={local_damping!r}", f"loading.platen_velocity={platen_velocity!r}",
+        "loading.snapshots=0"])
+    sim, state, rng = _load_start(spec.run_dir, cfg)
+    sim.timestep_factor = timestep_factor
+    sim.local_damping = local_damping
+    sim.skin = skin_factor * spec.skin_per_factor
+    sim.rebuild()  # the list for this skin; refreshes dt (Eq. 9)
+    cfg = C.config_with_overrides(cfg, [f"loading.history_interval={_history_interval(spec, cfg, history_rows, sim.dt)}"])
+    dt0, step0 = sim.dt, sim.step_count
+    parts, status = [], "ok"
+    max_overlap = guard.overlap_limit(sim)
+    clock = _Clock()
+    while True:
+        try:
+            rep = load.advance(sim, cfg, state, pipeline.CHUNK_CYCLES)
+            guard.raise_if_blown(sim, "load", max_overlap)
+        except (base.StageError, guard.BlowUp) as exc:
+            status = f"blew up: {str(exc).splitlines()[0][:80]}"
+            break
+        parts.append(rep.history)
+        if rep.done:
+            break
+        if sim.step_count - step0 > max_cycles:
+            status = f"stopped after {max_cycles} cycles"
+            break
+    spent = clock.read()
+    hist = {k: np.concatenate([p[k] for p in parts]) if parts else np.zeros(0) for k in load.SERIES}
+    return {"history": hist, "status": status, "steps": sim.step_count - step0, "dt": dt0, **spent}
+
+
+def curve_quantities(history: dict, strain_limit: float) -> dict:
+    """The compared numbers of one load history: peak deviatoric stress (Pa, smoothed peak of
+    :func:`biaxcli.report.summary.macro`), eps_v at the strain limit (interpolated between the
+    two rows around its first crossing; the load stage ends with a row just past it), mean
+    confining stress measured inside (Pa).  NaN for what a history lacks (eps_v when the test
+    stopped before the limit)."""
+    n = history["eps_y"].size if history else 0
+    if n == 0:
+        return {"peak_deviatoric": math.nan, "eps_v_limit": math.nan, "confining": math.nan}
+    q = summary.macro(history, None)["peak_deviatoric_stress"]
+    ey, ev = history["eps_y"], history["eps_v"]
+    past = np.flatnonzero(ey <= strain_limit)
+    eps_v = math.nan
+    if past.size and past[0] > 0:
+        k = int(past[0])
+        t = (strain_limit - ey[k - 1]) / (ey[k] - ey[k - 1])
+        eps_v = float(ev[k - 1] + t * (ev[k] - ev[k - 1]))
+    return {"peak_deviatoric": math.nan if q is None else float(q), "eps_v_limit": eps_v,
+            "confining": float(np.mean(history["sigma_x_measured"]))}
+
+
+def curve_errors(quantities: dict, reference: dict, strain_limit: float, confining_stress: float) -> dict:
+    """The errors of :data:`TEST_ERRORS` of one run's :func:`curve_quantities` against the
+    reference's (all relative, >= 0; NaN where a run has no value)."""
+    return {"peak_deviatoric": abs(quantities["peak_deviatoric"] / reference["peak_deviatoric"] - 1.0),
+            "eps_v_limit": abs(quantities["eps_v_limit"] - reference["eps_v_limit"]) / abs(strain_limit),
+            "confining": abs(quantities["confining"] - reference["confining"]) / confining_stress}
+
+
+def load_variants(s: Settings, d: Defaults, spec: Specimen) -> list[dict]:
+    """The test part's choices: the grid f x v_p (the config's v_p and those of the nominal
+    ``inertial_numbers``) at the default skin and alpha, then alpha and the skin one at a time."""
+    speeds = sorted({d.platen_velocity, *(spec.platen_velocity(i) for i in s.inertial_numbers)})
+    out = [{"axis": "timestep_factor x platen_velocity", "timestep_factor": f, "skin_factor": d.skin_factor,
+            "local_damping": d.local_damping, "platen_velocity": v} for v in speeds for f in s.timestep_factors]
+    out += [{"axis": "local_damping", "timestep_factor": d.timestep_factor, "skin_factor": d.skin_factor,
+             "local_damping": a, "platen_velocity": d.platen_velocity}
+            for a in s.local_dampings if a != d.local_damping]
+    out += [{"axis": "skin_factor", "timestep_factor": d.timestep_factor, "skin_factor": k,
+             "local_damping": d.local_damping, "platen_velocity": d.platen_velocity}
+            for k in s.skin_factors if k != d.skin_factor]
+    return out
+
+
+def _is_default(v: dict, d: Defaults) -> bool:
+    return (v["timestep_factor"], v["skin_factor"], v["local_damping"], v["platen_velocity"]) == \
+        (d.timestep_factor, d.skin_factor, d.local_damping, d.platen_velocity)
+
+
+def run_test_part(s: Settings, d: Defaults, spec: Specimen, log=print) -> dict:
+    """Every :func:`load_variants` run, the reference and the floor.
+
+    Returns {"rows": [...], "reference": its row, "floor": {error kind: the largest difference
+    between the default run and its copies with the factor changed by TIMESTEP_PERTURBATIONS},
+    "target": the confining stress, Pa, "reference_damping": [{"local_damping", "errors"}: the
+    reference's choices with ``reference_dampings``, against the reference]}."""
+    lo, target = spec.cfg.loading, spec.cfg.servo.confining_stress
+    choices = ("timestep_factor", "skin_factor", "local_damping", "platen_velocity")
+    rows = []
+    for v in load_variants(s, d, spec):
+        kw = {k: v[k] for k in choices}
+        res, wall, cpu, calls = repeated(lambda: run_load(spec, history_rows=s.history_rows, **kw), s.repeats,
+                                         s.repeat_below)
+        row = {**v, "inertial_number": spec.inertial_number(v["platen_velocity"]),
+               "inertial_measured": float(np.mean(res["history"]["inertial_number"])) if res["steps"] else math.nan,
+               "wall_time": wall, "cpu_time": cpu, "calls": calls,
+               "steps": res["steps"], "dt": res["dt"], "status": res["status"],
+               "quantities": curve_quantities(res["history"], lo.strain_limit), "default": _is_default(v, d)}
+        rows.append(row)
+        log(f"test {v['axis'][:16]:16s} f={kw['timestep_factor']:<5g} skin={kw['skin_factor']:<5g} "
+            f"alpha={kw['local_damping']:<4g} v_p={kw['platen_velocity']:<9.3g} I={row['inertial_number']:.1e} "
+            f"steps={row['steps']:>8d} wall {wall:7.2f} s CPU {cpu:7.2f} s {res['status']}")
+    grid = [r for r in rows if r["axis"].startswith("timestep_factor")]
+    ref = min(grid, key=lambda r: (r["timestep_factor"], r["platen_velocity"]))
+    ref["reference"] = True
+    for r in rows:
+        r["errors"] = curve_errors(r["quantities"], ref["quantities"], lo.strain_limit, target)
+    default = next(r for r in rows if r["default"])
+    floor = dict.fromkeys(TEST_ERRORS, 0.0)
+    for delta in TIMESTEP_PERTURBATIONS[: s.floor_runs]:
+        kw = {c: default[c] for c in choices} | {"timestep_factor": default["timestep_factor"] * (1.0 + delta)}
+        res = run_load(spec, history_rows=s.history_rows, **kw)
+        e = curve_errors(curve_quantities(res["history"], lo.strain_limit), default["quantities"], lo.strain_limit,
+                        target)
+        floor = {key: max(floor[key], e[key]) for key in floor}
+    log("floor (the default run against copies with f changed by "
+        f"{', '.join(f'{x:+g}' for x in TIMESTEP_PERTURBATIONS[: s.floor_runs])}): "
+        + "  ".join(f"{TEST_ERRORS[k][0]}={v:.2e}" for k, v in floor.items()))
+    ref_damping = []
+    for a in s.reference_dampings:
+        res = run_load(spec, history_rows=s.history_rows, **{c: ref[c] for c in choices} | {"local_damping": a})
+        e = curve_errors(curve_quantities(res["history"], lo.strain_limit), ref["quantities"], lo.strain_limit, target)
+        ref_damping.append({"local_damping": a, "errors": e})
+        log(f"reference with alpha = {a:g}: " + "  ".join(f"{TEST_ERRORS[k][0]}={v:.2e}" for k, v in e.items()))
+    return {"rows": rows, "reference": ref, "floor": floor, "target": target, "reference_damping": ref_damping}
+
+
+def run_size_part(s: Settings, d: Defaults, base_cfg, workdir: Path, log=print) -> list[dict]:
+    """Specimens scaled by ``size_scales``, each loaded once (median of repeats where cheap) with
+    the defaults at the nominal I of the base specimen's default v_p; errors against the
+    largest.  Returns one row per scale."""
+    rows, i_default = [], None
+    for scale in s.size_scales:
+        spec = build_specimen(base_cfg, workdir / f"size-{scale:g}", scale)
+        if i_default is None:
+            i_default = spec.inertial_number(d.platen_velocity)
+        v_p = spec.platen_velocity(i_default)
+        res, wall, cpu, calls = repeated(lambda: run_load(spec, timestep_factor=d.timestep_factor,
+                                                          skin_factor=d.skin_factor, local_damping=d.local_damping,
+                                                          platen_velocity=v_p, history_rows=s.history_rows),
+                                         s.repeats, s.repeat_below)
+        strain = abs(float(res["history"]["eps_y"][-1])) if res["steps"] else math.nan
+        rows.append({"scale": scale, "particles": spec.particles, "platen_velocity": v_p,
+                     "inertial_number": i_default, "build_time": spec.build_time, "wall_time": wall,
+                     "cpu_time": cpu, "calls": calls, "steps": res["steps"], "status": res["status"],
+                     "per_percent": {"wall_time": wall / (100.0 * strain), "cpu_time": cpu / (100.0 * strain)},
+                     "quantities": curve_quantities(res["history"], spec.cfg.loading.strain_limit)})
+        log(f"size x{scale:<4g} {spec.particles:6d} disks  build {spec.build_time:6.1f} s  load {wall:7.2f} s "
+            f"({res['steps']} steps) {res['status']}")
+    ref = rows[-1]
+    for r in rows:
+        r["errors"] = curve_errors(r["quantities"], ref["quantities"], base_cfg.loading.strain_limit,
+                                  base_cfg.servo.confining_stress)
+    return rows
+
+
+# ------------------------------------------------------------------------------------------------
+# the whole study
+
+
+@dataclass
+class Result:
+    """One study: ``engine`` rows (:func:`run_engine_part`), ``test`` (:func:`run_test_part`'s
+    dict), ``size`` rows (:func:`run_size_part`); every row has its choices, ``wall_time`` and
+    ``cpu_time`` (s), ``errors`` and, where it competes, ``front``."""
+
+    settings: Settings
+    defaults: Defaults
+    config_path: str
+    particles: int
+    engine: list = field(default_factory=list)
+    test: dict = field(default_factory=dict)
+    size: list = field(default_factory=list)
+    wall_time: float = 0.0
+    threads: int = 1
+
+    @property
+    def cost(self) -> str:
+        """The row key the front compares: on one thread the CPU time of the process, which is
+        the wall time of a quiet machine (here wall = CPU within 1 % whenever the machine was
+        quiet) and, unlike the wall time of a shared machine, does not count other jobs' work;
+        with more threads, the wall time."""
+        return "cpu_time" if self.threads == 1 else "wall_time"
+
+
+#: the axes through the defaults: name -> (test rows on it, engine rows on it or None)
+AXES = {
+    "timestep_factor": (lambda r, d: r["axis"].startswith("timestep_factor") and r["platen_velocity"] == d.platen_velocity,
+                        lambda r, d: r["axis"] == "timestep_factor"),
+    "local_damping": (lambda r, d: r["axis"] == "local_damping" or r["default"], None),
+    "skin_factor": (lambda r, d: r["axis"] == "skin_factor" or r["default"],
+                    lambda r, d: r["axis"] == "skin_factor" or r["default"]),
+    "platen_velocity": (lambda r, d: r["axis"].startswith("timestep_factor") and r["timestep_factor"] == d.timestep_factor,
+                        None),
+}
+
+
+def front_candidates(res: Result, part: str, axis: str | None = None) -> tuple[list, dict, dict]:
+    """(rows that compete, error kinds, absolute error tolerances) of ``part`` ("test" or
+    "engine"), all of them or those on one of :data:`AXES` through the defaults.  The test's
+    tolerances are the scatter floor; the engine's, the rolling average's standard error (its
+    other cases are deterministic single events).  The engine part's damped rows solve another
+    problem than the undamped answers (the damped box drifts less only because it slows down), so
+    only its f and skin rows compete."""
+    if part == "test":
+        rows, kinds, tol = res.test["rows"], TEST_ERRORS, dict(res.test["floor"])
+    else:
+        rows = [r for r in res.engine if r["local_damping"] == 0.0]
+        kinds, tol = ENGINE_ERRORS, {"rolling": max(r["rolling_resolution"] for r in rows)}
+    if axis is not None:
+        on_axis = AXES[axis][0 if part == "test" else 1]
+        rows = [r for r in rows if on_axis(r, res.defaults)]
+    return rows, kinds, tol
+
+
+def beaten_by(res: Result, part: str, row: dict, kind: str, axis: str | None = None) -> list:
+    """The rows of ``part`` (on ``axis`` through the defaults, or all) that dominate ``row`` in
+    (cost, error ``kind``)."""
+    rows, _, tol = front_candidates(res, part, axis)
+    rows = rows if any(r is row for r in rows) else rows + [row]
+    m = dominance([r[res.cost] for r in rows], [r["errors"][kind] for r in rows], TIME_TOLERANCE,
+                  tol.get(kind, 0.0))
+    k = next(i for i, r in enumerate(rows) if r is row)
+    return [r for r, flag in zip(rows, m[k]) if flag]
+
+
+def mark_fronts(res: Result) -> None:
+    """Add ``front`` ({error kind: bool}) to every row that competes (:func:`front_candidates`)."""
+    for part in ("test", "engine"):
+        rows, kinds, tol = front_candidates(res, part)
+        cost = [r[res.cost] for r in rows]
+        for kind in kinds:
+            on = pareto_front(cost, [r["errors"][kind] for r in rows], TIME_TOLERANCE, tol.get(kind, 0.0))
+            for r, flag in zip(rows, on):
+                r.setdefault("front", {})[kind] = bool(flag)
+
+
+def run_study(config_path: str | Path = "configs/quick.toml", settings: Settings = FULL,
+              workdir: str | Path | None = None, threads: int = 1, log=print) -> Result:
+    """The whole study on the specimen of ``config_path``; ``workdir`` keeps the specimens' run
+    directories (default: a temporary directory, removed after)."""
+    import numba
+
+    numba.set_num_threads(int(threads))
+    base_cfg = C.load_config(config_path)
+    d = Defaults.of(base_cfg)
+    tmp = Path(tempfile.mkdtemp(prefix="biax-study-")) if workdir is None else Path(workdir)
+    tmp.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    try:
+        spec = build_specimen(base_cfg, tmp / "specimen")
+        log(f"specimen: {spec.particles} disks, built in {spec.build_time:.1f} s; default v_p "
+            f"{d.platen_velocity:g} m/s is I = {spec.inertial_number(d.platen_velocity):.2e}")
+        res = Result(settings, d, str(config_path), spec.particles, threads=numba.get_num_threads())
+        res.engine = run_engine_part(settings, d, log)
+        res.test = run_test_part(settings, d, spec, log)
+        res.size = run_size_part(settings, d, base_cfg, tmp, log)
+    finally:
+        if workdir is None:
+            shutil.rmtree(tmp, ignore_errors=True)
+    res.wall_time = time.perf_counter() - t0
+    mark_fronts(res)
+    return res
+
+
+# ------------------------------------------------------------------------------------------------
+# verdicts, tables, figure, page
+
+
+def _choice(r: dict, base: dict) -> str:
+    """The row's choices that differ from ``base`` (the part's default row), e.g. ``f=1, v_p=0.15``."""
+    names = (("timestep_factor", "f", "g"), ("skin_factor", "skin", "g"), ("local_damping", "alpha", "g"),
+             ("platen_velocity", "v_p", ".3g"))
+    out = [f"{short}={r[key]:{fmt}}" for key, short, fmt in names if key in r and r[key] != base.get(key)]
+    return ", ".join(out) or "defaults"
+
+
+def _cost_name(res: Result) -> str:
+    return "CPU time" if res.cost == "cpu_time" else "wall time"
+
+
+
+
+def verdicts(res: Result) -> list[str]:
+    """One line per (part, error kind): is the defaults' point on the front of all the part's
+    points, and if not, what beats it."""
+    lines = []
+    for part in ("test", "engine"):
+        rows, kinds, _ = front_candidates(res, part)
+        default = next(r for r in rows if r["default"])
+        for kind, (title, _) in kinds.items():
+            beat = beaten_by(res, part, default, kind)
+            line = f"{part} {title}: {'NOT ' if beat else ''}on the front ({default[res.cost]:.3g} s, " \
+                f"{title} {default['errors'][kind]:.1e})"
+            if beat:
+                best = min(beat, key=lambda r: r[res.cost])
+                line += (f": {len(beat)} point(s) beat it, the cheapest {_choice(best, default)} "
+                         f"({best[res.cost]:.3g} s, {title} {best['errors'][kind]:.1e})")
+            lines.append(line)
+    return lines
+
+
+def axis_table(res: Result) -> list[str]:
+    """Each default on its own axis (the other choices at their defaults): on the front, or what
+    beats it, per error kind."""
+    d = res.defaults
+    head = ["default", "part", *(t for t, _ in TEST_ERRORS.values()), *(t for t, _ in ENGINE_ERRORS.values())]
+    out = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for axis in AXES:
+        for part in ("test", "engine"):
+            if AXES[axis][0 if part == "test" else 1] is None:
+                continue
+            rows, kinds, _ = front_candidates(res, part, axis)
+            default = next(r for r in rows if r["default"])
+            cells = {}
+            for kind, (title, _) in kinds.items():
+                beat = beaten_by(res, part, default, kind, axis)
+                if beat:
+                    best = min(beat, key=lambda r: r[res.cost])
+                    cells[kind] = (f"no: {_choice(best, default)} ({best[res.cost]:.2g} s, "
+                                   f"{best['errors'][kind]:.1e})")
+                else:
+                    cells[kind] = "on"
+            out.append("| " + " | ".join([f"{axis} = {getattr(d, axis):g}", part,
+                                          *(cells.get(k, "") for k in (*TEST_ERRORS, *ENGINE_ERRORS))]) + " |")
+    return out
+
+
+def _e(x: float) -> str:
+    return "n/a" if not np.isfinite(x) else f"{x:.1e}"
+
+
+def _fronts(r: dict, kinds: dict) -> str:
+    return " ".join(kinds[k][0] for k, on in r.get("front", {}).items() if on) or "–"
+
+
+def _bold_row(cells: list) -> list:
+    return [f"**{c}**" if c else c for c in cells]
+
+
+def load_table(res: Result) -> list[str]:
+    head = ["f", "skin", "alpha", "v_p (m/s)", "I nominal", "I measured", "steps", "wall (s)", "CPU (s)",
+            *(t for t, _ in TEST_ERRORS.values()), "on the front of", "note"]
+    out = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for r in res.test["rows"]:
+        note = "defaults" if r["default"] else "reference" if r.get("reference") else \
+            ("" if r["status"] == "ok" else r["status"])
+        cells = [f"{r['timestep_factor']:g}", f"{r['skin_factor']:g}", f"{r['local_damping']:g}",
+                 f"{r['platen_velocity']:.3g}", f"{r['inertial_number']:.1e}", f"{r['inertial_measured']:.1e}",
+                 f"{r['steps']:,}", f"{r['wall_time']:.3g}", f"{r['cpu_time']:.3g}",
+                 *(_e(r["errors"][k]) for k in TEST_ERRORS), _fronts(r, TEST_ERRORS), note]
+        out.append("| " + " | ".join(_bold_row(cells) if r["default"] else cells) + " |")
+    return out
+
+
+def engine_table(res: Result) -> list[str]:
+    head = ["varied", "f", "skin", "alpha", "box steps", "collision steps", "wall (s)", "CPU (s)",
+            *(t for t, _ in ENGINE_ERRORS.values()), "on the front of"]
+    out = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for r in res.engine:
+        cells = [r["axis"], f"{r['timestep_factor']:g}", f"{r['skin_factor']:g}", f"{r['local_damping']:g}",
+                 f"{r['steps']:,}", f"{r['contact_steps']}", f"{r['wall_time']:.3g}", f"{r['cpu_time']:.3g}",
+                 *(_e(r["errors"][k]) for k in ENGINE_ERRORS), _fronts(r, ENGINE_ERRORS)]
+        out.append("| " + " | ".join(_bold_row(cells) if r["default"] else cells) + " |")
+    return out
+
+
+def size_table(res: Result) -> list[str]:
+    head = ["scale", "disks", "v_p (m/s)", "steps", "build (s)", "load wall (s)", "load CPU (s)",
+            f"{_cost_name(res)} per 1 % strain (s)", *(t for t, _ in TEST_ERRORS.values()), "note"]
+    out = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for k, r in enumerate(res.size):
+        note = "reference (largest)" if k == len(res.size) - 1 else ("" if r["status"] == "ok" else r["status"])
+        out.append("| " + " | ".join([f"{r['scale']:g}", f"{r['particles']:,}", f"{r['platen_velocity']:.3g}",
+                                      f"{r['steps']:,}", f"{r['build_time']:.3g}", f"{r['wall_time']:.3g}",
+                                      f"{r['cpu_time']:.3g}", f"{r['per_percent'][res.cost]:.3g}",
+                                      *(_e(r["errors"][kk]) for kk in TEST_ERRORS), note]) + " |")
+    return out
+
+
+def figure(res: Result, path: Path) -> None:
+    """The speed-error figure: cost (:attr:`Result.cost`) against each error, fronts marked, the
+    error tolerances dotted (PNG at ``path``)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    def plain_log_ticks(ax):  # 0.2, 0.5, 1, 2 ... instead of crowded 10^x minor labels
+        from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
+
+        ax.xaxis.set_major_locator(LogLocator(base=10.0, subs=(1.0, 2.0, 5.0)))
+        ax.xaxis.set_major_formatter(FuncFormatter(lambda x, _: f"{x:g}"))
+        ax.xaxis.set_minor_formatter(NullFormatter())
+
+    fig, axes = plt.subplots(2, 4, figsize=(20, 9), constrained_layout=True)
+    speeds = sorted({r["platen_velocity"] for r in res.test["rows"]})
+    factors = sorted({r["timestep_factor"] for r in res.test["rows"] if r["axis"].startswith("timestep")})
+    cmap = plt.get_cmap("viridis")
+    colour = {v: cmap(k / max(1, len(speeds) - 1)) for k, v in enumerate(speeds)}
+    shapes = dict(zip(factors, "os^Dv<>ph"))
+
+    def panel(ax, rows, kind, title, floor, style):
+        errs = np.array([r["errors"][kind] for r in rows], dtype=float)
+        positive = errs[np.isfinite(errs) & (errs > 0)]
+        lowest = 0.3 * min(positive.min() if positive.size else 1e-6, floor or np.inf)
+        for r, e in zip(rows, errs):
+            if not np.isfinite(e):
+                continue
+            marker, c, label = style(r)
+            ax.scatter(r[res.cost], max(e, lowest), marker=marker, color=c, s=40, zorder=3)
+            if label:
+                ax.annotate(label, (r[res.cost], max(e, lowest)), fontsize=7, xytext=(3, 3),
+                            textcoords="offset points")
+            if r["default"]:
+                ax.scatter(r[res.cost], max(e, lowest), marker="*", s=350, facecolor="none", edgecolor="red",
+                           linewidth=1.5, zorder=4)
+            if r.get("reference"):
+                ax.scatter(r[res.cost], max(e, lowest), marker="s", s=160, facecolor="none", edgecolor="k",
+                           zorder=4)
+        on = [(r[res.cost], max(e, lowest)) for r, e in zip(rows, errs) if r.get("front", {}).get(kind)]
+        if on:
+            xs, ys = zip(*sorted(on))
+            ax.step(xs, ys, where="post", color="k", linestyle="--", linewidth=1, zorder=2)
+            ax.scatter(xs, ys, s=110, facecolor="none", edgecolor="k", linewidth=0.8, zorder=2)
+        if floor:
+            ax.axhline(floor, color="grey", linestyle=":", linewidth=1)
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        plain_log_ticks(ax)
+        ax.set_xlabel(f"{_cost_name(res)} of the load stage (s)")
+        ax.set_ylabel(title)
+        ax.grid(True, which="major", alpha=0.3)
+
+    def load_style(r):
+        if r["axis"] == "local_damping":
+            return "x", "tab:orange", f"α={r['local_damping']:g}"
+        if r["axis"] == "skin_factor":  # unlabelled: the skin moves cost and error by little
+            return "+", "tab:green", ""
+        return shapes[r["timestep_factor"]], colour[r["platen_velocity"]], ""
+
+    for ax, (kind, (title, _)) in zip(axes[0], TEST_ERRORS.items()):
+        panel(ax, res.test["rows"], kind, title, res.test["floor"][kind], load_style)
+        ax.set_title(f"whole test: {title} (load stage of {res.particles} disks)", fontsize=9)
+    handles = [plt.Line2D([], [], marker=shapes[f], color="grey", linestyle="", label=f"f = {f:g}") for f in factors]
+    handles += [plt.Line2D([], [], marker="o", color=colour[v], linestyle="",
+                           label=f"v_p = {v:.3g} m/s") for v in speeds]
+    handles += [plt.Line2D([], [], marker="*", markerfacecolor="none", markeredgecolor="red", markersize=14,
+                           linestyle="", label="shipped defaults"),
+                plt.Line2D([], [], marker="s", markerfacecolor="none", markeredgecolor="k", markersize=10,
+                           linestyle="", label="reference"),
+                plt.Line2D([], [], color="k", linestyle="--", label="Pareto front"),
+                plt.Line2D([], [], color="grey", linestyle=":", label="error resolution (scatter floor)")]
+    handles += [plt.Line2D([], [], marker="x", color="tab:orange", linestyle="", label="local damping α (test)"),
+                plt.Line2D([], [], marker="+", color="tab:green", linestyle="", label="skin (test)"),
+                plt.Line2D([], [], marker="o", color="tab:blue", linestyle="", label="f (engine, undamped)"),
+                plt.Line2D([], [], marker="s", color="tab:green", linestyle="", label="skin (engine)"),
+                plt.Line2D([], [], marker="^", color="tab:orange", linestyle="", label="α (engine)")]
+    fig.legend(handles=handles, fontsize=8, loc="outside right upper")
+
+    ax = axes[0][3]
+    for kind, marker in zip(TEST_ERRORS, "o^s"):
+        pts = [(r["per_percent"][res.cost], r["errors"][kind], r["particles"]) for r in res.size[:-1]]
+        if pts:
+            xs, ys, ns = zip(*pts)
+            ax.plot(xs, np.maximum(ys, 1e-6), marker=marker, label=TEST_ERRORS[kind][0])
+            for x, y, n in zip(xs, ys, ns):
+                ax.annotate(f"{n}", (x, max(y, 1e-6)), fontsize=7, xytext=(3, 3), textcoords="offset points")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    plain_log_ticks(ax)
+    ax.set_xlabel(f"load {_cost_name(res)} per 1 % strain (s)")
+    ax.set_ylabel("error against the largest specimen")
+    ax.set_title(f"particle count (largest: {res.size[-1]['particles']} disks)" if res.size else "particle count",
+                 fontsize=9)
+    ax.legend(fontsize=7)
+    ax.grid(True, alpha=0.3)
+
+    def engine_style(r):
+        if r["axis"] == "timestep_factor":
+            return "o", "tab:blue", f"f={r['timestep_factor']:g}"
+        if r["axis"] == "skin_factor":
+            return "s", "tab:green", ""
+        return "^", "tab:orange", f"α={r['local_damping']:g}"
+
+    for ax, (kind, (title, _)) in zip(axes[1], ENGINE_ERRORS.items()):
+        panel(ax, res.engine, kind, title, front_candidates(res, "engine")[2].get(kind, 0.0), engine_style)
+        ax.set_title(f"engine case: {title}", fontsize=9)
+        ax.set_xlabel(f"{_cost_name(res)} of the 144-disk box over a fixed simulated time (s)")
+    fig.suptitle(f"biax: speed against error ({res.settings.label} settings, {res.threads} numba thread(s), "
+                 f"shared machine: cost = {_cost_name(res)})")
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def write_doc(res: Result, path: str | Path) -> Path:
+    """Write the page (markdown) at ``path`` and its figure beside it (same name, .png)."""
+    path = Path(path)
+    png = path.with_suffix(".png")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    figure(res, png)
+    path.write_text("\n".join(page_lines(res, png.name)) + "\n")
+    return path
+
+
+def _row(rows: list, **match) -> dict | None:
+    """The first row whose keys equal ``match`` (None if none)."""
+    return next((r for r in rows if all(r.get(k) == v for k, v in match.items())), None)
+
+
+def _on_axis(res: Result, part: str, axis: str) -> str:
+    """'on the front of e_q, e_v' / 'beaten on e_q by f=1 (...)', for the default on ``axis``."""
+    rows, kinds, _ = front_candidates(res, part, axis)
+    default = next(r for r in rows if r["default"])
+    on, off = [], []
+    for kind, (title, _) in kinds.items():
+        beat = beaten_by(res, part, default, kind, axis)
+        if beat:
+            best = min(beat, key=lambda r: r[res.cost])
+            off.append(f"`{title}` by {_choice(best, default)} ({best[res.cost]:.3g} s against "
+                       f"{default[res.cost]:.3g} s, {best['errors'][kind]:.1e} against {default['errors'][kind]:.1e})")
+        else:
+            on.append(f"`{title}`")
+    text = f"On its {part} axis the default is on the front of {', '.join(on)}" if on else \
+        f"On its {part} axis the default is on no front"
+    return text + ("; it is beaten on " + "; on ".join(off) if off else "") + "."
+
+
+def why_lines(res: Result) -> list[str]:
+    """The reasons for each default, with this run's numbers; what the run decides (front or
+    not) is computed, the mechanisms are stated."""
+    d, t = res.defaults, res.test
+    floor = t["floor"]
+    eng = [r for r in res.engine if r["axis"] == "timestep_factor"]
+    eng_d = next(r for r in eng if r["default"])
+    fmax = max(eng, key=lambda r: r["timestep_factor"])
+    grid_v = [r for r in t["rows"] if r["axis"].startswith("timestep") and r["platen_velocity"] == d.platen_velocity]
+    worst_f = max(grid_v, key=lambda r: r["errors"]["peak_deviatoric"])
+    damp = sorted([r for r in t["rows"] if r["axis"] == "local_damping" or r["default"]],
+                  key=lambda r: r["local_damping"])
+    skins = sorted([r for r in t["rows"] if r["axis"] == "skin_factor" or r["default"]], key=lambda r: r["skin_factor"])
+    speeds = sorted([r for r in t["rows"] if r["axis"].startswith("timestep") and r["timestep_factor"] == d.timestep_factor],
+                    key=lambda r: r["platen_velocity"])
+    L = []
+    L.append(f"**Time-step factor f = {d.timestep_factor:g}.** Its cost is the number of steps, ~1/f. The engine "
+             f"cases resolve it: at f = {d.timestep_factor:g} a collision takes {eng_d['contact_steps']} steps, its "
+             f"duration is short by {eng_d['errors']['duration']:.1e} (the leapfrog's dispersion, "
+             "1 - (f/2)/asin(f/2) for equal disks), the restitution is off by "
+             f"{eng_d['errors']['restitution']:.1e} and the undamped box drifts by {eng_d['errors']['energy_drift']:.1e}; "
+             f"at f = {fmax['timestep_factor']:g} these are {fmax['errors']['duration']:.1e}, "
+             f"{fmax['errors']['restitution']:.1e} and {fmax['errors']['energy_drift']:.1e} for "
+             f"{eng_d[res.cost] / fmax[res.cost]:.1f} times less cost (errors ~f^2, cost ~1/f); the rolling "
+             "speed does not depend on f within its resolution "
+             f"({front_candidates(res, 'engine')[2]['rolling']:.0e}). "
+             + _on_axis(res, "engine", "timestep_factor") + " "
+             f"The whole test hardly resolves f: with local damping {d.local_damping:g} and I = "
+             f"{grid_v[0]['inertial_number']:.1e} the load stage is quasi-static, and at the default v_p every f "
+             f"up to {max(r['timestep_factor'] for r in grid_v):g} "
+             f"stays within {worst_f['errors']['peak_deviatoric']:.1e} of the reference in `e_q` (scatter floor "
+             f"{floor['peak_deviatoric']:.1e}). " + _on_axis(res, "test", "timestep_factor") + " "
+             "The reasons for 0.3 are therefore the dynamic accuracy above and the margin to instability (the "
+             "leapfrog is stable while omega dt < 2 for the fastest mode of the assembly, and Eq. 9 only "
+             "estimates that mode particle by particle, so f = 1 keeps a margin that a stiff cluster can use "
+             "up); the quasi-static curve of this specimen alone would take a larger f at no visible error.")
+    L.append("")
+    eng_a = _row(res.engine, axis="local_damping", local_damping=d.local_damping)
+    dynamics = "" if eng_a is None else (
+        f" (engine rows: at alpha = {d.local_damping:g} a head-on collision rebounds "
+        f"{eng_a['errors']['restitution']:.0%} slower and a sliding disk ends rolling "
+        f"{eng_a['errors']['rolling']:.0%} slower than undamped)")
+    moved = "; ".join(f"alpha = {x['local_damping']:g}: `e_q` {x['errors']['peak_deviatoric']:.1e}, `e_v` "
+                      f"{x['errors']['eps_v_limit']:.1e}" for x in t.get("reference_damping", []))
+    beyond = [f"{x['local_damping']:g}" for x in t.get("reference_damping", [])
+              if any(x["errors"][k] > floor[k] for k in TEST_ERRORS)]
+    reference = "The reference is itself damped at the default alpha." if not moved else (
+        "The reference is itself damped at the default alpha; loaded as slowly with another alpha it moves by "
+        f"{moved} (scatter floor `e_q` {floor['peak_deviatoric']:.1e}, `e_v` {floor['eps_v_limit']:.1e}). "
+        + (f"So even at the reference's I the curve depends on alpha = {', '.join(beyond)} beyond the scatter: "
+           "with little damping the platens' work is dissipated by friction alone, and the test is not "
+           "quasi-static yet." if beyond else "So the reference does not depend on alpha within the scatter."))
+    L.append(f"**Local damping alpha = {d.local_damping:g}.** It costs nothing per step (the same steps, the same "
+             "time within the timing scatter) and buys the quasi-static response: "
+             + ", ".join(f"alpha = {r['local_damping']:g}: `e_q` {r['errors']['peak_deviatoric']:.1e}, "
+                         f"`e_v` {r['errors']['eps_v_limit']:.1e}" for r in damp)
+             + ". " + _on_axis(res, "test", "local_damping") + " " + reference
+             + f" {d.local_damping:g} is PFC's default (Itasca's manuals). What it costs is the dynamics"
+             f"{dynamics}, which a biaxial test does not need; a study of waves or impacts should set "
+             "`engine.local_damping = 0`.")
+    L.append("")
+    L.append(f"**Verlet skin = {d.skin_factor:g} mean radii.** It changes no physics but Eq. 9's step, which "
+             "sums the stiffness of every candidate within the skin: "
+             + ", ".join(f"skin {r['skin_factor']:g}: {r['steps']:,} steps, {r[res.cost]:.3g} s" for r in skins)
+             + ". A small skin rebuilds the list more often, a large one carries more candidates and a smaller "
+             "step. " + _on_axis(res, "test", "skin_factor") + " " + _on_axis(res, "engine", "skin_factor"))
+    L.append("")
+    L.append(f"**Platen velocity v_p = {d.platen_velocity:g} m/s** (Table 2's). The largest lever of the "
+             "whole test: " + ", ".join(f"I = {r['inertial_number']:.0e}: `e_v` {r['errors']['eps_v_limit']:.1e}, "
+                                        f"{r[res.cost]:.3g} s" for r in speeds)
+             + ". " + _on_axis(res, "test", "platen_velocity") + " Below I ~ 1e-3 (GDR MiDi's quasi-static "
+             "limit) the response converges; Table 2's specimen (4 times quick.toml's height, about twice its "
+             "grain size) loaded at the same v_p has I ~ 1.6e-4.")
+    L.append("")
+    sz = res.size
+    if len(sz) > 1:
+        slow = [r["errors"]["peak_deviatoric"] for r in t["rows"] if r["inertial_number"] <= 1e-3]
+        L.append("**Particle count.** Not a shipped default (the paper fixes the specimen). Against the largest "
+                 f"specimen ({sz[-1]['particles']:,} disks): "
+                 + ", ".join(f"{r['particles']:,} disks `e_q` {r['errors']['peak_deviatoric']:.1e}" for r in sz[:-1])
+                 + f"; the cost per strain grows from {sz[0]['per_percent'][res.cost]:.3g} to "
+                 f"{sz[-1]['per_percent'][res.cost]:.3g} s per 1 % strain, {sz[-1]['per_percent'][res.cost] / sz[0]['per_percent'][res.cost]:.0f} "
+                 f"times for {sz[-1]['particles'] / sz[0]['particles']:.0f} times the disks (the fixed work of each "
+                 "control interval weighs on small specimens). The size error of the study's own "
+                 f"{sz[0]['particles']}-disk specimen is {sz[0]['errors']['peak_deviatoric'] / max(slow):.0f} times the "
+                 f"largest `e_q` of any choice above with I <= 1e-3 ({max(slow):.1e}): its numbers rank the "
+                 "choices, they do not measure the material.")
+    return L
+
+
+def page_lines(res: Result, png_name: str) -> list[str]:
+    """The markdown page: how it was made, the verdicts, why the defaults, the tables."""
+    s, d, t = res.settings, res.defaults, res.test
+    ref, floor = t["reference"], t["floor"]
+    default = next(r for r in t["rows"] if r["default"])
+    stamp = time.strftime("%Y-%m-%d %H:%M", time.localtime())
+    quiet = [r["wall_time"] / r["cpu_time"] for r in t["rows"] if r["cpu_time"] > 0]
+    L = ["# Speed against error", "",
+         "What each accuracy choice costs in time and what it costs in error, so that a time-step factor, a "
+         "loading velocity, a damping coefficient, a Verlet skin and a specimen size can be chosen from one "
+         "page. Generated by `biax bench --study` (`scripts/speed_vs_error.sh`) with `biaxcli/study.py`; the "
+         "engine's closed-form scenes are `biaxcli/scenes.py` (shared with `tests/test_engine.py`).", "",
+         f"**This run**: {stamp}, **{s.label} settings** (`--fast` is the ~1 minute smoke version), base config "
+         f"`{res.config_path}` ({res.particles} disks), {res.threads} numba thread(s) "
+         "(`NUMBA_NUM_THREADS=1`: on the shared, oversubscribed 2-core development machine parallel numba gives "
+         f"meaningless timings), {res.wall_time:.0f} s in all. The machine was shared with other agents' work "
+         f"while it ran: the wall time of a run was 1.0 to {max(quiet):.1f} times its CPU time (median "
+         f"{np.median(quiet):.2f}). The front therefore compares the **{_cost_name(res)}** of the one-thread "
+         "process, which is what the wall time of a quiet machine is and does not count other jobs' work; "
+         "both are in the tables. Absolute times are of this machine; the ratios within this one run are what "
+         f"matter. Times are medians of {s.repeats} repeats for runs under {s.repeat_below:g} s, one run "
+         "otherwise.", "",
+         f"![speed against error]({png_name})", "",
+         "## The shipped defaults and the front", "",
+         f"Defaults: `engine.timestep_factor` = {d.timestep_factor:g}, `engine.local_damping` = "
+         f"{d.local_damping:g}, `engine.skin_factor` = {d.skin_factor:g}, `loading.platen_velocity` = "
+         f"{d.platen_velocity:g} m/s (Table 2's v_p; nominal I = {default['inertial_number']:.1e} on this "
+         "specimen). A point is on the front when no other point is no more expensive and no less accurate "
+         f"and better in one beyond the resolution: costs within {TIME_TOLERANCE:.0%} count as equal, and "
+         "whole-test errors within the scatter floor (below). The engine part's front is that of its undamped "
+         "rows (f and skin). Against all the points of each part:", ""]
+    L += [f"- {line}" for line in verdicts(res)]
+    L += ["", "Each default on its own axis (the other choices at their defaults; \"no\" names the cheapest "
+          "point that beats it, with its cost and error):", ""]
+    L += axis_table(res)
+    L += ["", "## Why these defaults", ""]
+    L += why_lines(res)
+    L += ["", "## What is measured", "",
+          "**Whole test** (`run_test_part`): the specimen of the base config is generated, seated and "
+          "homogenized once by the pipeline; the load stage then runs from the pipeline's own starting point "
+          "(the end checkpoint of the stage before) once per choice, through `stages.load.advance` in the "
+          "pipeline's chunks with its blow-up check (snapshots off, about "
+          f"{s.history_rows} history rows per run). The time is that of the load stage alone. Choices: the "
+          "grid f x v_p at the default skin and alpha, then alpha and the skin one at a time. The reference is "
+          f"the run with the smallest factor and the slowest platens (f = {ref['timestep_factor']:g}, v_p = "
+          f"{ref['platen_velocity']:.3g} m/s, I = {ref['inertial_number']:.1e}). Errors:", ""]
+    L += [f"- `{title}`: {what}" for title, what in TEST_ERRORS.values()]
+    L += ["",
+          f"**Scatter floor**: the default run repeated {s.floor_runs} times with f changed by "
+          f"{', '.join(f'{x:+.1%}' for x in TIMESTEP_PERTURBATIONS[: s.floor_runs])}: no systematic effect (the "
+          "step's error goes as f^2), but a trajectory decorrelated from the first step on, as by any real "
+          "change of a choice. The largest difference to the default run is the resolution of one run of this "
+          "specimen: " + ", ".join(f"`{TEST_ERRORS[k][0]}` {v:.1e}" for k, v in floor.items())
+          + ". (Moving the particles by 1e-6 to 1e-4 mean radii instead gave an `e_q` floor 3 to 10 times "
+          "smaller on quick.toml, measured once while writing the study: such a perturbation apparently has "
+          "not grown fully within one test.)", "",
+          "**Inertial number**: I = (2 v_p / H0) d sqrt(rho / p) (`stages.load.inertial_number`, GDR MiDi 2004) "
+          "with p the confining stress for the nominal value; the measured one is the mean of the load "
+          "history's `inertial_number` (p = the platen stress, the acceleration over N_p = "
+          f"{res.test.get('acceleration_cycles', 400)} cycles included, so it is below the nominal one, most "
+          "when the test is short).", "",
+          "**Engine cases** (`run_engine_part`): the time-step factor and the skin varied undamped, local "
+          "damping at the default factor and skin. The answers are the undamped ones, so a damped row shows "
+          "what local damping does to a dynamic event, not an integration error. The cost is that of the "
+          f"144-disk frictional box over the simulated time of {s.energy_steps:,} steps at f = "
+          f"{d.timestep_factor:g}; the collision and the rolling disk cost ~1/f too.", ""]
+    L += [f"- `{title}`: {what}" for title, what in ENGINE_ERRORS.values()]
+    L += ["",
+          "**Particle count** (`run_size_part`): the base specimen's width and height scaled, each specimen "
+          "generated, seated and homogenized, then loaded with the defaults at the same nominal I (v_p scaled "
+          "with the height, so the steps to the strain limit stay the same). The errors are against the "
+          "largest specimen, so they hold the size effect and the specimen-to-specimen scatter (one seed per "
+          "size) together.", "",
+          "## Whole test", ""]
+    L += load_table(res)
+    L += ["", f"Reference: peak q = {ref['quantities']['peak_deviatoric'] / 1e3:.1f} kPa, eps_v at the limit = "
+          f"{ref['quantities']['eps_v_limit']:.4g}, mean sigma_x measured = "
+          f"{ref['quantities']['confining'] / 1e3:.1f} kPa (target {t['target'] / 1e3:.0f} kPa).",
+          "", "## Engine cases", ""]
+    L += engine_table(res)
+    L += ["", "## Particle count", ""]
+    L += size_table(res)
+    L += ["", "## Rerun", "", "```bash",
+          "scripts/speed_vs_error.sh            # the default settings: writes this page and its figure",
+          "scripts/speed_vs_error.sh --fast     # the ~1 minute smoke version (overwrites them too)",
+          "biax bench --study --fast --doc /tmp/sve.md   # elsewhere; --config, --workdir, --threads", "```"]
+    return L

@@ -1,0 +1,177 @@
+"""The speed-error study (biaxcli.study): its front, its error measures, its plumbing.
+
+Fast correctness checks only: no timing is asserted (the costs here are made up or ignored).
+The one whole-test check loads the quick specimen at the fastest platens (~2 s with the
+kernels cached).
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from biaxcli import config as C
+from biaxcli import study
+from biaxcli.cli.main import app
+from biaxcli.stages import load
+
+QUICK = Path(__file__).resolve().parent.parent / "configs" / "quick.toml"
+
+
+# ------------------------------------------------------------------------------------------------
+# the front
+
+
+def test_pareto_front_of_a_hand_made_set():
+    cost = [1.0, 2.0, 3.0, 4.0, 5.0, 0.5, 6.0]
+    error = [10.0, 5.0, 5.0, 1.0, 2.0, math.nan, 0.1]
+    # (3, 5) loses to (2, 5), (5, 2) to (4, 1); the NaN point is never on the front
+    assert study.pareto_front(cost, error).tolist() == [True, True, False, True, False, False, True]
+    m = study.dominance(cost, error)
+    assert m[2].tolist() == [False, True, False, False, False, False, False]  # only (2, 5) beats (3, 5)
+    assert not m[:, 5].any() and m[5, [0, 1, 2, 3, 4, 6]].all()  # NaN beats nothing, loses to all
+    # equal points do not dominate each other
+    assert study.pareto_front([1.0, 1.0], [2.0, 2.0]).tolist() == [True, True]
+
+
+def test_pareto_front_tolerances():
+    # 5 % dearer but twice as accurate: within a 10 % timing resolution it wins
+    assert study.pareto_front([1.0, 1.05], [1.0, 0.5], cost_tolerance=0.1).tolist() == [False, True]
+    assert study.pareto_front([1.0, 1.05], [1.0, 0.5]).tolist() == [True, True]
+    # an error gain within the error resolution is no gain; then neither is better
+    assert study.pareto_front([1.0, 1.05], [1.0, 0.5], 0.1, error_tolerance=0.6).tolist() == [True, True]
+    # twice as fast, a little less accurate within the error resolution: the faster one wins
+    assert study.pareto_front([1.0, 0.5], [1.0, 1.2], 0.1, error_tolerance=0.3).tolist() == [False, True]
+    assert study.pareto_front([1.0, 0.5], [1.0, 1.2], 0.1).tolist() == [True, True]
+
+
+def test_front_never_empty_with_tolerances():
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        n = int(rng.integers(2, 30))
+        cost, error = rng.lognormal(size=n), rng.lognormal(size=n)
+        assert study.pareto_front(cost, error, 0.2, 0.5).any()
+        # without tolerances dominance is transitive: every point off the front is beaten by one on it
+        on, m = study.pareto_front(cost, error), study.dominance(cost, error)
+        assert on.any() and all(m[a, on].any() for a in np.flatnonzero(~on))
+
+
+# ------------------------------------------------------------------------------------------------
+# the whole test's error measures on a history whose answers are known
+
+
+def _history(q_max=5e5, limit=-0.01, overshoot=0.0005, sigma_x=1.02e6, rows=101):
+    ey = np.linspace(0.0, limit - overshoot, rows)
+    q = np.minimum(np.linspace(0.0, 2.0 * q_max, rows), q_max)  # a long plateau: the smoothed peak is q_max
+    return {"eps_y": ey, "eps_v": 0.4 * ey, "eps_x": -0.6 * ey, "deviatoric": q,
+            "sigma_y_platen": q + sigma_x, "sigma_x_applied": np.full(rows, 1e6),
+            "sigma_x_measured": np.full(rows, sigma_x)}
+
+
+def test_quantities_and_errors_of_known_histories():
+    ref = study.curve_quantities(_history(), -0.01)
+    assert ref["peak_deviatoric"] == pytest.approx(5e5, rel=1e-12)
+    assert ref["eps_v_limit"] == pytest.approx(-0.004, rel=1e-12)  # interpolated at the limit
+    assert ref["confining"] == pytest.approx(1.02e6, rel=1e-12)
+    other = study.curve_quantities(_history(q_max=5.5e5, overshoot=0.002, sigma_x=1.0e6), -0.01)
+    assert other["eps_v_limit"] == pytest.approx(-0.004, rel=1e-12)  # the same line, sampled elsewhere
+    e = study.curve_errors(other, ref, -0.01, 1e6)
+    assert e["peak_deviatoric"] == pytest.approx(0.1, rel=1e-9)
+    assert e["eps_v_limit"] == pytest.approx(0.0, abs=1e-12)
+    assert e["confining"] == pytest.approx(0.02, rel=1e-9)
+    bent = _history()
+    bent["eps_v"] = bent["eps_v"] + 0.5 * bent["eps_y"] ** 2 / 0.01  # eps_v = 0.4 e + 50 e^2
+    e = study.curve_errors(study.curve_quantities(bent, -0.01), ref, -0.01, 1e6)
+    # 50 * 1e-4 = 5e-3 at the limit, over |limit| = 0.01; the chord between the rows around the
+    # limit is off by 50 * 5.5e-4 * 0.8e-4 ~ 2e-6 of that
+    assert e["eps_v_limit"] == pytest.approx(0.5, rel=1e-3)
+    # a test that stopped before the strain limit has no eps_v there
+    short = study.curve_quantities(_history(limit=-0.005, overshoot=0.0), -0.01)
+    assert math.isnan(short["eps_v_limit"]) and math.isfinite(short["peak_deviatoric"])
+    assert all(math.isnan(v) for v in study.curve_quantities({}, -0.01).values())
+
+
+def test_repeated_calls_only_cheap_runs_again():
+    calls = []
+
+    def cheap():
+        calls.append(1)
+        return {"wall_time": [3.0, 1.0, 2.0][len(calls) - 1], "cpu_time": 1.0}
+
+    _, wall, cpu, n = study.repeated(cheap, repeats=3, repeat_below=5.0)
+    assert (n, wall, cpu, len(calls)) == (3, 2.0, 1.0, 3)
+    calls.clear()
+    _, wall, _, n = study.repeated(cheap, repeats=3, repeat_below=2.0)
+    assert (n, wall, len(calls)) == (1, 3.0, 1)
+
+
+# ------------------------------------------------------------------------------------------------
+# engine cases
+
+
+@pytest.mark.parametrize("factor", [0.1, 0.3])
+def test_collision_duration_error_is_the_leapfrog_dispersion(factor):
+    """Equal disks with ks = kn: Eq. 9's step is f sqrt(m / (Kn + Ks)) = f / omega, omega =
+    sqrt(Kn / m_eff), so omega dt = f.  Central differences on a linear spring oscillate at
+    omega~ with sin(omega~ dt / 2) = omega dt / 2 (the Stormer-Verlet dispersion relation, e.g.
+    Hairer, Lubich & Wanner, Geometric Numerical Integration, ch. I.1), so the half period is
+    short by 1 - (f / 2) / asin(f / 2): 4.2e-4 at f = 0.1, 3.8e-3 at f = 0.3."""
+    out = study.collision_case(factor, 0.2, 0.0)
+    expected = 1.0 - (0.5 * factor) / math.asin(0.5 * factor)
+    assert out["duration"] == pytest.approx(expected, rel=0.05)
+    assert out["restitution"] < 1e-3
+    assert abs(out["contact_steps"] - math.pi / factor) <= 1.5
+
+
+def test_local_damping_shows_in_the_dynamic_cases():
+    """The analytic answers are the undamped ones: damping must show up as an error, the more
+    the larger alpha, and the box's energy balance (damping work counted) must still close."""
+    free, damped = study.rolling_case(0.3, 0.2, 0.0), study.rolling_case(0.3, 0.2, 0.7)
+    assert free["rolling"] < 1e-3 and damped["rolling"] > 0.1
+    weak, strong = study.collision_case(0.3, 0.2, 0.3), study.collision_case(0.3, 0.2, 0.7)
+    assert 0.05 < weak["restitution"] < strong["restitution"] < 1.0
+    box = study.energy_case(0.3, 0.2, 0.7, 2000)
+    # the simulated time of 2000 steps at f = 0.3: dt shrinks a little as candidates join
+    assert box["energy_drift"] < 1e-3 and 2000 <= box["energy_steps"] <= 2020
+
+
+# ------------------------------------------------------------------------------------------------
+# the whole test's plumbing
+
+
+def test_load_variants_from_one_specimen(tmp_path):
+    base = C.load_config(QUICK)
+    spec = study.build_specimen(base, tmp_path / "specimen")
+    assert 100 < spec.particles < 150 and spec.skin_per_factor > 0
+    v = spec.platen_velocity(1e-2)
+    assert spec.inertial_number(v) == pytest.approx(1e-2, rel=1e-12)
+    assert spec.inertial_number(v) == pytest.approx(
+        load.inertial_number(2 * v / spec.height, spec.mean_diameter, base.particles.density,
+                             base.servo.confining_stress), rel=1e-12)
+    kw = {"timestep_factor": 0.5, "skin_factor": 0.2, "local_damping": 0.7, "platen_velocity": v}
+    a, b = study.run_load(spec, **kw), study.run_load(spec, **kw)
+    assert a["status"] == "ok" and a["history"]["eps_y"][-1] <= base.loading.strain_limit
+    assert a["dt"] == pytest.approx(0.5 / 0.3 * study.run_load(spec, **{**kw, "timestep_factor": 0.3})["dt"],
+                                    rel=1e-12)
+    qa, qb = study.curve_quantities(a["history"], base.loading.strain_limit), \
+        study.curve_quantities(b["history"], base.loading.strain_limit)
+    assert qa == qb and all(math.isfinite(x) for x in qa.values())  # every run starts from the same state
+    # a floor run: f changed by 0.1 % gives another trajectory, close to the first
+    moved = study.run_load(spec, **{**kw, "timestep_factor": 0.5 * (1.0 + study.TIMESTEP_PERTURBATIONS[0])})
+    e = study.curve_errors(study.curve_quantities(moved["history"], base.loading.strain_limit), qa,
+                          base.loading.strain_limit, base.servo.confining_stress)
+    assert 0.0 < max(e.values()) < 0.05
+    wide = study.run_load(spec, **{**kw, "skin_factor": 0.8})
+    assert wide["dt"] < a["dt"]  # more candidates within the skin: a smaller step by Eq. 9
+
+
+def test_cli_refuses_bad_study_options(tmp_path):
+    runner = CliRunner()
+    r = runner.invoke(app, ["bench", "--fast"])
+    assert r.exit_code == 2 and "--study" in r.output
+    r = runner.invoke(app, ["bench", "--study", "--config", str(tmp_path / "missing.toml")])
+    assert r.exit_code == 2 and "missing.toml" in r.output
