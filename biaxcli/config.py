@@ -276,6 +276,10 @@ class BoundaryConfig(_Section):
     probe_radius_factor: PosFloat = _f(
         1.0, desc="Radius of the membrane's probe disk as a fraction of the mean particle radius: gaps "
                   "narrower than twice it are bridged by the membrane ('stress' mode)", unit="1", symbol="r_p")
+    slice_factor: _bounded(float, 0.0, 1.0, hi_closed=True) = _f(
+        0.0625, desc="Height of the membrane's slices as a fraction of the smallest radius: a particle's "
+                     "tributary height is the slices it wins, so its force changes in steps of sigma t dy "
+                     "as the boundary moves ('stress' mode)", unit="1", symbol="dy/r_min")
     homogenize_iterations: PosInt = _f(
         100, desc="Control intervals (10 cycles each) over which homogenize moves the boundary forces from "
                   "the wall-force shares to the relative-height shares ('stress' mode)", unit="1")

@@ -27,7 +27,7 @@ the other runs (branches of a failed shared stage are reported as failed with it
 
 Results: ``results.csv`` (one row per run: status, error, the varied parameters, and the report's
 summary of :func:`biaxcli.report.summary.summarize` flattened into columns such as
-``shear_band.inclination``), ``sweep.json`` (the plan and every task's status) and the comparison
+``shear_band.inclination_deg``), ``sweep.json`` (the plan and every task's status) and the comparison
 figures (peak friction angle against each varied parameter; the family's stress-strain curves).
 """
 

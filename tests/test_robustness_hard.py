@@ -128,12 +128,10 @@ def test_radius_ratio_10(tmp_path):
 
 
 # -- kn/ks from 0.1 to 10 ------------------------------------------------------------------------------
-@pytest.mark.parametrize("ratio, mode", [(0.1, "stress"), (10.0, "rigid")])
+@pytest.mark.parametrize("ratio, mode", [(0.1, "stress"), (10.0, "stress")])
 def test_stiffness_ratio_extremes(tmp_path, ratio, mode):
     """kn/ks = 0.1: ks = 10 kn, so the rotational criterion of Eq. 9, sqrt(I / (sum ks r^2)) =
-    sqrt(m / (2 sum ks)), is below the translational sqrt(m / sum (Kn + ks)) and sets dt.
-    (kn/ks = 10 runs in rigid mode: in stress mode homogenize does not settle, see
-    docs/robustness.md.)"""
+    sqrt(m / (2 sum ks)), is below the translational sqrt(m / sum (Kn + ks)) and sets dt."""
     d = run(tmp_path, f"particles.stiffness_ratio={ratio}", f'boundary.mode="{mode}"')
     assert_sensible(d)
     cfg = pipeline.load_config(d)
@@ -239,9 +237,9 @@ def test_fast_platens(tmp_path, default_run):
 # -- friction 0 and 10 --------------------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def friction_runs(tmp_path_factory) -> dict:
-    """Rigid mode (in stress mode friction 0 does not settle in homogenize: docs/robustness.md)."""
-    return {mu: run(tmp_path_factory.mktemp(f"mu{mu}"), f"particles.friction={mu}", 'boundary.mode="rigid"')
-            for mu in (0, 10)}
+    """Stress mode (friction 0 settles under the membranes since their slices are r_min / 16:
+    docs/config.md, boundary.slice_factor)."""
+    return {mu: run(tmp_path_factory.mktemp(f"mu{mu}"), f"particles.friction={mu}") for mu in (0, 10)}
 
 
 def test_friction_extremes(friction_runs):

@@ -25,6 +25,18 @@ The lateral boundary during loading:
   coordination and kinetic energy are the specimen's (the held balls excluded), the inside
   stress region is taken from the specimen's extent.
 
+The confining stress "measured inside" (``sigma_x_measured``) is the Love-Weber stress of the
+central strip: the middle 80 % of the specimen's inner span (the x-range inside it at every
+height, :func:`inner_span`) over the full height between the platens,
+its area from the strip's own solid fraction.  In a static specimen with frictionless platens
+horizontal equilibrium makes sigma_xx averaged over any full-height vertical strip equal to the
+lateral traction exactly, however heterogeneous the stress, so the strip measures how well the
+boundary confines the specimen (what is left is inertia and damping).  A region of partial height
+measures the heterogeneity as well: ``sigma_x_core`` (the central 80 % x 80 %) is recorded beside
+it.  Measured on configs/shear-band.toml at -1.2 % strain, after the peak: strip +0.4 %, central
+80 % x 80 % +1.4 %, its lower half +3.0 %, its upper half -0.3 % (Table 2's 563 disks: halves at
++10 % and -13 %).
+
 Strains follow the paper and PFC, negative in compression: eps_y = (H - H0) / H0 with H the
 platen distance and H0 the seated height; eps_x = (W - W0) / W0 with W the specimen width (wall
 distance, or the span of the membranes' particles); eps_v = eps_x + eps_y (plane strain, 2-D).
@@ -43,7 +55,8 @@ from . import base, columns, membranes
 
 #: series recorded every ``loading.history_interval`` cycles (one float64 dataset each)
 SERIES = ("cycle", "time", "eps_y", "eps_x", "eps_v", "height", "width", "platen_velocity", "sigma_y_platen",
-          "sigma_x_applied", "sigma_x_measured", "sigma_y_measured", "deviatoric", "unbalanced_ratio",
+          "sigma_x_applied", "sigma_x_measured", "sigma_y_measured", "sigma_x_core", "sigma_y_core", "deviatoric",
+          "unbalanced_ratio",
           "coordination", "kinetic_energy", "inertial_number", "force_left", "force_right")
 
 
@@ -69,18 +82,35 @@ def reference_dimensions(sim: Simulation, state: dict, boundary) -> tuple[float,
     return float(state["reference_width"]), float(state["reference_height"])
 
 
-def central_region(sim: Simulation, width_fraction: float = 0.8,
+def inner_span(sim: Simulation, specimen: np.ndarray | None = None) -> tuple[float, float]:
+    """(x0, x1), m: the horizontal span inside the specimen at every height, the largest of the
+    leftmost centres and the smallest of the rightmost centres over bands 4 R_max high between
+    the platens.  A specimen that has bulged or sheared is no rectangle: the extent of all its
+    particles then covers void at some heights (measured on configs/shear-band.toml at -12 %
+    strain: a strip over the central 80 % of the whole extent read the confining stress 4.9 %
+    low, one over the inner span 0.4 % high)."""
+    y0, y1 = base.platens(sim)
+    pos = sim.particles.positions if specimen is None else sim.particles.positions[specimen]
+    r = sim.particles.radius if specimen is None else sim.particles.radius[specimen]
+    bands = max(int((y1 - y0) / (4.0 * float(r.max()))), 1)
+    k = np.clip(((pos[:, 1] - y0) / (y1 - y0) * bands).astype(np.int64), 0, bands - 1)
+    lo, hi = np.full(bands, np.inf), np.full(bands, -np.inf)
+    np.minimum.at(lo, k, pos[:, 0])
+    np.maximum.at(hi, k, pos[:, 0])
+    full = np.isfinite(lo)
+    return float(lo[full].max()), float(hi[full].min())
+
+
+def central_region(sim: Simulation, width_fraction: float = 0.8, height_fraction: float | None = None,
                    specimen: np.ndarray | None = None) -> tuple[float, float, float, float]:
-    """The rectangle (x0, x1, y0, y1), m, over which the inside stress is measured: the middle
-    ``width_fraction`` of the specimen in both directions, away from the boundaries.
-    ``specimen`` (a [n] bool mask) leaves boundary balls out of the specimen's extent."""
-    walls = sim.walls
-    b, t = walls.index("bottom"), walls.index("top")
-    y0, y1 = float(walls.point[b, 1]), float(walls.point[t, 1])
-    x = sim.particles.positions[:, 0] if specimen is None else sim.particles.positions[specimen, 0]
-    x0, x1 = float(x.min()), float(x.max())
+    """A rectangle (x0, x1, y0, y1), m, centred in the specimen: the middle ``width_fraction`` of
+    its inner span (:func:`inner_span`) and ``height_fraction`` (default: the same fraction) of
+    the platens' distance.  ``specimen`` (a [n] bool mask) leaves boundary balls out."""
+    y0, y1 = base.platens(sim)
+    x0, x1 = inner_span(sim, specimen)
     cx, cy = 0.5 * (x0 + x1), 0.5 * (y0 + y1)
-    hw, hh = 0.5 * width_fraction * (x1 - x0), 0.5 * width_fraction * (y1 - y0)
+    hf = width_fraction if height_fraction is None else height_fraction
+    hw, hh = 0.5 * width_fraction * (x1 - x0), 0.5 * hf * (y1 - y0)
     return cx - hw, cx + hw, cy - hh, cy + hh
 
 
@@ -222,7 +252,8 @@ def _sample(sim: Simulation, cfg, boundary, w0: float, h0: float, speed: float) 
     spec = boundary.specimen
     r = sim.particles.radius if spec is None else sim.particles.radius[spec]
     # the region's own solid fraction, as PFC's measurement circles (measure.love_weber_stress)
-    inside = sim.stress(central_region(sim, specimen=spec), solid_fraction="local")
+    inside = sim.stress(central_region(sim, height_fraction=1.0, specimen=spec), solid_fraction="local")
+    core = sim.stress(central_region(sim, specimen=spec), solid_fraction="local")
     left, right = boundary.lateral_forces(sim)
     applied = boundary.applied_stress(sim)
     d_mean = 2.0 * float(np.mean(r))
@@ -230,7 +261,8 @@ def _sample(sim: Simulation, cfg, boundary, w0: float, h0: float, speed: float) 
     return {"cycle": sim.step_count, "time": sim.time, "eps_y": eps_y, "eps_x": eps_x, "eps_v": eps_x + eps_y,
             "height": height, "width": width, "platen_velocity": speed, "sigma_y_platen": sigma_y,
             "sigma_x_applied": applied, "sigma_x_measured": inside[0, 0],
-            "sigma_y_measured": inside[1, 1], "deviatoric": sigma_y - applied,
+            "sigma_y_measured": inside[1, 1], "sigma_x_core": core[0, 0], "sigma_y_core": core[1, 1],
+            "deviatoric": sigma_y - applied,
             "unbalanced_ratio": sim.unbalanced_ratio(spec), "coordination": sim.coordination(spec),
             "kinetic_energy": sim.kinetic_energy(spec),
             "inertial_number": inertial_number(rate, d_mean, cfg.particles.density, max(sigma_y, 1e-300)),

@@ -33,7 +33,7 @@ def probe(sim: Simulation, cfg, side: int):
     p = sim.particles
     rp = cfg.boundary.probe_radius_factor * float(np.mean(p.radius))
     return membrane(p.positions, p.radius, side, y0, y1, probe_radius=rp,
-                    slice_height=0.25 * float(p.radius.min()))
+                    slice_height=cfg.boundary.slice_factor * float(p.radius.min()))
 
 
 def apply_pressure(sim: Simulation, cfg, sigma: float) -> dict:
