@@ -13,7 +13,6 @@ import signal
 import subprocess
 import sys
 import textwrap
-import time
 from pathlib import Path
 
 import h5py
@@ -89,8 +88,22 @@ def _default_signals():
         signal.signal(sig, signal.SIG_DFL)
 
 
+#: `biax` that also echoes every line it logs to the run's log.txt on stdout, so a test can wait for
+#: a stage to start by reading the pipe (no polling, no clock)
+ECHOING_BIAX = textwrap.dedent("""
+    from biaxcli import pipeline
+    from biaxcli.cli.main import app
+    logged = pipeline.log
+    def log(run_dir, message):
+        logged(run_dir, message)
+        print(message, flush=True)
+    pipeline.log = log
+    app()
+""")
+
+
 def start_biax(*args) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "biaxcli.cli.main", *map(str, args)], env=ENV,
+    return subprocess.Popen([sys.executable, "-c", ECHOING_BIAX, *map(str, args)], env=ENV,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             preexec_fn=_default_signals)
 
@@ -109,17 +122,14 @@ def signals_on():
         signal.signal(sig, handler)
 
 
-def wait_for(run_dir: Path, text: str, proc: subprocess.Popen, timeout: float = 120.0) -> None:
-    log_file = run_dir / "log.txt"
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if log_file.exists() and text in log_file.read_text():
+def wait_for(run_dir: Path, text: str, proc: subprocess.Popen) -> None:
+    """Block until ``proc`` (from :func:`start_biax`) has logged a line containing ``text``."""
+    for line in proc.stdout:
+        if text in line:
+            assert text in (run_dir / "log.txt").read_text()
             return
-        if proc.poll() is not None:
-            raise AssertionError(f"biax ended early ({proc.returncode}): {proc.communicate()}")
-        time.sleep(0.02)
-    proc.kill()
-    raise AssertionError(f"{text!r} never appeared in {log_file}")
+    proc.wait()
+    raise AssertionError(f"biax ended ({proc.returncode}) before logging {text!r}: {proc.stderr.read()}")
 
 
 def no_leftovers(run_dir: Path) -> None:
@@ -292,7 +302,7 @@ def test_signal_to_biax_run_checkpoints_and_resume_continues_exactly(tmp_path, s
     proc = start_biax("run", QUICK, "-o", d, "--quiet", *sets(overrides))
     wait_for(d, f"{stage}: starting", proc)
     proc.send_signal(sig)
-    out, err = proc.communicate(timeout=120)
+    out, err = proc.communicate()
     assert proc.returncode == 128 + sig, (out, err)
     assert f"stopped by {signal.Signals(sig).name} in stage {stage} at step" in err and "Traceback" not in err
     last = ck.list_checkpoints(pipeline.run_file(d))[-1]
@@ -356,11 +366,11 @@ def test_a_second_signal_stops_at_once_with_the_file_intact(tmp_path, signals_on
 
 # -- the lock ----------------------------------------------------------------------------------------
 HOLDER = textwrap.dedent("""
-    import sys, time
+    import signal, sys
     from biaxcli import lock
     lock.acquire(sys.argv[1])
     print("held", flush=True)
-    time.sleep(600)
+    signal.pause()  # until killed
 """)
 
 
@@ -415,20 +425,19 @@ def test_second_run_on_a_directory_refuses_and_a_killed_one_does_not_block(tmp_p
 
 # -- faults while writing ----------------------------------------------------------------------------
 KILLED_WRITER = textwrap.dedent("""
-    import sys, time
-    from pathlib import Path
+    import signal, sys
     from biaxcli import checkpoint as ck, pipeline
     def slow(tmp, data):  # the first write of a checkpoint stops halfway through run.h5.tmp
         with open(tmp, "wb") as fh:
             fh.write(bytes(data[: len(data) // 2]))
-        Path(sys.argv[2]).write_text("writing")
-        time.sleep(600)
+        print("writing", flush=True)
+        signal.pause()  # until killed
     real_save = ck.save_checkpoint
     def save(*a, **k):
         ck._write_image = slow
         return real_save(*a, **k)
     ck.save_checkpoint = save
-    pipeline.execute(sys.argv[1], max_cycles=int(sys.argv[3]))
+    pipeline.execute(sys.argv[1], max_cycles=int(sys.argv[2]))
 """)
 
 
@@ -438,12 +447,9 @@ def test_sigkill_during_a_checkpoint_write_keeps_the_previous_one(reference, tmp
     pipeline.create(d, quick_cfg())
     assert pipeline.execute(d, max_cycles=3000) is False  # a partial checkpoint of generate
     before = ck.list_checkpoints(pipeline.run_file(d))
-    marker = tmp_path / "marker"
-    child = subprocess.Popen([sys.executable, "-c", KILLED_WRITER, str(d), str(marker), "2000"], env=ENV)
-    end = time.monotonic() + 120
-    while not marker.exists() and time.monotonic() < end and child.poll() is None:
-        time.sleep(0.01)
-    assert marker.exists()
+    child = subprocess.Popen([sys.executable, "-c", KILLED_WRITER, str(d), "2000"], env=ENV, stdout=subprocess.PIPE,
+                             text=True)
+    assert child.stdout.readline().strip() == "writing"  # blocks until it is halfway through the write
     child.send_signal(signal.SIGKILL)
     child.wait()
     assert pipeline.run_file(d).with_name("run.h5.tmp").exists()  # the write it was killed in
@@ -474,8 +480,7 @@ def test_full_disk_is_a_clear_error_and_the_run_file_survives(tmp_path):
     path = pipeline.run_file(d)
     before = ck.list_checkpoints(path)
     proc = subprocess.run([sys.executable, "-m", "biaxcli.cli.main", "resume", str(d), "--quiet"], env=ENV,
-                          capture_output=True, text=True, preexec_fn=_limit_file_size(path.stat().st_size + 4096),
-                          timeout=300)
+                          capture_output=True, text=True, preexec_fn=_limit_file_size(path.stat().st_size + 4096))
     assert proc.returncode == 1, (proc.stdout, proc.stderr)
     assert proc.stderr.startswith("error: ") and proc.stderr.count("\n") == 1 and "Traceback" not in proc.stderr
     assert "write failed (the file size limit is reached)" in proc.stderr and "unchanged" in proc.stderr

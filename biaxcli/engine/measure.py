@@ -121,17 +121,28 @@ def love_weber_stress(particles: Particles, walls: Walls, c: Contacts, thickness
     particles (measured on Table 2 at rest under the membrane: phi 0.828 whole, 0.842 central
     80 % x 80 %, inside sigma_xx -2.9 % with the whole's phi, -1.2 % with the local one).
     """
-    region = extent(particles) if region is None else region
-    inside, area = region_mask(particles, region)
-    if isinstance(solid_fraction, str):
-        if solid_fraction != "local":
-            raise ValueError(f"solid_fraction = {solid_fraction!r}: a number in (0, 1], 'local' or None")
-        solid_fraction = local_solid_fraction(particles, region)
-    if solid_fraction is not None:
-        area = float(np.sum(np.pi * particles.radius[inside] ** 2)) / solid_fraction
-    s = contact_dyads(particles, walls, c)[inside].sum(axis=0)
-    sigma = -s / (area * thickness)
-    return 0.5 * (sigma + sigma.T)
+    return love_weber_stresses(particles, walls, c, thickness, [region], solid_fraction)[0]
+
+
+def love_weber_stresses(particles: Particles, walls: Walls, c: Contacts, thickness: float, regions,
+                        solid_fraction: float | str | None = None) -> list[np.ndarray]:
+    """:func:`love_weber_stress` of several regions (None: the disks' extent), [2, 2] Pa each, with
+    the contact dyads computed once."""
+    dyads = contact_dyads(particles, walls, c)
+    out = []
+    for region in regions:
+        region = extent(particles) if region is None else region
+        inside, area = region_mask(particles, region)
+        phi = solid_fraction
+        if isinstance(phi, str):
+            if phi != "local":
+                raise ValueError(f"solid_fraction = {phi!r}: a number in (0, 1], 'local' or None")
+            phi = local_solid_fraction(particles, region)
+        if phi is not None:
+            area = float(np.sum(np.pi * particles.radius[inside] ** 2)) / phi
+        sigma = -dyads[inside].sum(axis=0) / (area * thickness)
+        out.append(0.5 * (sigma + sigma.T))
+    return out
 
 
 def _subset(particles: Particles, subset) -> np.ndarray:

@@ -129,8 +129,8 @@ class Simulation:
         if self.fixed_timestep is not None:
             self.dt = self.fixed_timestep
         else:
-            kr = self.rolling_stiffness if self.rolling_friction > 0.0 else 0.0
-            self.dt = self.timestep_factor * critical_timestep(self.particles, self.contacts, kr)
+            self.dt = self.timestep_factor * critical_timestep(self.particles, self.contacts,
+                                                               self.rolling_stiffness_in_use)
 
     def properties_changed(self) -> None:
         """Call after changing kn, ks, mu of particles or walls: refreshes Eqs. 12-13 and dt."""
@@ -184,6 +184,11 @@ class Simulation:
         return 2 * dp > self.skin or dp + dw > self.skin
 
     # -- measurements -----------------------------------------------------------------------
+    @property
+    def rolling_stiffness_in_use(self) -> float:
+        """beta_r while rolling resistance is on (mu_r > 0), else 0 (no rolling springs)."""
+        return self.rolling_stiffness if self.rolling_friction > 0.0 else 0.0
+
     def stress(self, region=None, solid_fraction: float | None = None) -> np.ndarray:
         """Love-Weber average stress [2, 2] (Pa, compression positive) of a rectangle
         ``(x0, x1, y0, y1)`` (m); default: the bounding box of the particles' extent.  With
@@ -191,6 +196,11 @@ class Simulation:
         particles inside over it (:func:`measure.love_weber_stress`)."""
         return measure.love_weber_stress(self.particles, self.walls, self.contacts, self.thickness, region,
                                          solid_fraction)
+
+    def stresses(self, regions, solid_fraction: float | str | None = None) -> list[np.ndarray]:
+        """:meth:`stress` of several regions, the contact sums computed once."""
+        return measure.love_weber_stresses(self.particles, self.walls, self.contacts, self.thickness, regions,
+                                           solid_fraction)
 
     def unbalanced_ratio(self, subset=None) -> float:
         """PFC's equilibrium measure, of the particles of ``subset`` ([n] bool) or all."""
@@ -203,8 +213,7 @@ class Simulation:
         return measure.kinetic_energy(self.particles, subset)
 
     def elastic_energy(self) -> float:
-        kr = self.rolling_stiffness if self.rolling_friction > 0.0 else 0.0
-        return measure.elastic_energy(self.particles, self.walls, self.contacts, kr)
+        return measure.elastic_energy(self.particles, self.walls, self.contacts, self.rolling_stiffness_in_use)
 
     def energy_balance(self) -> dict:
         """Energy accounts in J.  ``total`` = kinetic + elastic + dissipated - boundary work is

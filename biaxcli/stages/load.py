@@ -102,12 +102,14 @@ def inner_span(sim: Simulation, specimen: np.ndarray | None = None) -> tuple[flo
 
 
 def central_region(sim: Simulation, width_fraction: float = 0.8, height_fraction: float | None = None,
-                   specimen: np.ndarray | None = None) -> tuple[float, float, float, float]:
+                   specimen: np.ndarray | None = None, span: tuple[float, float] | None = None
+                   ) -> tuple[float, float, float, float]:
     """A rectangle (x0, x1, y0, y1), m, centred in the specimen: the middle ``width_fraction`` of
-    its inner span (:func:`inner_span`) and ``height_fraction`` (default: the same fraction) of
-    the platens' distance.  ``specimen`` (a [n] bool mask) leaves boundary balls out."""
+    its inner span (``span``, default :func:`inner_span`) and ``height_fraction`` (default: the
+    same fraction) of the platens' distance.  ``specimen`` (a [n] bool mask) leaves boundary
+    balls out."""
     y0, y1 = base.platens(sim)
-    x0, x1 = inner_span(sim, specimen)
+    x0, x1 = inner_span(sim, specimen) if span is None else span
     cx, cy = 0.5 * (x0 + x1), 0.5 * (y0 + y1)
     hf = width_fraction if height_fraction is None else height_fraction
     hw, hh = 0.5 * width_fraction * (x1 - x0), 0.5 * hf * (y1 - y0)
@@ -252,8 +254,9 @@ def _sample(sim: Simulation, cfg, boundary, w0: float, h0: float, speed: float) 
     spec = boundary.specimen
     r = sim.particles.radius if spec is None else sim.particles.radius[spec]
     # the region's own solid fraction, as PFC's measurement circles (measure.love_weber_stress)
-    inside = sim.stress(central_region(sim, height_fraction=1.0, specimen=spec), solid_fraction="local")
-    core = sim.stress(central_region(sim, specimen=spec), solid_fraction="local")
+    span = inner_span(sim, spec)
+    inside, core = sim.stresses([central_region(sim, height_fraction=1.0, span=span),
+                                 central_region(sim, span=span)], solid_fraction="local")
     left, right = boundary.lateral_forces(sim)
     applied = boundary.applied_stress(sim)
     d_mean = 2.0 * float(np.mean(r))
