@@ -521,6 +521,7 @@ def load_checkpoint(path, name: str | None = None, stage: str | None = None):
     """
     from .engine import Particles, Simulation, Walls
     from .engine.neighbors import OPTIONAL_FIELDS, PRIMARY_FIELDS, contacts_from_arrays
+    from .engine.state import PARTICLE_OPTIONAL_FIELDS
 
     path = Path(path)
     with _reading(path) as f:
@@ -537,7 +538,13 @@ def load_checkpoint(path, name: str | None = None, stage: str | None = None):
             return {n: grp[n][()] for n in names}
 
         pfields = [fl.name for fl in dataclasses.fields(Particles)]
-        particles = Particles(**arrays("particles", pfields))
+        # fields written by biax versions after the file's: zeros (for the accelerations: the first
+        # step's onset correction then works from the half-step velocity alone)
+        optional = [n for n in PARTICLE_OPTIONAL_FIELDS if n not in g["particles"]]
+        pdata = arrays("particles", [n for n in pfields if n not in optional])
+        for name in optional:
+            pdata[name] = np.zeros_like(pdata["force"])
+        particles = Particles(**pdata)
         wfields = [fl.name for fl in dataclasses.fields(Walls) if fl.name != "names"]
         wdata = arrays("walls", wfields + ["names"])
         names = [str(s) for s in g["walls"]["names"].asstr()[()].reshape(-1).tolist()]

@@ -280,6 +280,11 @@ class BoundaryConfig(_Section):
         0.0625, desc="Height of the membrane's slices as a fraction of the smallest radius: a particle's "
                      "tributary height is the slices it wins, so its force changes in steps of sigma t dy "
                      "as the boundary moves ('stress' mode)", unit="1", symbol="dy/r_min")
+    redetect_fraction: NonNegFloat = _f(
+        0.25, desc="The membranes are detected again only after some particle or a platen has moved "
+                   "more than this fraction of a slice height since the last detection (0: at every "
+                   "control interval); in between the particles keep their membrane forces ('stress' mode)",
+        unit="1")
     homogenize_iterations: PosInt = _f(
         100, desc="Control intervals (10 cycles each) over which homogenize moves the boundary forces from "
                   "the wall-force shares to the relative-height shares ('stress' mode)", unit="1")

@@ -48,6 +48,8 @@ KEY_FIRST_USE = {
     "loading.strain_limit": ("membrane-init", lambda cfg: cfg.boundary.mode == "velocity",
                              "membrane-init sizes the boundary-ball columns of the velocity mode so that "
                              "neighbours touch at the strain limit"),
+    "boundary.redetect_fraction": ("homogenize", lambda cfg: True,
+                                   "only homogenize's settling and load detect the membranes"),
 }
 
 MODE_STAGES = C.MODE_STAGES

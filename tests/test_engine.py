@@ -124,6 +124,27 @@ def test_energy_conserved_undamped_frictional_assembly():
     assert abs(e["total"] - e0["total"]) / mech0 < 1e-3
 
 
+def test_energy_conserved_undamped_frictionless_assembly():
+    """No friction to hide a pump: the contact-onset correction must not feed energy in.
+
+    With the correction computed from the half-step velocity (biax before 2026-12-13) this box
+    gained +1.5e-2 of its energy in the first 10,000 steps and +8.8e-2 after 50,000; with the
+    time-centred velocity (kernels.onset_overlap) the total wanders by ~2e-3 without a trend.
+    """
+    p, w, _ = hex_box(spread=0.02, seed=1, mu=0.0, wall_mu=0.0)
+    shake(p, seed=3, speed=0.2)
+    p.omega[:] = 0.0
+    sim = Simulation(p, w, local_damping=0.0, viscous_damping=0.0)
+    e0 = sim.energy_balance()
+    mech0 = e0["kinetic"] + e0["elastic"]
+    drift = []
+    for _ in range(5):
+        sim.run(10_000)
+        drift.append((sim.energy_balance()["total"] - e0["total"]) / mech0)
+    assert sim.rebuilds > 1 and sim.energy_balance()["friction"] == 0.0
+    assert max(abs(x) for x in drift) < 1e-2, drift
+
+
 @pytest.mark.parametrize("mu", [0.3, 10.0])
 @pytest.mark.parametrize("target", ["disk", "wall"])
 def test_energy_balance_closes_in_oblique_frictional_impact(target, mu):

@@ -383,7 +383,12 @@ def whole_specimen_stress(sim: Simulation, sides: dict) -> tuple[np.ndarray, flo
 
 
 def test_specimen_at_rest_under_the_membranes(homogenized, cfg):
-    """Platens fixed, pressure re-detected every control interval for 3000 cycles.  Measured:
+    """Platens fixed, the membranes kept up as the stages do (:class:`membranes.Membranes`,
+    detected again after a quarter slice of motion) for 3000 cycles.  Detecting at every interval
+    instead can trap a specimen: on the quick specimen of 2026-12-13 a slice whose winner flips
+    between two particles at every detection kept the unbalanced ratio at 2-3e-3 for the whole
+    3000 cycles (2.9e-6 with the membrane held).  Measured (specimen of the earlier engine, where
+    both ways settle):
     side forces sigma t H to 1e-16; width within 3.2e-5 of its start; whole-specimen sigma_xx
     0.9962-0.9966 sigma^t (short of 1 by exactly the ratio of the force-weighted width between
     the membrane's points of action, x -+ r n_x, to membrane_width's x -+ r: 0.99637; the
@@ -398,8 +403,9 @@ def test_specimen_at_rest_under_the_membranes(homogenized, cfg):
     sides = membranes.apply_pressure(sim, cfg, sigma)
     w0 = membranes.membrane_width(sim, sides)
     widths, stresses = [], []
+    kept = membranes.Membranes({})
     for _ in range(300):
-        sides = membranes.apply_pressure(sim, cfg, sigma)
+        sides = kept.update(sim, cfg, sigma)
         fx = sim.particles.external_force[:, 0]
         for name, sign in (("left", 1.0), ("right", -1.0)):
             idx, h, _, total = sides[name]

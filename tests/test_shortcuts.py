@@ -4,10 +4,14 @@
 * frictionless scenes (ks = 0 or mu = 0 everywhere, no spin): no tangential law, no rotation
   (Simulation.shear_active -> kernels' ``shear``/``rotation`` flags);
 * rolling resistance off: its kernels are not called (tests/test_rolling.py checks that the
-  rolling stiffness then changes nothing).
+  rolling stiffness then changes nothing);
+* membranes detected again only when the boundary can have changed (stages.membranes.Membranes):
+  against detection at every control interval.
 """
 
 from __future__ import annotations
+
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -46,3 +50,96 @@ def test_friction_or_spin_uses_the_full_law():
     p, w, _ = hex_box(spread=0.02, seed=7, ks=0.0, mu=0.0, wall_mu=0.0)
     p.omega[3] = 1.0
     assert Simulation(p, w).shear_active()  # a spinning disk keeps turning: rotation integrated
+
+
+# ------------------------------------------------------------------------------------------------
+# membrane detection only when the boundary can have changed (stages.membranes.Membranes)
+
+
+def _quick_run(tmp_path, fraction: float):
+    from biaxcli import checkpoint as ck
+    from biaxcli import config as C
+    from biaxcli import pipeline
+
+    root = Path(__file__).resolve().parents[1]
+    cfg = C.config_with_overrides(C.load_config(root / "configs" / "quick.toml"),
+                                  [f"boundary.redetect_fraction={fraction}"])
+    d = tmp_path / f"redetect{fraction}"
+    pipeline.create(d, cfg)
+    assert pipeline.execute(d)
+    f = pipeline.run_file(d)
+    return cfg, ck.read_history(f, "load"), ck.read_stages(f)["load"]
+
+
+def test_membrane_redetection_shortcut_against_detection_every_interval(tmp_path):
+    """quick.toml through load, membranes detected at every control interval (fraction 0) and
+    only after a particle or platen moved a quarter slice (the default).  Measured: 483 against
+    17 detections; platen stress within 0.5 % row by row (the specimen's own sensitivity: runs
+    that differ in any detail drift apart by that much), peak deviator 0.624 and 0.630 MPa;
+    applied confining stress off by at most 7.4e-4, the bound being the platens' travel between
+    detections over the height, 2 x 0.25 dy / H = 7.8e-4."""
+    cfg, full, full_rec = _quick_run(tmp_path, 0.0)
+    _, fast, fast_rec = _quick_run(tmp_path, 0.25)
+    intervals = full_rec["load_cycles"] // 10
+    assert intervals <= full_rec["membrane_detections"] <= intervals + 1  # + the reference width
+    assert fast_rec["membrane_detections"] < intervals / 10
+    target = cfg.servo.confining_stress
+    dy = cfg.boundary.slice_factor * cfg.particles.r_min
+    bound = 2 * 0.25 * dy / cfg.specimen.height
+    assert np.abs(full["sigma_x_applied"] / target - 1).max() < 1e-4
+    assert np.abs(fast["sigma_x_applied"] / target - 1).max() <= bound * 1.05  # H shrinks ~1 % meanwhile
+    assert np.allclose(fast["force_left"], fast["force_right"], rtol=1e-12)
+    n = min(full["eps_y"].size, fast["eps_y"].size)
+    assert n >= 40
+    assert np.allclose(fast["sigma_y_platen"][:n], full["sigma_y_platen"][:n], rtol=1e-2)
+    q = lambda h: float(np.max(h["sigma_y_platen"] - h["sigma_x_applied"]))
+    assert abs(q(fast) / q(full) - 1) < 2e-2
+
+
+def test_membranes_detect_again_only_after_enough_motion():
+    from biaxcli import config as C
+    from biaxcli.engine import Walls
+    from biaxcli.stages import membranes
+
+    root = Path(__file__).resolve().parents[1]
+    cfg = C.load_config(root / "configs" / "quick.toml")
+    p, _, (x0, x1, y0, y1) = hex_box(spread=0.02, seed=7)
+    w = Walls()
+    w.add("bottom", (0.0, y0), (0.0, 1.0), kn=KN)
+    w.add("top", (0.0, y1), (0.0, -1.0), kn=KN)
+    sim = Simulation(p, w)
+    state: dict = {}
+    mem = membranes.Membranes(state)
+    sigma = 1e6
+    first = mem.update(sim, cfg, sigma)
+    forces = p.external_force.copy()
+    assert state["membrane_detections"] == 1 and forces[:, 0].any()
+    limit = cfg.boundary.redetect_fraction * cfg.boundary.slice_factor * float(p.radius.min())
+    # a buried particle moves a little less than the limit: no new detection, forces kept
+    inner = int(np.argmin(np.abs(p.positions[:, 0] - 0.5 * (x0 + x1)) + np.abs(p.positions[:, 1] - 0.5 * (y0 + y1))))
+    p.positions[inner, 0] += 0.99 * limit
+    again = mem.update(sim, cfg, sigma)
+    assert state["membrane_detections"] == 1 and np.array_equal(p.external_force, forces)
+    assert all(np.array_equal(again[k][0], first[k][0]) for k in first)
+    # a boundary particle moves past it: detected again, the same as a fresh detection
+    edge = int(first["left"][0][0])
+    p.positions[edge, 0] -= 1.5 * limit
+    now = mem.update(sim, cfg, sigma)
+    assert state["membrane_detections"] == 2
+    fresh = p.external_force.copy()
+    ref = membranes.apply_pressure(sim, cfg, sigma)
+    assert np.array_equal(fresh, p.external_force)
+    assert all(np.array_equal(now[k][1], ref[k][1]) for k in ref)
+    # a platen moves past it, or the pressure changes: detected again
+    w.point[w.index("top"), 1] -= 1.5 * limit
+    mem.update(sim, cfg, sigma)
+    assert state["membrane_detections"] == 3
+    mem.update(sim, cfg, 2 * sigma)
+    assert state["membrane_detections"] == 4
+    # a stage that resumes from the state finds the same membrane
+    assert all(np.array_equal(membranes.Membranes(dict(state)).sides()[k][0], mem.sides()[k][0]) for k in ref)
+    # fraction 0: every call detects
+    cfg0 = C.config_with_overrides(cfg, ["boundary.redetect_fraction=0"])
+    mem.update(sim, cfg0, 2 * sigma)
+    mem.update(sim, cfg0, 2 * sigma)
+    assert state["membrane_detections"] == 6

@@ -41,24 +41,37 @@ E_BOUNDARY_WORK = 3
 
 
 @njit(cache=True, inline="always")
-def effective_overlap(overlap, vn, dt):
+def onset_overlap(overlap, vn, a_other, k_per_m, dt):
     """Overlap that makes the step's impulse exact across contact onset and release.
 
     Central differences apply F(t) over the window (t - dt/2, t + dt/2).  Where the contact opens
     or closes inside that window the integrand has a kink and the midpoint value is wrong by
-    O(dt); assuming the overlap changes linearly at the rate -vn over the window, the exact mean
-    of max(U, 0) is (U + h)^2 / (4 h) with h = |vn| dt / 2, for |U| < h.  Elsewhere it is
-    max(U, 0).  This cuts the restitution error of a collision by ~50x at the same step (see
-    docs/engine.md); in a static packing (vn = 0) it changes nothing.
+    O(dt); assuming the overlap changes linearly over the window at the rate -v_c, the exact mean
+    of max(U, 0) is (U + h)^2 / (4 h) with h = |v_c| dt / 2, for |U| < h (elsewhere max(U, 0)).
 
-    Written so that the only branch is the rare one (|U| < h): whether a candidate pair touches
-    or not is random across the list, and a branch on it costs a misprediction per pair.
+    v_c must be the normal relative velocity at the window's centre t, not the half-step velocity
+    vn = v(t - dt/2) that leapfrog holds: with vn the correction lags by half a step, which acts
+    as a negative damping wherever other contacts press a barely touching pair together, and a
+    dense undamped packing gained energy steadily (docs/engine.md).  So v_c = vn + a_n dt / 2,
+    with the relative normal acceleration a_n = ``a_other`` (the rest of the two particles'
+    last resultants, m/s^2) + ``k_per_m`` (Kn / m_eff, 1/s^2) times this contact's own new
+    overlap, solved by three fixed-point sweeps (the own term makes it implicit).  Shapes:
+    scalars; m, m/s, 1/s^2, s.
     """
-    h = 0.5 * abs(vn) * dt
     u = max(overlap, 0.0)
-    if abs(overlap) < h:
-        u = (overlap + h) * (overlap + h) / (4.0 * h)
+    for _ in range(3):
+        h = 0.5 * abs(vn + 0.5 * dt * (a_other + k_per_m * u)) * dt
+        u = (overlap + h) * (overlap + h) / (4.0 * h) if abs(overlap) < h else max(overlap, 0.0)
     return u
+
+
+@njit(cache=True, inline="always")
+def onset_window(vn, dt, a_bound):
+    """Half-width (m) of the overlaps that may need :func:`onset_overlap`: |U| below it is
+    checked exactly, above it the plain max(U, 0) holds.  ``a_bound`` (m/s^2) bounds the
+    relative acceleration |a_n| (twice the largest |F|/m of the last step, see ``run_steps``).
+    The test is cheap and rarely true, so the common path reads no resultant forces."""
+    return 0.5 * dt * (abs(vn) + 0.5 * dt * a_bound)
 
 
 @njit(cache=True, inline="always")
@@ -84,11 +97,13 @@ def _shear_update(fs_old, ks, mu, fn, du, cs, vt):
 
 
 @njit(parallel=True, cache=True, fastmath=FAST)
-def ball_ball_forces(pos, vel, omega, radius, mass, pair_i, pair_j, pair_par, fs, pair_out, pair_fn, dt, visc_ratio,
-                     shear=True):
+def ball_ball_forces(pos, vel, omega, radius, mass, acc, pair_i, pair_j, pair_par, fs, pair_out, pair_fn, dt,
+                     visc_ratio, a_bound, shear=True):
     """Forces of every candidate pair at time t; parallel over the pairs.
 
-    Shapes: pos, vel [n, 2]; omega, radius, mass [n]; pair_i, pair_j, fs [m];
+    Shapes: pos, vel, acc [n, 2] (acc: the accelerations of the last step, m/s^2, read only near
+    contact onset, :func:`onset_overlap`; ``a_bound`` m/s^2 see :func:`onset_window`); omega, radius,
+    mass [n]; pair_i, pair_j, fs [m];
     pair_par [m, 3] = (Kn Eq. 12, ks Eq. 13, mu); writes fs (history), pair_out [m, 4] =
     (force on j x, y in N; moment on i, on j in N m) and pair_fn [m] (normal force, N).
     Returns (slip dissipation, viscous dissipation) of this step in J.  ``shear = False`` (a scene
@@ -123,7 +138,11 @@ def ball_ball_forces(pos, vel, omega, radius, mass, pair_i, pair_j, pair_par, fs
         dvx = vel[j, 0] - vel[i, 0]
         dvy = vel[j, 1] - vel[i, 1]
         vn = dvx * nx + dvy * ny
-        u = effective_overlap(overlap, vn, dt)
+        u = max(overlap, 0.0)
+        if abs(overlap) < onset_window(vn, dt, a_bound):  # rare: contact onset or release
+            inv_m = 1.0 / mass[i] + 1.0 / mass[j]
+            a_other = (acc[j, 0] - acc[i, 0]) * nx + (acc[j, 1] - acc[i, 1]) * ny - pair_fn[k] * inv_m
+            u = onset_overlap(overlap, vn, a_other, pair_par[k, PAR_KN] * inv_m, dt)
         arm_i = ri - 0.5 * overlap  # Eq. 3: contact point at x_i + arm_i n
         arm_j = rj - 0.5 * overlap
         tx = -ny
@@ -171,12 +190,13 @@ def ball_ball_forces(pos, vel, omega, radius, mass, pair_i, pair_j, pair_par, fs
 
 
 @njit(cache=True)
-def ball_wall_forces(pos, vel, omega, radius, mass, wall_p, wall_w, wall_par, wall_fs, wall_out,
-                     w_point, w_normal, w_vel, w_force, dt, visc_ratio, energy, shear=True):
+def ball_wall_forces(pos, vel, omega, radius, mass, acc, wall_p, wall_w, wall_par, wall_fs, wall_out,
+                     w_point, w_normal, w_vel, w_force, dt, visc_ratio, energy, a_bound, shear=True):
     """Forces between particles and walls at time t (Eqs. 1-3 and 10-13, ball-wall case).
 
     The overlap is ``r - d`` with d the signed distance of the centre from the wall line.
-    ``wall_par [k, 3]`` = (Kn, ks, mu).  Writes ``wall_out [k, 4]`` = (force on the particle x, y
+    ``wall_par [k, 3]`` = (Kn, ks, mu); ``acc`` and ``a_bound`` as in :func:`ball_ball_forces`
+    (a wall's own acceleration is taken as zero in the onset correction).  Writes ``wall_out [k, 4]`` = (force on the particle x, y
     in N, its moment in N m, normal force in N), the shear history, and sums the force on each wall into ``w_force`` [w, 2].  Adds slip, viscous and wall work
     to ``energy``.
     """
@@ -191,7 +211,11 @@ def ball_wall_forces(pos, vel, omega, radius, mass, wall_p, wall_w, wall_par, wa
         dvx = vel[p, 0] - w_vel[w, 0]
         dvy = vel[p, 1] - w_vel[w, 1]
         vn = dvx * nx + dvy * ny
-        u = effective_overlap(overlap, vn, dt)
+        u = max(overlap, 0.0)
+        if abs(overlap) < onset_window(vn, dt, a_bound):
+            inv_m = 1.0 / mass[p]
+            a_other = acc[p, 0] * nx + acc[p, 1] * ny - wall_out[c, WOUT_FN] * inv_m
+            u = onset_overlap(overlap, vn, a_other, wall_par[c, PAR_KN] * inv_m, dt)
         if u <= 0.0:
             if wall_fs[c] != 0.0:
                 # the contact opens: as for ball-ball pairs (zero Coulomb limit in _shear_update),
@@ -298,7 +322,7 @@ def ball_wall_rolling(omega, radius, wall_p, wall_par, wall_mr, wall_out, dt, mu
 
 
 @njit(parallel=True, cache=True, fastmath=FAST)
-def gather_and_integrate(pos, vel, omega, theta, mass, inertia, force, moment, ext_force, fixed,
+def gather_and_integrate(pos, vel, omega, theta, mass, inertia, force, acc, moment, ext_force, fixed,
                          row_ptr, col_ptr, col_pair, pair_out, wall_ptr, wall_out, gx, gy, alpha, dt, ref_pos,
                          damp_frame, rotation=True):
     """Sum forces per particle, damp, and advance by one central-difference step (Eqs. 4-8).
@@ -310,12 +334,16 @@ def gather_and_integrate(pos, vel, omega, theta, mass, inertia, force, moment, e
     Fixed components (``fixed`` bits 1, 2, 4) keep their velocity.  ``rotation = False`` (no
     moment anywhere and every omega zero: frictionless scenes) skips the moment sums and the
     rotation update, which would leave omega and theta at zero.  Returns
-    (local damping dissipation J, boundary work J, largest displacement since ``ref_pos`` m).
+    (local damping dissipation J, boundary work J, largest displacement since ``ref_pos`` m,
+    largest |acceleration| m/s^2, for the next step's :func:`onset_window`).  Writes the resultant
+    ``force`` [n, 2] (N, before damping), ``moment`` and the applied ``acc`` [n, 2] (m/s^2, after
+    damping; zero for held components).
     """
     n = pos.shape[0]
     damp_total = 0.0
     work_total = 0.0
     max_disp2 = 0.0
+    max_acc2 = 0.0
     for p in prange(n):
         fxp = ext_force[p, 0] + mass[p] * gx
         fyp = ext_force[p, 1] + mass[p] * gy
@@ -346,26 +374,33 @@ def gather_and_integrate(pos, vel, omega, theta, mass, inertia, force, moment, e
         ay = damp_frame[2] * rx + damp_frame[3] * ry
         # x
         v0 = vel[p, 0]
+        a0 = 0.0
         if fl & 1:
             work_total += -(fxp - ext_force[p, 0] - mass[p] * gx) * v0 * dt
         else:
             fd = fxp - alpha * abs(fxp) * np.sign(v0 - ax)
-            v1 = v0 + fd / mass[p] * dt  # Eq. 7
+            a0 = fd / mass[p]
+            v1 = v0 + a0 * dt  # Eq. 7
             vm = 0.5 * (v0 + v1)
             damp_total += (fd - fxp) * -vm * dt
             work_total += (ext_force[p, 0] + mass[p] * gx) * vm * dt
             vel[p, 0] = v1
         # y
         v0 = vel[p, 1]
+        a1 = 0.0
         if fl & 2:
             work_total += -(fyp - ext_force[p, 1] - mass[p] * gy) * v0 * dt
         else:
             fd = fyp - alpha * abs(fyp) * np.sign(v0 - ay)
-            v1 = v0 + fd / mass[p] * dt
+            a1 = fd / mass[p]
+            v1 = v0 + a1 * dt
             vm = 0.5 * (v0 + v1)
             damp_total += (fd - fyp) * -vm * dt
             work_total += (ext_force[p, 1] + mass[p] * gy) * vm * dt
             vel[p, 1] = v1
+        acc[p, 0] = a0
+        acc[p, 1] = a1
+        max_acc2 = max(max_acc2, a0 * a0 + a1 * a1)
         # rotation
         if rotation:
             w0 = omega[p]
@@ -382,11 +417,11 @@ def gather_and_integrate(pos, vel, omega, theta, mass, inertia, force, moment, e
         ddx = pos[p, 0] - ref_pos[p, 0]
         ddy = pos[p, 1] - ref_pos[p, 1]
         max_disp2 = max(max_disp2, ddx * ddx + ddy * ddy)
-    return damp_total, work_total, math.sqrt(max_disp2)
+    return damp_total, work_total, math.sqrt(max_disp2), math.sqrt(max_acc2)
 
 
 @njit(cache=True)
-def run_steps(nsteps, pos, vel, omega, theta, radius, mass, inertia, force, moment, ext_force, fixed,
+def run_steps(nsteps, pos, vel, omega, theta, radius, mass, inertia, force, acc, moment, ext_force, fixed,
               row_ptr, pair_i, pair_j, col_ptr, col_pair, pair_par, fs, pair_out, pair_fn,
               wall_p, wall_w, wall_ptr, wall_par, wall_fs, wall_out,
               w_point, w_normal, w_vel, w_force, ref_pos, ref_wall,
@@ -400,19 +435,24 @@ def run_steps(nsteps, pos, vel, omega, theta, radius, mass, inertia, force, mome
     law and the rotation (``Simulation.shear_active``).  Returns the number of steps done.
     """
     nw = w_point.shape[0]
+    a_max = 0.0  # largest |acceleration| of the last step
+    for p in range(pos.shape[0]):
+        a_max = max(a_max, math.sqrt(acc[p, 0] ** 2 + acc[p, 1] ** 2))
     for s in range(nsteps):
-        slip, visc = ball_ball_forces(pos, vel, omega, radius, mass, pair_i, pair_j, pair_par, fs,
-                                      pair_out, pair_fn, dt, visc_ratio, shear)
+        # |a_n| <= 2 max|a| this step; the last step's maximum, doubled, stands in for it
+        a_bound = 4.0 * a_max
+        slip, visc = ball_ball_forces(pos, vel, omega, radius, mass, acc, pair_i, pair_j, pair_par, fs,
+                                      pair_out, pair_fn, dt, visc_ratio, a_bound, shear)
         energy[E_FRICTION] += slip
         energy[E_VISCOUS] += visc
-        ball_wall_forces(pos, vel, omega, radius, mass, wall_p, wall_w, wall_par, wall_fs, wall_out,
-                         w_point, w_normal, w_vel, w_force, dt, visc_ratio, energy, shear)
+        ball_wall_forces(pos, vel, omega, radius, mass, acc, wall_p, wall_w, wall_par, wall_fs, wall_out,
+                         w_point, w_normal, w_vel, w_force, dt, visc_ratio, energy, a_bound, shear)
         if mu_r > 0.0:
             energy[E_FRICTION] += ball_ball_rolling(omega, radius, pair_i, pair_j, pair_par, pair_fn, pair_mr,
                                                     pair_out, dt, mu_r, kr_factor)
             energy[E_FRICTION] += ball_wall_rolling(omega, radius, wall_p, wall_par, wall_mr, wall_out, dt, mu_r,
                                                     kr_factor)
-        damp, work, max_p = gather_and_integrate(pos, vel, omega, theta, mass, inertia, force, moment,
+        damp, work, max_p, a_max = gather_and_integrate(pos, vel, omega, theta, mass, inertia, force, acc, moment,
                                                  ext_force, fixed, row_ptr, col_ptr, col_pair, pair_out,
                                                  wall_ptr, wall_out, gx, gy, alpha, dt, ref_pos, damp_frame,
                                                  shear or mu_r > 0.0)

@@ -23,7 +23,7 @@ from .state import Contacts, Particles, Walls
 
 # the per-particle arrays of Particles, in its field order
 _PARTICLE_FIELDS = ("positions", "velocities", "omega", "theta", "radius", "mass", "inertia", "kn", "ks", "mu",
-                    "force", "moment", "external_force", "fixed")
+                    "force", "acceleration", "moment", "external_force", "fixed")
 
 
 @njit(cache=True)
@@ -160,7 +160,7 @@ class Simulation:
             c = self.contacts
             done = kernels.run_steps(
                 left, p.positions, p.velocities, p.omega, p.theta, p.radius, p.mass, p.inertia,
-                p.force, p.moment, p.external_force, p.fixed,
+                p.force, p.acceleration, p.moment, p.external_force, p.fixed,
                 c.row_ptr, c.pair_i, c.pair_j, c.col_ptr, c.col_pair, c.pair_par, c.fs, c.pair_out,
                 c.pair_fn,
                 c.wall_p, c.wall_w, c.wall_ptr, c.wall_par, c.wall_fs, c.wall_out,

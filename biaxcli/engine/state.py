@@ -29,6 +29,10 @@ FIX_VY = np.uint8(2)
 FIX_ROT = np.uint8(4)
 
 
+#: Particles fields a stored state may lack (written by biax versions before they existed): zeros
+PARTICLE_OPTIONAL_FIELDS = ("acceleration",)
+
+
 @dataclass
 class Particles:
     """Disks, one row per particle.
@@ -45,6 +49,8 @@ class Particles:
     kn, ks : [n] float64, N/m, the particle's normal and shear stiffness (Eqs. 12-13 combine them)
     mu : [n] float64, friction coefficient
     force : [n, 2] float64, N, resultant force of the last step (contacts + external + gravity)
+    acceleration : [n, 2] float64, m/s^2, the acceleration the last step applied (after local
+        damping; zero for held components); the contact-onset correction reads it
     moment : [n] float64, N m, resultant moment of the last step
     external_force : [n, 2] float64, N, applied force (the flexible membrane uses it)
     fixed : [n] uint8, bit flags FIX_VX | FIX_VY | FIX_ROT
@@ -61,6 +67,7 @@ class Particles:
     ks: np.ndarray
     mu: np.ndarray
     force: np.ndarray
+    acceleration: np.ndarray
     moment: np.ndarray
     external_force: np.ndarray
     fixed: np.ndarray
@@ -111,6 +118,7 @@ class Particles:
             ks=full(ks),
             mu=full(mu),
             force=np.zeros((n, 2)),
+            acceleration=np.zeros((n, 2)),
             moment=np.zeros(n),
             external_force=np.zeros((n, 2)),
             fixed=np.zeros(n, dtype=np.uint8),

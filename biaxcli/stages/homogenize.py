@@ -20,7 +20,8 @@ with the same end point and a bounded number of iterations:
   i = N, where p = t).  The iterations and the four standard deviations are reported.
 
 Then the boundary particles are released and the membranes push with the confining stress
-exactly as in loading (:func:`membranes.apply_pressure`, re-detected every control interval),
+exactly as in loading (:class:`membranes.Membranes`, re-detected whenever the boundary can have
+changed),
 while the platens' servo holds the vertical stress (over the membranes' width) at
 ``servo.vertical_stress``, until the unbalanced-force ratio is below ``servo.equilibrium_ratio``
 and the mean platen stress within ``servo.tolerance`` (at most ``boundary.settle_cycles``).  With
@@ -37,7 +38,7 @@ import numpy as np
 
 from ..engine import FIX_VX, Simulation
 from . import base
-from .membranes import SIDES, apply_pressure, membrane_width, platens, probe
+from .membranes import SIDES, Membranes, apply_pressure, membrane_width, platens, probe
 
 
 def start(sim: Simulation, cfg, rng):
@@ -123,7 +124,7 @@ def advance(sim: Simulation, cfg, state: dict, cycles: int) -> base.StepReport:
                 _release(sim, state)
         else:  # settle under the membrane pressure, the platens' servo at the vertical stress
             sv = cfg.servo
-            sides = apply_pressure(sim, cfg, sigma)
+            sides = Membranes(state).update(sim, cfg, sigma)
             goal = {"bottom": sv.vertical_stress, "top": sv.vertical_stress}
             stresses = base.servo_velocities(sim, goal, sv.gain, sv.max_velocity, base.CONTROL_INTERVAL,
                                              width=membrane_width(sim, sides))
@@ -142,6 +143,7 @@ def advance(sim: Simulation, cfg, state: dict, cycles: int) -> base.StepReport:
             if measure <= sv.equilibrium_ratio and off <= sv.tolerance:
                 sim.walls.velocity[:] = 0.0
                 apply_pressure(sim, cfg, sigma)
+                Membranes(state).forget()
                 state["phase"] = "done"
             elif state["settle_cycles"] >= cfg.boundary.settle_cycles:
                 raise base.StageError(

@@ -151,18 +151,20 @@ class RigidBoundary:
 
 
 class StressBoundary:
-    """``stress``: the probe membranes push the boundary particles with the confining stress;
-    the set, tributary heights and normals are found again every control interval (10 cycles,
-    :func:`membranes.apply_pressure`), so exposed particles join and buried ones leave."""
+    """``stress``: the probe membranes push the boundary particles with the confining stress; the
+    set, tributary heights and normals are found again whenever the boundary can have changed
+    (:class:`membranes.Membranes`: some particle or platen moved a set fraction of a slice
+    height), so exposed particles join and buried ones leave."""
 
     specimen = None
 
     def __init__(self, sim: Simulation, cfg, state: dict):
         self.cfg = cfg
-        self.sides = None
+        self.membranes = membranes.Membranes(state)
+        self.sides = self.membranes.sides()
 
     def control(self, sim: Simulation) -> None:
-        self.sides = membranes.apply_pressure(sim, self.cfg, self.cfg.servo.confining_stress)
+        self.sides = self.membranes.update(sim, self.cfg, self.cfg.servo.confining_stress)
 
     def _current(self, sim):
         if self.sides is None:
@@ -314,6 +316,8 @@ def advance(sim: Simulation, cfg, state: dict, cycles: int) -> base.StepReport:
         sim.walls.velocity[:] = 0.0
         sim.damping_frame[:] = 0.0
         summary = {"eps_y": eps_y, "load_cycles": state["load_cycles"]}
+        if "membrane_detections" in state:
+            summary["membrane_detections"] = int(state["membrane_detections"])
         if isinstance(boundary, VelocityBoundary):
             sl, sr = boundary.columns.stress(sim)
             summary.update({"sigma_left": sl, "sigma_right": sr, **boundary.columns.indentation_summary(sim)})

@@ -7,7 +7,10 @@ The geometry (which particles a pressure acts on, their tributary heights and no
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
+from numba import njit
 
 from ..engine import Simulation
 from ..engine.membrane import membrane, membrane_forces
@@ -62,3 +65,74 @@ def membrane_width(sim: Simulation, sides: dict) -> float:
             return float("nan")
         edge[name] = float(np.sum(h * (p.positions[idx, 0] + sign * p.radius[idx])) / np.sum(h))
     return edge["right"] - edge["left"]
+
+
+@njit(cache=True)
+def _max_displacement(pos, ref):
+    """Largest |pos - ref| over the rows of two [n, 2] arrays, m."""
+    worst = 0.0
+    for p in range(pos.shape[0]):
+        dx = pos[p, 0] - ref[p, 0]
+        dy = pos[p, 1] - ref[p, 1]
+        worst = max(worst, dx * dx + dy * dy)
+    return math.sqrt(worst)
+
+
+class Membranes:
+    """Both probe membranes and their pressure forces, detected again only when the boundary can
+    have changed.
+
+    The membrane is a function of the particle and platen positions; between two detections the
+    particles keep the forces of the last one.  :meth:`update` detects again (and replaces the
+    external forces, :func:`apply_pressure`) when some particle or a platen has moved more than
+    ``boundary.redetect_fraction`` x the slice height since the last detection, when the pressure
+    or the particle count changed, or on the first call; ``redetect_fraction = 0`` detects at
+    every call (every control interval), the full computation the shortcut is tested against
+    (tests/test_shortcuts.py).  The last detection lives in the stage's ``state`` (keys
+    ``membrane_*``: the reference positions [n, 2] m, the platens [2] m, the pressure Pa and each
+    side's index, height and normal), so a resumed stage goes on with the same membrane and the
+    same decisions as an uninterrupted one.
+    """
+
+    def __init__(self, state: dict):
+        self.state = state
+
+    def sides(self) -> dict | None:
+        """The last detection: per side (index [b], height [b] m, normal [b, 2], force N)."""
+        st = self.state
+        if "membrane_sigma" not in st:
+            return None
+        return {name: (np.asarray(st[f"membrane_{name}_index"], dtype=np.int64),
+                       np.asarray(st[f"membrane_{name}_height"], dtype=np.float64),
+                       np.asarray(st[f"membrane_{name}_normal"], dtype=np.float64).reshape(-1, 2),
+                       float(st[f"membrane_{name}_force"])) for name, _ in SIDES}
+
+    def update(self, sim: Simulation, cfg, sigma: float) -> dict:
+        """The membranes now (as :func:`apply_pressure` returns them), detected again if needed."""
+        st = self.state
+        p = sim.particles
+        y0, y1 = platens(sim)
+        limit = cfg.boundary.redetect_fraction * cfg.boundary.slice_factor * float(p.radius.min())
+        cached = self.sides()
+        if (cached is not None and limit > 0.0 and float(st["membrane_sigma"]) == sigma
+                and st["membrane_ref_positions"].shape == p.positions.shape):
+            ref_y = st["membrane_ref_platens"]
+            moved = max(_max_displacement(p.positions, st["membrane_ref_positions"]),
+                        abs(y0 - float(ref_y[0])), abs(y1 - float(ref_y[1])))
+            if moved <= limit:
+                return cached
+        sides = apply_pressure(sim, cfg, sigma)
+        st["membrane_sigma"] = float(sigma)
+        st["membrane_ref_positions"] = p.positions.copy()
+        st["membrane_ref_platens"] = np.array([y0, y1])
+        st["membrane_detections"] = int(st.get("membrane_detections", 0)) + 1
+        for name, (idx, h, nrm, force) in sides.items():
+            st[f"membrane_{name}_index"], st[f"membrane_{name}_height"] = idx, h
+            st[f"membrane_{name}_normal"], st[f"membrane_{name}_force"] = nrm, force
+        return sides
+
+    def forget(self) -> None:
+        """Drop the cached detection from the state (a stage that is done: the next stage
+        detects its own)."""
+        for key in [k for k in self.state if k.startswith("membrane_")]:
+            del self.state[key]
