@@ -15,12 +15,14 @@ from __future__ import annotations
 
 import datetime as _dt
 import json
+import os
 import signal
 import threading
 import time
 import traceback
 from pathlib import Path
 
+import numba
 import numpy as np
 
 from . import checkpoint as ck
@@ -305,8 +307,12 @@ def execute(run_dir: Path, progress=None, max_cycles: int | None = None, checkpo
     cfg = load_config(run_dir)
     check_stages(cfg)
     C.check_resources(cfg)
-    with _locked(run_dir), _Signals() as signals:
-        return _run_stages(run_dir, path, cfg, signals, progress, max_cycles, checkpoint_seconds)
+    ceiling = numba.get_num_threads()  # what the caller allows (numba's start-up count, a test's 1 ...)
+    try:
+        with _locked(run_dir), _Signals() as signals:
+            return _run_stages(run_dir, path, cfg, signals, progress, max_cycles, checkpoint_seconds, ceiling)
+    finally:
+        numba.set_num_threads(ceiling)
 
 
 def _stop(run_dir: Path, signals: _Signals, stage: str, step: int, name: str | None) -> Interrupted:
@@ -317,7 +323,25 @@ def _stop(run_dir: Path, signals: _Signals, stage: str, step: int, name: str | N
                        f"`biax resume {run_dir}`", signals.received, name)
 
 
-def _run_stages(run_dir: Path, path: Path, cfg, signals: _Signals, progress, max_cycles, checkpoint_seconds) -> bool:
+#: particles per numba thread: below ~1,000 disks per thread a stage's 10-step engine calls are too
+#: short for a second thread to pay for its start-up.  Measured, one machine, one run after the
+#: other: Table 2 (563 disks) end to end 25.4 s on one thread, 30.1 s on two; Table 2 with
+#: r_min halved (~2,250 disks), 150,000 cycles: 20.6 s on one, 17.9 s on two.
+PARTICLES_PER_THREAD = 1000
+
+
+def choose_threads(n: int, ceiling: int) -> int:
+    """Set numba's thread count for a stage of ``n`` particles: one per PARTICLES_PER_THREAD, at
+    least 1, at most ``ceiling`` (the count the caller had set: numba's start-up count, i.e.
+    NUMBA_NUM_THREADS or the cores, or what a test or a sweep worker chose).  Results do not
+    depend on the thread count (tests/test_engine.py)."""
+    k = max(1, min(int(ceiling), n // PARTICLES_PER_THREAD))
+    numba.set_num_threads(k)
+    return k
+
+
+def _run_stages(run_dir: Path, path: Path, cfg, signals: _Signals, progress, max_cycles, checkpoint_seconds,
+                ceiling: int) -> bool:
     records = ck.read_stages(path)
     budget = max_cycles
     for stage in cfg.stages:
@@ -349,6 +373,8 @@ def _run_stages(run_dir: Path, path: Path, cfg, signals: _Signals, progress, max
         unstable = guard.critical_timestep_problem(sim)
         if unstable is not None:
             raise C.ConfigError([unstable.text])
+        threads = choose_threads(sim.particles.n, ceiling)
+        log(run_dir, f"{stage}: {threads} numba thread(s) for {sim.particles.n} particles")
         last_save = time.perf_counter()
         pace = PACE_GUESS * max(sim.particles.n, 1)
         max_overlap = guard.overlap_limit(sim)  # generate starts from Eq. 14's deep overlaps

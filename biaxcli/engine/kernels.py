@@ -432,7 +432,8 @@ def run_steps(nsteps, pos, vel, omega, theta, radius, mass, inertia, force, acc,
     The list stays valid while no particle has moved more than skin/2 and no particle plus wall
     displacement exceeds the skin since the last rebuild.  Rolling resistance (``pair_mr``,
     ``wall_mr`` histories) runs only when ``mu_r > 0``; ``shear = False`` skips the tangential
-    law and the rotation (``Simulation.shear_active``).  Returns the number of steps done.
+    law and the rotation (``Simulation.shear_active``).  Returns (steps done, whether the list
+    must be rebuilt before the next step).
     """
     nw = w_point.shape[0]
     a_max = 0.0  # largest |acceleration| of the last step
@@ -466,5 +467,5 @@ def run_steps(nsteps, pos, vel, omega, theta, radius, mass, inertia, force, acc,
             ddy = w_point[w, 1] - ref_wall[w, 1]
             max_w = max(max_w, math.sqrt(ddx * ddx + ddy * ddy))
         if 2.0 * max_p > skin or max_p + max_w > skin:
-            return s + 1
-    return nsteps
+            return s + 1, True
+    return nsteps, False

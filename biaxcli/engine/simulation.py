@@ -158,7 +158,7 @@ class Simulation:
         shear = self.shear_active()
         while left > 0:
             c = self.contacts
-            done = kernels.run_steps(
+            done, stale = kernels.run_steps(
                 left, p.positions, p.velocities, p.omega, p.theta, p.radius, p.mass, p.inertia,
                 p.force, p.acceleration, p.moment, p.external_force, p.fixed,
                 c.row_ptr, c.pair_i, c.pair_j, c.col_ptr, c.col_pair, c.pair_par, c.fs, c.pair_out,
@@ -171,17 +171,9 @@ class Simulation:
             self.step_count += done
             self.time += done * self.dt
             left -= done
-            if left > 0 or self._list_stale():
+            if stale:
                 self.rebuild()
                 shear = self.shear_active()  # new candidates may carry friction
-
-    def _list_stale(self) -> bool:
-        c = self.contacts
-        if self.particles.n == 0:
-            return False
-        dp = float(np.sqrt(((self.particles.positions - c.ref_positions) ** 2).sum(axis=1).max()))
-        dw = float(np.sqrt(((self.walls.point - c.ref_wall_points) ** 2).sum(axis=1).max())) if self.walls.count else 0.0
-        return 2 * dp > self.skin or dp + dw > self.skin
 
     # -- measurements -----------------------------------------------------------------------
     @property

@@ -56,15 +56,25 @@ def apply_pressure(sim: Simulation, cfg, sigma: float) -> dict:
 
 def membrane_width(sim: Simulation, sides: dict) -> float:
     """Specimen width from the membranes' particles, m: the tributary-height weighted mean of
-    the outer edges x + r on the right minus that of x - r on the left."""
+    the outer edges x + r on the right minus that of x - r on the left (nan if a side is empty)."""
     p = sim.particles
-    edge = {}
-    for name, sign in (("left", -1.0), ("right", 1.0)):
-        idx, h = sides[name][0], sides[name][1]
-        if idx.size == 0 or h.sum() <= 0:
-            return float("nan")
-        edge[name] = float(np.sum(h * (p.positions[idx, 0] + sign * p.radius[idx])) / np.sum(h))
-    return edge["right"] - edge["left"]
+    return _width(p.positions, p.radius, sides["left"][0], sides["left"][1], sides["right"][0], sides["right"][1])
+
+
+@njit(cache=True)
+def _edge(pos, radius, idx, h, sign):
+    num = 0.0
+    den = 0.0
+    for k in range(idx.shape[0]):
+        p = idx[k]
+        num += h[k] * (pos[p, 0] + sign * radius[p])
+        den += h[k]
+    return num / den if den > 0.0 else math.nan
+
+
+@njit(cache=True)
+def _width(pos, radius, left_idx, left_h, right_idx, right_h):
+    return _edge(pos, radius, right_idx, right_h, 1.0) - _edge(pos, radius, left_idx, left_h, -1.0)
 
 
 @njit(cache=True)
