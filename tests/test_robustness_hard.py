@@ -309,10 +309,13 @@ def test_memory_is_estimated_and_refused_before_allocating(tmp_path):
 
 # -- no damping: energy drift ------------------------------------------------------------------------------------
 def test_undamped_energy_drift_falls_with_the_time_step(default_run):
-    """The seated specimen, frictionless and undamped, walls still, stirred: the energy total
-    drifts (docs/engine.md: the onset correction is not time-reversible), but the drift over the
-    same time falls with the step like the scheme's error, by ~4 (second order) when dt halves;
-    first order would give 2.  (1e7 steps: scripts/hard_cases.py.)"""
+    """The seated specimen, frictionless and undamped, walls still, stirred: stored energy turns
+    into motion (kinetic energy from ~1e-3 to ~0.7 J) and the total wanders at the accuracy of
+    central differences, less with a smaller step.  Measured (2026-12-13): largest excursion
+    over 20,000 steps 7.4e-4 of the stored energy at factor 0.3, 3.6e-4 at 0.15, 2.4e-4 at
+    0.075 -- collisions of a chaotic packing, so not a clean power of dt.  The onset correction
+    of the engine before that date pumped energy in: +7.5e-3 per 1e5 steps and +7.8 times the
+    energy over 1e7 (docs/engine.md); 1e7 steps: scripts/hard_cases.py."""
     worst = {}
     for factor in (0.3, 0.15):
         sim = end_state(default_run, "seat")
@@ -330,4 +333,5 @@ def test_undamped_energy_drift_falls_with_the_time_step(default_run):
             sim.run(steps // 20)
             drift = max(drift, abs(sim.energy_balance()["total"] - e0["total"]) / scale)
         worst[factor] = drift
-    assert worst[0.15] < 0.5 * worst[0.3]
+    assert worst[0.3] < 1e-3
+    assert worst[0.15] < 0.75 * worst[0.3]

@@ -53,10 +53,12 @@ def onset_overlap(overlap, vn, a_other, k_per_m, dt):
     vn = v(t - dt/2) that leapfrog holds: with vn the correction lags by half a step, which acts
     as a negative damping wherever other contacts press a barely touching pair together, and a
     dense undamped packing gained energy steadily (docs/engine.md).  So v_c = vn + a_n dt / 2,
-    with the relative normal acceleration a_n = ``a_other`` (the rest of the two particles'
-    last resultants, m/s^2) + ``k_per_m`` (Kn / m_eff, 1/s^2) times this contact's own new
-    overlap, solved by three fixed-point sweeps (the own term makes it implicit).  Shapes:
-    scalars; m, m/s, 1/s^2, s.
+    with the relative normal acceleration a_n = ``a_other`` (the two particles' accelerations
+    of the last step without this contact's share, m/s^2) + ``k_per_m`` (Kn / m_eff, 1/s^2)
+    times this contact's own new overlap, solved by three fixed-point sweeps (the own term makes
+    it implicit).  The accelerations are those the step applied (after local damping, zero for
+    held components): estimated from the undamped resultants instead, homogenize on Table 2
+    took over 50,000 cycles to settle instead of ~33,000.  Shapes: scalars; m, m/s, 1/s^2, s.
     """
     u = max(overlap, 0.0)
     for _ in range(3):
@@ -69,8 +71,9 @@ def onset_overlap(overlap, vn, a_other, k_per_m, dt):
 def onset_window(vn, dt, a_bound):
     """Half-width (m) of the overlaps that may need :func:`onset_overlap`: |U| below it is
     checked exactly, above it the plain max(U, 0) holds.  ``a_bound`` (m/s^2) bounds the
-    relative acceleration |a_n| (twice the largest |F|/m of the last step, see ``run_steps``).
-    The test is cheap and rarely true, so the common path reads no resultant forces."""
+    relative acceleration |a_n| (four times the largest |acceleration| of the last step, see
+    ``run_steps``).  The test is cheap and rarely true, so the common path reads no
+    accelerations."""
     return 0.5 * dt * (abs(vn) + 0.5 * dt * a_bound)
 
 
