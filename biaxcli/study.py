@@ -138,14 +138,24 @@ def dominance(cost, error, cost_tolerance: float = 0.0, error_tolerance: float =
     dominates nothing and is dominated by every finite point.  With both tolerances 0 this is
     the usual Pareto dominance.  (With them, no cycle a1 > a2 > ... > a1 can form, so some point
     is always undominated: along such a chain the costs could not come back.)"""
-    c = np.asarray(cost, dtype=float)
     e = np.asarray(error, dtype=float)
-    bad = ~np.isfinite(c) | ~np.isfinite(e)
+    return dominance_all(cost, e[:, None], cost_tolerance, [error_tolerance])
+
+
+def dominance_all(cost, errors, cost_tolerance: float = 0.0, error_tolerances=None) -> np.ndarray:
+    """:func:`dominance` over several errors at once, ``errors [n, k]`` with absolute tolerances
+    [k]: b dominates a when it is no more expensive and no less accurate in *every* error, and
+    better beyond the tolerances in the cost or in one error.  This is the front of a choice as
+    a user meets it: one value of the choice buys all its errors together."""
+    c = np.asarray(cost, dtype=float)
+    e = np.asarray(errors, dtype=float).reshape(c.shape[0], -1)
+    tol = np.zeros(e.shape[1]) if error_tolerances is None else np.asarray(error_tolerances, dtype=float)
+    bad = ~np.isfinite(c) | ~np.isfinite(e).all(axis=1)
     ca, cb = c[:, None], c[None, :]
-    ea, eb = e[:, None], e[None, :]
+    ea, eb = e[:, None, :], e[None, :, :]
     with np.errstate(invalid="ignore"):
-        no_worse = (cb <= ca * (1.0 + cost_tolerance)) & (eb <= ea + error_tolerance)
-        better = (cb < ca * (1.0 - cost_tolerance)) | (eb < ea - error_tolerance)
+        no_worse = (cb <= ca * (1.0 + cost_tolerance)) & (eb <= ea + tol).all(axis=2)
+        better = (cb < ca * (1.0 - cost_tolerance)) | (eb < ea - tol).any(axis=2)
     m = no_worse & better
     m |= bad[:, None] & ~bad[None, :]
     m &= ~bad[None, :]
@@ -699,6 +709,66 @@ def axis_table(res: Result) -> list[str]:
     return out
 
 
+def joint_rows(res: Result, axis: str) -> tuple[list, list, list]:
+    """The points of one axis through the defaults with every error a value of the choice buys:
+    each test row joined with the engine row of the same value where the axis has engine rows
+    (f, skin; a test value without one is left out).  Returns (rows: dicts with ``label``,
+    ``cost`` (the test's), ``errors`` {kind: value}, ``default``; the error kinds; their
+    tolerances)."""
+    test_rows, tkinds, ttol = front_candidates(res, "test", axis)
+    base = next(r for r in test_rows if r["default"])
+    kinds, tols = list(tkinds), [ttol.get(k, 0.0) for k in tkinds]
+    engine = None
+    if AXES[axis][1] is not None:
+        erows, ekinds, etol = front_candidates(res, "engine", axis)
+        engine = {r[axis]: r for r in erows}
+        kinds += list(ekinds)
+        tols += [etol.get(k, 0.0) for k in ekinds]
+    rows = []
+    for r in test_rows:
+        errors = dict(r["errors"])
+        if engine is not None:
+            if r[axis] not in engine:
+                continue
+            errors.update(engine[r[axis]]["errors"])
+        rows.append({"label": _choice(r, base), "cost": r[res.cost], "errors": errors, "default": r["default"]})
+    return rows, kinds, tols
+
+
+def joint_verdicts(res: Result) -> list[str]:
+    """One line per choice: is its default on the joint front of its axis (:func:`dominance_all`),
+    and if not, which value beats it in every error."""
+    d = res.defaults
+    titles = {**{k: t for k, (t, _) in TEST_ERRORS.items()}, **{k: t for k, (t, _) in ENGINE_ERRORS.items()}}
+    lines = []
+    for axis in AXES:
+        rows, kinds, tols = joint_rows(res, axis)
+        m = dominance_all([r["cost"] for r in rows], [[r["errors"][k] for k in kinds] for r in rows],
+                          TIME_TOLERANCE, tols)
+        k = next(i for i, r in enumerate(rows) if r["default"])
+        beat = [r for r, flag in zip(rows, m[k]) if flag]
+        errs = ", ".join(titles[x] for x in kinds)
+        head = f"`{axis}` = {getattr(d, axis):g}: "
+        if beat:
+            best = min(beat, key=lambda r: r["cost"])
+            lines.append(head + f"NOT on the joint front of its {len(rows)} values ({errs}): {best['label']} "
+                         f"costs {best['cost']:.3g} s against {rows[k]['cost']:.3g} s and is no worse in any "
+                         "error")
+        else:
+            cheaper = [r for r in rows if r["cost"] < rows[k]["cost"] * (1.0 - TIME_TOLERANCE)]
+            why = ""
+            if cheaper:
+                worse = []
+                for r in cheaper:
+                    lost = max(kinds, key=lambda x, r=r: (r["errors"][x] - rows[k]["errors"][x]) /
+                               max(abs(rows[k]["errors"][x]), 1e-300))
+                    worse.append(f"{r['label']} loses on {titles[lost]} ({r['errors'][lost]:.1e} against "
+                                 f"{rows[k]['errors'][lost]:.1e})")
+                why = "; every cheaper value is worse in some error: " + "; ".join(worse)
+            lines.append(head + f"on the joint front of its {len(rows)} values ({errs}){why}")
+    return lines
+
+
 def _e(x: float) -> str:
     return "n/a" if not np.isfinite(x) else f"{x:.1e}"
 
@@ -1021,6 +1091,12 @@ def page_lines(res: Result, png_name: str) -> list[str]:
          "whole-test errors within the scatter floor (below). The engine part's front is that of its undamped "
          "rows (f and skin). Against all the points of each part:", ""]
     L += [f"- {line}" for line in verdicts(res)]
+    L += ["", "A user picks one value of each choice and gets all its errors at once, so the front a default "
+          "must sit on is the joint one: on its axis (the other choices at their defaults), no other value "
+          "may be no more expensive and no less accurate in every error, whole test and engine cases "
+          "together (`study.dominance_all`; the same resolutions). The per-error fronts above and in the "
+          "table below show what each error alone would choose:", ""]
+    L += [f"- {line}" for line in joint_verdicts(res)]
     L += ["", "Each default on its own axis (the other choices at their defaults; \"no\" names the cheapest "
           "point that beats it, with its cost and error):", ""]
     L += axis_table(res)

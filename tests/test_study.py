@@ -49,6 +49,23 @@ def test_pareto_front_tolerances():
     assert study.pareto_front([1.0, 0.5], [1.0, 1.2], 0.1).tolist() == [True, True]
 
 
+def test_joint_dominance_needs_every_error():
+    # A is the default; B is cheaper and as good in the first error but worse in the second: it
+    # would beat A on the first error's front, not on the joint one; C is cheaper and no worse in
+    # either: it beats A jointly
+    cost = [1.0, 0.5, 0.5]
+    errors = [[1.0, 1.0], [1.0, 2.0], [0.9, 1.0]]
+    m = study.dominance_all(cost, errors)
+    assert m[0].tolist() == [False, False, True]
+    assert study.dominance(cost, [e[0] for e in errors])[0].tolist() == [False, True, True]
+    # within the second error's resolution B's loss is no loss: then it beats A too
+    assert study.dominance_all(cost, errors, 0.0, [0.0, 1.5])[0].tolist() == [False, True, True]
+    # one error: the same as dominance
+    rng = np.random.default_rng(5)
+    c, e = rng.lognormal(size=12), rng.lognormal(size=12)
+    assert np.array_equal(study.dominance_all(c, e[:, None], 0.1, [0.2]), study.dominance(c, e, 0.1, 0.2))
+
+
 def test_front_never_empty_with_tolerances():
     rng = np.random.default_rng(3)
     for _ in range(200):
