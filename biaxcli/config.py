@@ -250,6 +250,18 @@ class LoadingConfig(_Section):
         None, desc="PFC local damping coefficient while loading; unset: engine.local_damping. Local damping "
                    "resists every non-affine motion, a sliding shear band included, and so adds to the "
                    "confinement the specimen feels (docs/config.md, [loading])", unit="1", symbol="alpha_load")
+    weak_zone_friction: _bounded(float, 0.0, 1.0, lo_closed=True, hi_closed=True) = _f(
+        1.0, desc="An imperfection to start a shear band: the friction of the particles whose centres lie "
+                  "within weak_zone_radius of the zone's centre is multiplied by this factor when loading "
+                  "starts (1: no imperfection)", unit="1")
+    weak_zone_x: _bounded(float, 0.0, 1.0, lo_closed=True, hi_closed=True) = _f(
+        0.0, desc="Centre of the weak zone across the specimen, as a fraction of its width from the left "
+                  "edge", unit="1")
+    weak_zone_y: _bounded(float, 0.0, 1.0, lo_closed=True, hi_closed=True) = _f(
+        0.25, desc="Centre of the weak zone up the specimen, as a fraction of the height between the "
+                   "platens from the bottom one", unit="1")
+    weak_zone_radius: PosFloat = _f(
+        5.0, desc="Radius of the weak zone in mean particle diameters", unit="d")
     snapshots: _bounded(int, 0, lo_closed=True, note="0 records none") = _f(
         20, desc="Particle snapshots recorded over the load for the report's local-field history, the "
                  "k-th when eps_y passes k/N of the strain limit", unit="1", symbol="N_snap")

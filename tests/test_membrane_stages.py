@@ -549,3 +549,38 @@ def test_rigid_mode_walls_hold_the_confining_stress():
     assert eps[-1] <= limit < eps[-2]
     assert rows["eps_y"][-1] == pytest.approx(eps[-1], rel=1e-12)
     assert np.all(w.velocity == 0.0)
+
+
+def test_weak_zone_lowers_the_friction_of_its_particles_once(cfg, tmp_path):
+    """loading.weak_zone_*: the particles within the radius of the zone's centre (a point of the
+    specimen's box) get their friction scaled when loading starts, once: a resumed load keeps
+    the checkpointed friction and does not scale it again."""
+    from biaxcli import checkpoint as ck
+    from biaxcli import pipeline
+
+    c = quick_cfg("loading.weak_zone_friction=0.2", "loading.weak_zone_x=0.5", "loading.weak_zone_y=0.5",
+                  "loading.weak_zone_radius=1.5")
+    d = tmp_path / "weak"
+    pipeline.create(d, c)
+    calls = 1
+    while not pipeline.execute(d, max_cycles=2000):  # paused and resumed, load (~4,800 cycles) too
+        calls += 1
+    f = pipeline.run_file(d)
+    labels = [c["label"] for c in ck.list_checkpoints(f) if c["stage"] == "load"]
+    assert calls >= 3 and "end" in labels and len(labels) >= 2  # load paused at least once
+    before = ck.load_checkpoint(f, stage="homogenize")[0]
+    after, state, _, _ = ck.load_checkpoint(f, stage="load")
+    zone = np.asarray(state["weak_zone"])
+    p = before.particles
+    x0, x1 = (p.positions[:, 0] - p.radius).min(), (p.positions[:, 0] + p.radius).max()
+    y0, y1 = membranes.platens(before)
+    centre = (0.5 * (x0 + x1), 0.5 * (y0 + y1))
+    dist = np.hypot(p.positions[:, 0] - centre[0], p.positions[:, 1] - centre[1])
+    expected = np.flatnonzero(dist <= 1.5 * 2 * p.radius.mean())
+    assert zone.size >= 3 and np.array_equal(np.sort(zone), expected)
+    assert np.allclose(after.particles.mu[zone], 0.2 * p.mu[zone], rtol=0, atol=1e-15)
+    rest = np.setdiff1d(np.arange(p.n), zone)
+    assert np.array_equal(after.particles.mu[rest], p.mu[rest])
+    # the contacts of the zone use the smaller friction (Eq. 11's Coulomb limit)
+    k = np.flatnonzero(np.isin(after.contacts.pair_i, zone))
+    assert k.size and np.all(after.contacts.pair_par[k, 2] <= 0.2 * 0.5 + 1e-15)

@@ -226,6 +226,26 @@ def start(sim: Simulation, cfg, rng):
     return sim, {"load_cycles": 0, "finished": False}
 
 
+def weak_zone(sim: Simulation, cfg, specimen=None) -> np.ndarray:
+    """Indices [k] int64 of the particles of the imperfection (``loading.weak_zone_*``): centres
+    within ``weak_zone_radius`` mean diameters of the point at (``weak_zone_x``, ``weak_zone_y``)
+    of the specimen's box (the disks' horizontal extent, the height between the platens).  Empty
+    when ``weak_zone_friction`` is 1.  ``specimen`` ([n] bool, or None for all) leaves out the
+    velocity mode's boundary balls."""
+    lo = cfg.loading
+    if lo.weak_zone_friction == 1.0:
+        return np.empty(0, dtype=np.int64)
+    spec = specimen
+    p = sim.particles
+    pos, r = (p.positions, p.radius) if spec is None else (p.positions[spec], p.radius[spec])
+    x0, x1 = float((pos[:, 0] - r).min()), float((pos[:, 0] + r).max())
+    y0, y1 = base.platens(sim)
+    cx, cy = x0 + lo.weak_zone_x * (x1 - x0), y0 + lo.weak_zone_y * (y1 - y0)
+    reach = lo.weak_zone_radius * 2.0 * float(np.mean(r))
+    inside = np.flatnonzero(np.hypot(pos[:, 0] - cx, pos[:, 1] - cy) <= reach)
+    return (inside if spec is None else np.flatnonzero(spec)[inside]).astype(np.int64)
+
+
 def _platens(sim: Simulation, speed: float) -> None:
     w = sim.walls
     w.velocity[w.index("bottom")] = (0.0, speed)
@@ -277,6 +297,12 @@ def _sample(sim: Simulation, cfg, boundary, w0: float, h0: float, speed: float) 
 def advance(sim: Simulation, cfg, state: dict, cycles: int) -> base.StepReport:
     lo = cfg.loading
     boundary = BOUNDARIES[cfg.boundary.mode](sim, cfg, state)
+    if "weak_zone" not in state:  # once, at the start of loading (the checkpoints keep mu)
+        zone = weak_zone(sim, cfg, boundary.specimen)
+        if zone.size:
+            sim.particles.mu[zone] *= cfg.loading.weak_zone_friction
+            sim.properties_changed()
+        state["weak_zone"] = zone
     w0, h0 = reference_dimensions(sim, state, boundary)
     rows = {k: [] for k in SERIES}
     snaps = []  # particle snapshots for the report (loading.snapshots)
