@@ -113,6 +113,27 @@ def box_walls(positions: np.ndarray, radius: np.ndarray, kn: float, ks: float, m
     return w
 
 
+def scene(pos: np.ndarray, r: np.ndarray, *, kn: float, ks: float, mu: float, density: float = 2630.0,
+          damping: float = 0.0, dt: float | None = 2e-6, **sim_kw) -> Simulation:
+    """The benchmark's simulation of disks at ``pos`` [n, 2] (m) with radii ``r`` [n] (m) in four
+    walls on their bounding box, every contact with kn, ks (N/m) and mu; ``sim_kw`` go to
+    :class:`Simulation` (rolling resistance, gravity ...)."""
+    p = Particles.from_arrays(pos, r, density=density, kn=kn, ks=ks, mu=mu)
+    return Simulation(p, box_walls(pos, r, kn, ks, mu), local_damping=damping, timestep=dt, **sim_kw)
+
+
+def timed_runs(sim: Simulation, steps: int, repeats: int) -> list[float]:
+    """Seconds of each of ``repeats`` runs of ``steps`` steps, after 20 untimed steps (JIT
+    compilation, the first contacts)."""
+    sim.run(20)
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        sim.run(steps)
+        times.append(time.perf_counter() - t0)
+    return times
+
+
 def run_bench(*, particles: int = 20_000, packing: str | None = None, steps: int = 3000, repeats: int = 5,
               kn: float = 1e6, ks: float = 1e6, mu: float = 0.5, density: float = 2630.0,
               dt: float | None = 2e-6, damping: float = 0.0, threads: int | None = None, seed: int = 0) -> dict:
@@ -125,16 +146,10 @@ def run_bench(*, particles: int = 20_000, packing: str | None = None, steps: int
         pos, r = read_packing(packing)
     else:
         pos, r = synthetic_packing(particles, seed=seed)
-    p = Particles.from_arrays(pos, r, density=density, kn=kn, ks=ks, mu=mu)
-    sim = Simulation(p, box_walls(pos, r, kn, ks, mu), local_damping=damping, timestep=dt)
-    sim.run(20)  # compile and settle the first contacts
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        sim.run(steps)
-        times.append(time.perf_counter() - t0)
+    sim = scene(pos, r, kn=kn, ks=ks, mu=mu, density=density, damping=damping, dt=dt)
+    times = timed_runs(sim, steps, repeats)
     med = float(np.median(times))
-    n = p.n
+    n = sim.particles.n
     return {
         "particles": n,
         "steps": steps,

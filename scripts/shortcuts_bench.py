@@ -20,29 +20,22 @@ from __future__ import annotations
 
 import argparse
 import json
-import time
 
 import numba
 import numpy as np
 
-from biaxcli.bench import box_walls, synthetic_packing
-from biaxcli.engine import Particles, Simulation
+from biaxcli import bench
+from biaxcli.bench import synthetic_packing
+from biaxcli.engine import Simulation
 
 
 def scene(n: int, mu: float, **sim_kw) -> Simulation:
     pos, r = synthetic_packing(n)
-    p = Particles.from_arrays(pos, r, density=2630.0, kn=1e6, ks=1e6, mu=mu)
-    return Simulation(p, box_walls(pos, r, 1e6, 1e6, mu), local_damping=0.0, timestep=2e-6, **sim_kw)
+    return bench.scene(pos, r, kn=1e6, ks=1e6, mu=mu, **sim_kw)
 
 
 def median_ns(sim: Simulation, steps: int, repeats: int) -> float:
-    sim.run(20)  # compile, first contacts
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        sim.run(steps)
-        times.append(time.perf_counter() - t0)
-    return float(np.median(times)) / (steps * sim.particles.n) * 1e9
+    return float(np.median(bench.timed_runs(sim, steps, repeats))) / (steps * sim.particles.n) * 1e9
 
 
 def main() -> None:

@@ -235,15 +235,14 @@ def weak_zone(sim: Simulation, cfg, specimen=None) -> np.ndarray:
     lo = cfg.loading
     if lo.weak_zone_friction == 1.0:
         return np.empty(0, dtype=np.int64)
-    spec = specimen
     p = sim.particles
-    pos, r = (p.positions, p.radius) if spec is None else (p.positions[spec], p.radius[spec])
+    pos, r = (p.positions, p.radius) if specimen is None else (p.positions[specimen], p.radius[specimen])
     x0, x1 = float((pos[:, 0] - r).min()), float((pos[:, 0] + r).max())
     y0, y1 = base.platens(sim)
     cx, cy = x0 + lo.weak_zone_x * (x1 - x0), y0 + lo.weak_zone_y * (y1 - y0)
     reach = lo.weak_zone_radius * 2.0 * float(np.mean(r))
     inside = np.flatnonzero(np.hypot(pos[:, 0] - cx, pos[:, 1] - cy) <= reach)
-    return (inside if spec is None else np.flatnonzero(spec)[inside]).astype(np.int64)
+    return (inside if specimen is None else np.flatnonzero(specimen)[inside]).astype(np.int64)
 
 
 def _platens(sim: Simulation, speed: float) -> None:
