@@ -58,7 +58,7 @@ TEST_ERRORS = {
                                 "peak of the smoothed series as in summary.json)"),
     "eps_v_limit": ("e_v", "|eps_v - eps_v,ref| at the strain limit, over |strain limit|"),
     "confining": ("e_s3", "|<sigma_x,measured> - <sigma_x,measured>_ref| / sigma_x^t, <> the mean over "
-                          "the test's rows (Love-Weber stress inside, central 80 % x 80 %)"),
+                          "the test's rows (contact stress of the central full-height strip, branch-weighted)"),
 }
 ENGINE_ERRORS = {
     "duration": ("e_T", "head-on collision: |T / (pi sqrt(m_eff / Kn)) - 1|"),

@@ -2,8 +2,9 @@
 """Validation of a finished ``stress``-mode run against the membrane's promises (issue: flexible
 lateral boundaries): from the end of homogenize to the strain limit,
 
-* the confining stress measured inside (Love-Weber over the central 80 % x 80 %, local solid
-  fraction) within 2 % of the target at every sample;
+* the confining stress measured inside (``sigma_x_measured``: the contact stress of the central
+  full-height strip, branch-weighted, biaxcli/stages/load.py) within 2 % of the target at every
+  sample;
 * the left and right membrane forces equal to 0.1 % of either;
 * no particle outside the specimen (between the platens and inside the membranes' envelope);
 * the loading quasi-static (inertial number below 1e-3).

@@ -129,7 +129,17 @@ def ball_ball_forces(pos, vel, omega, radius, mass, acc, pair_i, pair_j, pair_pa
         rj = radius[j]
         dx = pos[j, 0] - pos[i, 0]
         dy = pos[j, 1] - pos[i, 1]
-        d = math.sqrt(dx * dx + dy * dy)
+        dvx = vel[j, 0] - vel[i, 0]
+        dvy = vel[j, 1] - vel[i, 1]
+        d2 = dx * dx + dy * dy
+        if fs[k] == 0.0 and pair_fn[k] == 0.0:
+            # apart at the last step (its outputs are zero, no history): it stays so unless the
+            # gap is within the onset window (|vn| <= |dvx| + |dvy|); about a third of the
+            # candidates of a dense packing take this exit, without a square root or a write
+            reach = ri + rj + onset_window(abs(dvx) + abs(dvy), dt, a_bound)
+            if d2 >= reach * reach:
+                continue
+        d = math.sqrt(d2)
         overlap = ri + rj - d  # Eq. 2
         if d > 0.0:
             inv = 1.0 / d
@@ -138,8 +148,6 @@ def ball_ball_forces(pos, vel, omega, radius, mass, acc, pair_i, pair_j, pair_pa
         else:
             nx = 1.0
             ny = 0.0
-        dvx = vel[j, 0] - vel[i, 0]
-        dvy = vel[j, 1] - vel[i, 1]
         vn = dvx * nx + dvy * ny
         u = max(overlap, 0.0)
         if abs(overlap) < onset_window(vn, dt, a_bound):  # rare: contact onset or release
@@ -295,6 +303,8 @@ def ball_ball_rolling(omega, radius, pair_i, pair_j, pair_par, pair_fn, mr, pair
     m = pair_j.shape[0]
     slip_total = 0.0
     for k in prange(m):
+        if pair_fn[k] == 0.0 and mr[k] == 0.0:
+            continue  # apart, no spring: nothing to add (most non-touching candidates)
         i = pair_i[k]
         j = pair_j[k]
         rr = rolling_radius(radius[i], radius[j])

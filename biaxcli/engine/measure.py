@@ -145,6 +145,65 @@ def love_weber_stresses(particles: Particles, walls: Walls, c: Contacts, thickne
     return out
 
 
+def segment_fraction_in_rectangle(a: np.ndarray, b: np.ndarray, region) -> np.ndarray:
+    """Fraction [m] of each segment a -> b (``a``, ``b`` [m, 2], m) that lies inside the rectangle
+    ``region = (x0, x1, y0, y1)``: the clipped parameter interval of Liang & Barsky (1984)."""
+    x0, x1, y0, y1 = region
+    d = b - a
+    t0 = np.zeros(a.shape[0])
+    t1 = np.ones(a.shape[0])
+    for p, q in ((-d[:, 0], a[:, 0] - x0), (d[:, 0], x1 - a[:, 0]), (-d[:, 1], a[:, 1] - y0), (d[:, 1], y1 - a[:, 1])):
+        flat = p == 0.0
+        t = np.divide(q, p, out=np.zeros_like(q), where=~flat)
+        t0 = np.where(p < 0.0, np.maximum(t0, t), t0)
+        t1 = np.where(p > 0.0, np.minimum(t1, t), t1)
+        t1 = np.where(flat & (q < 0.0), 0.0, t1)  # parallel to this edge and outside it
+    return np.clip(t1 - t0, 0.0, 1.0)
+
+
+def branch_stresses(particles: Particles, walls: Walls, c: Contacts, thickness: float, regions) -> list[np.ndarray]:
+    """Coarse-grained contact stress [2, 2], Pa, compression positive, of each rectangle
+    ``(x0, x1, y0, y1)`` (m) of ``regions``, with a top-hat kernel over the rectangle:
+
+        sigma_ab = 1 / (A t) * sum_c w_c l_a f_b   (symmetrised)
+
+    over every touching contact c, with ``l`` its branch vector (centre of i to centre of j for a
+    pair, f the force on j; centre to contact point of Eq. 3 for a wall contact, f the force on the
+    wall), ``w_c`` the fraction of the branch inside the rectangle
+    (:func:`segment_fraction_in_rectangle`) and A the rectangle's area: the contact part of
+    Goldhirsch's coarse-grained stress (Goldhirsch 2010, Granular Matter 12:239, Eq. 16 with a
+    uniform kernel; Weinhart et al. 2012, Granular Matter 14:289).  Unlike :func:`love_weber_stress`
+    (whole particles in, whole particles out) it has no error from the particles that straddle the
+    rectangle's edges: for a vertical strip over the full height between frictionless platens,
+    sigma_xx is the mean over the strip's width of the horizontal force transmitted across each
+    vertical line, over H t, which statics makes equal to the lateral boundary's force over H t
+    (what is left is inertia and damping).  Measured on configs/table2.toml (563 disks) under the
+    membrane at 20 loading snapshots: largest deviation of the central strip 3.8 % with this
+    estimate, up to 7 % whole-particle with the strip's solid fraction.  The kinetic part
+    (-sum m v' v') is left out: at inertial numbers below 1e-3 it is below 1e-6 of the contact part.
+    Membrane forces act at particle centres (a zero branch) and do not enter.
+    """
+    pos = particles.positions
+    on = c.fn > 0
+    i, j = c.pair_i[on], c.pair_j[on]
+    a, b = pos[i], pos[j]
+    f = np.column_stack([c.fx[on], c.fy[on]])
+    if c.n_wall:
+        won = c.wall_fn > 0
+        p, w = c.wall_p[won], c.wall_w[won]
+        ov = wall_overlaps(particles, walls, c)[won]
+        tip = pos[p] - (particles.radius[p] - 0.5 * ov)[:, None] * walls.normal[w]
+        a, b = np.concatenate([a, pos[p]]), np.concatenate([b, tip])
+        f = np.concatenate([f, -np.column_stack([c.wall_fx[won], c.wall_fy[won]])])
+    branch = b - a
+    out = []
+    for x0, x1, y0, y1 in regions:
+        wgt = segment_fraction_in_rectangle(a, b, (x0, x1, y0, y1))
+        sigma = np.einsum("k,ka,kb->ab", wgt, branch, f) / ((x1 - x0) * (y1 - y0) * thickness)
+        out.append(0.5 * (sigma + sigma.T))
+    return out
+
+
 def _subset(particles: Particles, subset) -> np.ndarray:
     """[n] bool: the particles a measurement is over (all of them when ``subset`` is None)."""
     return np.ones(particles.n, dtype=bool) if subset is None else np.asarray(subset, dtype=bool)

@@ -194,6 +194,12 @@ class Simulation:
         return measure.love_weber_stresses(self.particles, self.walls, self.contacts, self.thickness, regions,
                                            solid_fraction)
 
+    def branch_stresses(self, regions) -> list[np.ndarray]:
+        """Coarse-grained contact stress [2, 2] (Pa, compression positive) of each rectangle
+        ``(x0, x1, y0, y1)`` (m): every contact weighted by the part of its branch inside
+        (:func:`measure.branch_stresses`), no edge error from straddling particles."""
+        return measure.branch_stresses(self.particles, self.walls, self.contacts, self.thickness, regions)
+
     def unbalanced_ratio(self, subset=None) -> float:
         """PFC's equilibrium measure, of the particles of ``subset`` ([n] bool) or all."""
         return measure.unbalanced_ratio(self.particles, self.contacts, subset=subset)

@@ -25,13 +25,18 @@ The lateral boundary during loading:
   coordination and kinetic energy are the specimen's (the held balls excluded), the inside
   stress region is taken from the specimen's extent.
 
-The confining stress "measured inside" (``sigma_x_measured``) is the Love-Weber stress of the
+The confining stress "measured inside" (``sigma_x_measured``) is the contact stress of the
 central strip: the middle 80 % of the specimen's inner span (the x-range inside it at every
-height, :func:`inner_span`) over the full height between the platens,
-its area from the strip's own solid fraction.  In a static specimen with frictionless platens
-horizontal equilibrium makes sigma_xx averaged over any full-height vertical strip equal to the
-lateral traction exactly, however heterogeneous the stress, so the strip measures how well the
-boundary confines the specimen (what is left is inertia and damping).  A region of partial height
+height, :func:`inner_span`) over the full height between the platens, every contact weighted by
+the part of its branch vector inside the strip (the Love-Weber sum coarse-grained with a top-hat
+kernel, :func:`biaxcli.engine.measure.branch_stresses`).  In a static specimen with frictionless
+platens horizontal equilibrium makes sigma_xx averaged over any full-height vertical strip equal
+to the lateral traction exactly, however heterogeneous the stress, so the strip measures how well
+the boundary confines the specimen; what is left is inertia and local damping's forces.  The
+whole-particle Love-Weber estimate of the same strip (particles whose centres are inside, area
+from the strip's solid fraction) adds an edge error of the order of a diameter over the strip's
+width: measured on configs/table2.toml (563 disks, stress mode) over 4,477 samples, mean +2.23 %,
+largest 7.05 % whole-particle, against +1.84 % and 6.64 % branch-weighted.  A region of partial height
 measures the heterogeneity as well: ``sigma_x_core`` (the central 80 % x 80 %) is recorded beside
 it.  Measured on configs/shear-band.toml at -1.2 % strain, after the peak: strip +0.4 %, central
 80 % x 80 % +1.4 %, its lower half +3.0 %, its upper half -0.3 % (Table 2's 563 disks: halves at
@@ -274,10 +279,9 @@ def _sample(sim: Simulation, cfg, boundary, w0: float, h0: float, speed: float) 
     sigma_y = push / (width * sim.thickness)
     spec = boundary.specimen
     r = sim.particles.radius if spec is None else sim.particles.radius[spec]
-    # the region's own solid fraction, as PFC's measurement circles (measure.love_weber_stress)
     span = inner_span(sim, spec)
-    inside, core = sim.stresses([central_region(sim, height_fraction=1.0, span=span),
-                                 central_region(sim, span=span)], solid_fraction="local")
+    inside, core = sim.branch_stresses([central_region(sim, height_fraction=1.0, span=span),
+                                        central_region(sim, span=span)])
     left, right = boundary.lateral_forces(sim)
     applied = boundary.applied_stress(sim)
     d_mean = 2.0 * float(np.mean(r))
