@@ -10,7 +10,8 @@ prints one JSON line per pair with the medians and their ratio.  The pairs:
 * frictionless (mu = 0): no tangential law, no rotation (Simulation.shear_active) against the
   same scene with the full law forced;
 * rolling resistance off (mu_r = 0, its kernels not called) against mu_r = 0.2;
-* gravity off against gravity on (the gravity term is always computed: this shows what it costs).
+* nothing applied (no gravity, no external force) and alpha = 0: the gather keeps no work and
+  damping accounts; against gravity on, which needs them (the gravity term itself costs nothing).
 
 The membrane-detection shortcut is a stage-level one (boundary.redetect_fraction); its figures
 are in docs/engine.md, from `biax run` on Table 2 with the fraction 0 and 0.25.
@@ -57,7 +58,7 @@ def main() -> None:
     forced.shear_active = lambda: True
     pair("frictionless: no tangential law, no rotation", scene(a.particles, 0.0), forced)
     pair("rolling resistance off", scene(a.particles, 0.5), scene(a.particles, 0.5, rolling_friction=0.2))
-    pair("gravity off (no shortcut: the term is always computed)", scene(a.particles, 0.5),
+    pair("nothing applied, undamped: no work or damping accounts (against gravity on)", scene(a.particles, 0.5),
          scene(a.particles, 0.5, gravity=(0.0, -9.81)))
 
 

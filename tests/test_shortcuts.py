@@ -6,7 +6,8 @@
 * rolling resistance off: its kernels are not called (tests/test_rolling.py checks that the
   rolling stiffness then changes nothing);
 * membranes detected again only when the boundary can have changed (stages.membranes.Membranes):
-  against detection at every control interval.
+  against detection at every control interval;
+* no applied force and no damping: the gather keeps no damping or work accounts (they are zero).
 """
 
 from __future__ import annotations
@@ -143,3 +144,31 @@ def test_membranes_detect_again_only_after_enough_motion():
     mem.update(sim, cfg0, 2 * sigma)
     mem.update(sim, cfg0, 2 * sigma)
     assert state["membrane_detections"] == 6
+
+
+# ------------------------------------------------------------------------------------------------
+# no damping or work accounts where alpha = 0 and nothing is applied (kernels.gather_and_integrate)
+
+
+def test_unloaded_undamped_gather_shortcut_equals_full_accounts():
+    from biaxcli.engine import kernels
+
+    p, w, _ = hex_box(spread=0.02, seed=7, mu=0.5, wall_mu=0.5)
+    shake(p, seed=17)
+    sim = Simulation(p, w, local_damping=0.0)
+    sim.run(500)  # contacts loaded, particles moving
+    c = sim.contacts
+    out = {}
+    for loaded in (True, False):
+        q = {k: getattr(p, k).copy() for k in ("positions", "velocities", "omega", "theta", "force",
+                                                "acceleration", "moment")}
+        res = kernels.gather_and_integrate(q["positions"], q["velocities"], q["omega"], q["theta"], p.mass, p.inertia,
+                                           q["force"], q["acceleration"], q["moment"], p.external_force, p.fixed,
+                                           c.row_ptr, c.col_ptr, c.col_pair, c.pair_out, c.wall_ptr, c.wall_out,
+                                           0.0, 0.0, 0.0, sim.dt, c.ref_positions, sim.damping_frame, True, loaded)
+        out[loaded] = (q, res)
+    (full, res_full), (fast, res_fast) = out[True], out[False]
+    assert res_full == res_fast and res_fast[0] == 0.0 and res_fast[1] == 0.0
+    assert np.abs(full["velocities"] - p.velocities).max() > 0.0  # the step did something
+    for k in full:
+        assert np.array_equal(full[k], fast[k]), k

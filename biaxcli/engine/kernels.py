@@ -89,13 +89,17 @@ def _shear_update(fs_old, ks, mu, fn, du, cs, vt):
     trial = fs_old - ks * du
     limit = mu * fn
     fs_new = min(max(trial, -limit), limit)
-    slip = 0.0
-    fd = -cs * vt
-    if abs(trial) > limit:  # sliding (or parting)
-        # work put in by the tangential motion minus the change of stored shear energy
-        stored = (fs_new * fs_new - fs_old * fs_old) * (0.5 / ks) if ks > 0.0 else 0.0
-        slip = -0.5 * (fs_old + fs_new) * du - stored
-        fd = 0.0
+    sliding = abs(trial) > limit  # sliding (or parting)
+    # work put in by the tangential motion minus the change of stored shear energy,
+    # -(fs_old + fs_new) du / 2 - (fs_new^2 - fs_old^2) / (2 ks), written with du = (fs_old - trial) / ks;
+    # computed for every contact and selected, not branched on: whether a contact slides is
+    # unpredictable, and the branch cost more than the arithmetic (measured ~2 % of the pair kernel)
+    if ks > 0.0:
+        slip_v = (fs_old + fs_new) * (trial - fs_new) * (0.5 / ks)
+    else:
+        slip_v = -0.5 * (fs_old + fs_new) * du
+    slip = slip_v if sliding else 0.0
+    fd = 0.0 if sliding else -cs * vt
     return fs_new, fs_new + fd, slip, fd * vt
 
 
@@ -337,7 +341,7 @@ def ball_wall_rolling(omega, radius, wall_p, wall_par, wall_mr, wall_out, dt, mu
 @njit(parallel=True, cache=True, fastmath=FAST)
 def gather_and_integrate(pos, vel, omega, theta, mass, inertia, force, acc, moment, ext_force, fixed,
                          row_ptr, col_ptr, col_pair, pair_out, wall_ptr, wall_out, gx, gy, alpha, dt, ref_pos,
-                         damp_frame, rotation=True):
+                         damp_frame, rotation=True, loaded=True):
     """Sum forces per particle, damp, and advance by one central-difference step (Eqs. 4-8).
 
     Local damping (PFC): each degree of freedom's force F becomes F - alpha |F| sign(v), with v
@@ -346,7 +350,9 @@ def gather_and_integrate(pos, vel, omega, theta, mass, inertia, force, acc, mome
     that damping acts on the deviation from the imposed motion, not on the motion itself).
     Fixed components (``fixed`` bits 1, 2, 4) keep their velocity.  ``rotation = False`` (no
     moment anywhere and every omega zero: frictionless scenes) skips the moment sums and the
-    rotation update, which would leave omega and theta at zero.  Returns
+    rotation update, which would leave omega and theta at zero.  ``loaded = False`` (no external
+    force on any particle and no gravity) and ``alpha = 0`` skip the damping and work accounts of
+    the free components, which would add exact zeros (measured: ~15 % of this kernel).  Returns
     (local damping dissipation J, boundary work J, largest displacement since ``ref_pos`` m,
     largest |acceleration| m/s^2, for the next step's :func:`onset_window`).  Writes the resultant
     ``force`` [n, 2] (N, before damping), ``moment`` and the applied ``acc`` [n, 2] (m/s^2, after
@@ -391,12 +397,13 @@ def gather_and_integrate(pos, vel, omega, theta, mass, inertia, force, acc, mome
         if fl & 1:
             work_total += -(fxp - ext_force[p, 0] - mass[p] * gx) * v0 * dt
         else:
-            fd = fxp - alpha * abs(fxp) * np.sign(v0 - ax)
+            fd = fxp - alpha * abs(fxp) * np.sign(v0 - ax) if alpha > 0.0 else fxp
             a0 = fd / mass[p]
             v1 = v0 + a0 * dt  # Eq. 7
-            vm = 0.5 * (v0 + v1)
-            damp_total += (fd - fxp) * -vm * dt
-            work_total += (ext_force[p, 0] + mass[p] * gx) * vm * dt
+            if alpha > 0.0 or loaded:  # the same for every particle: predicted
+                vm = 0.5 * (v0 + v1)
+                damp_total += (fd - fxp) * -vm * dt
+                work_total += (ext_force[p, 0] + mass[p] * gx) * vm * dt
             vel[p, 0] = v1
         # y
         v0 = vel[p, 1]
@@ -404,12 +411,13 @@ def gather_and_integrate(pos, vel, omega, theta, mass, inertia, force, acc, mome
         if fl & 2:
             work_total += -(fyp - ext_force[p, 1] - mass[p] * gy) * v0 * dt
         else:
-            fd = fyp - alpha * abs(fyp) * np.sign(v0 - ay)
+            fd = fyp - alpha * abs(fyp) * np.sign(v0 - ay) if alpha > 0.0 else fyp
             a1 = fd / mass[p]
             v1 = v0 + a1 * dt
-            vm = 0.5 * (v0 + v1)
-            damp_total += (fd - fyp) * -vm * dt
-            work_total += (ext_force[p, 1] + mass[p] * gy) * vm * dt
+            if alpha > 0.0 or loaded:
+                vm = 0.5 * (v0 + v1)
+                damp_total += (fd - fyp) * -vm * dt
+                work_total += (ext_force[p, 1] + mass[p] * gy) * vm * dt
             vel[p, 1] = v1
         acc[p, 0] = a0
         acc[p, 1] = a1
@@ -420,9 +428,10 @@ def gather_and_integrate(pos, vel, omega, theta, mass, inertia, force, acc, mome
             if fl & 4:
                 work_total += -mp * w0 * dt
             else:
-                md = mp - alpha * abs(mp) * np.sign(w0)
+                md = mp - alpha * abs(mp) * np.sign(w0) if alpha > 0.0 else mp
                 w1 = w0 + md / inertia[p] * dt
-                damp_total += (md - mp) * -0.5 * (w0 + w1) * dt
+                if alpha > 0.0:
+                    damp_total += (md - mp) * -0.5 * (w0 + w1) * dt
                 omega[p] = w1
             theta[p] += omega[p] * dt
         pos[p, 0] += vel[p, 0] * dt  # Eq. 8
@@ -449,6 +458,11 @@ def run_steps(nsteps, pos, vel, omega, theta, radius, mass, inertia, force, acc,
     must be rebuilt before the next step).
     """
     nw = w_point.shape[0]
+    loaded = gx != 0.0 or gy != 0.0  # any applied force (the membrane's, gravity)?
+    for p in range(pos.shape[0]):
+        if ext_force[p, 0] != 0.0 or ext_force[p, 1] != 0.0:
+            loaded = True
+            break
     a_max = 0.0  # largest |acceleration| of the last step
     for p in range(pos.shape[0]):
         a_max = max(a_max, math.sqrt(acc[p, 0] ** 2 + acc[p, 1] ** 2))
@@ -469,7 +483,7 @@ def run_steps(nsteps, pos, vel, omega, theta, radius, mass, inertia, force, acc,
         damp, work, max_p, a_max = gather_and_integrate(pos, vel, omega, theta, mass, inertia, force, acc, moment,
                                                  ext_force, fixed, row_ptr, col_ptr, col_pair, pair_out,
                                                  wall_ptr, wall_out, gx, gy, alpha, dt, ref_pos, damp_frame,
-                                                 shear or mu_r > 0.0)
+                                                 shear or mu_r > 0.0, loaded)
         energy[E_LOCAL_DAMPING] += damp
         energy[E_BOUNDARY_WORK] += work
         max_w = 0.0
