@@ -246,10 +246,12 @@ class LoadingConfig(_Section):
     affine_damping: bool = _f(
         True, desc="Measure local damping against the imposed vertical strain-rate field while loading "
                    "(false: PFC's plain local damping, which also resists the imposed motion)", unit="-")
-    local_damping: Optional[_bounded(float, 0.0, 1.0, lo_closed=True)] = _f(
-        None, desc="PFC local damping coefficient while loading; unset: engine.local_damping. Local damping "
-                   "resists every non-affine motion, a sliding shear band included, and so adds to the "
-                   "confinement the specimen feels (docs/config.md, [loading])", unit="1", symbol="alpha_load")
+    local_damping: _bounded(float, 0.0, 1.0, lo_closed=True) = _f(
+        0.3, desc="PFC local damping coefficient while loading (the stages before use engine.local_damping). "
+                  "Local damping resists every non-affine motion, a sliding shear band included, and so adds "
+                  "to the confinement the specimen feels; 0.3 is closer to the quasi-static response than "
+                  "PFC's 0.7 at the same loading rate (docs/config.md, [loading]; docs/speed-vs-error.md)",
+        unit="1", symbol="alpha_load")
     weak_zone_friction: _bounded(float, 0.0, 1.0, lo_closed=True, hi_closed=True) = _f(
         1.0, desc="An imperfection to start a shear band: the friction of the particles whose centres lie "
                   "within weak_zone_radius of the zone's centre is multiplied by this factor when loading "

@@ -2,7 +2,8 @@
 (``biax bench --study``, ``scripts/speed_vs_error.sh``, ``docs/speed-vs-error.md``).
 
 Choices varied: the time-step safety factor f (``engine.timestep_factor``, a fraction of the
-critical step of Eq. 9), the local damping coefficient alpha (``engine.local_damping``), the
+critical step of Eq. 9), the local damping coefficient alpha while loading
+(``loading.local_damping``; the stages before loading keep ``engine.local_damping``), the
 Verlet skin (``engine.skin_factor``, mean radii), the platen velocity v_p
 (``loading.platen_velocity``, given through the nominal inertial number I) and the number of
 particles (the specimen scaled in width and height).  Three parts:
@@ -95,7 +96,7 @@ class Settings:
     #: floor runs (the default run with TIMESTEP_PERTURBATIONS[:floor_runs])
     floor_runs: int = 4
     #: the reference run repeated with these local dampings (does the reference depend on alpha?)
-    reference_dampings: tuple = (0.0, 0.3, 0.9)
+    reference_dampings: tuple = (0.0, 0.7, 0.9)
     #: simulated time of the energy case, in steps at the default factor
     energy_steps: int = 100_000
     #: samples per load history (loading.history_interval is chosen to give about this many)
@@ -121,7 +122,7 @@ class Defaults:
     @classmethod
     def of(cls, cfg) -> "Defaults":
         e = C.EngineConfig()
-        return cls(e.timestep_factor, e.local_damping, e.skin_factor, cfg.loading.platen_velocity)
+        return cls(e.timestep_factor, cfg.loading.local_damping, e.skin_factor, cfg.loading.platen_velocity)
 
 
 # ------------------------------------------------------------------------------------------------
@@ -381,7 +382,7 @@ def run_load(spec: Specimen, *, timestep_factor: float, skin_factor: float, loca
     alone)}."""
     cfg = C.config_with_overrides(spec.cfg, [
         f"engine.timestep_factor={timestep_factor!r}", f"engine.skin_factor={skin_factor!r}",
-        f"engine.local_damping={local_damping!r}", f"loading.platen_velocity={platen_velocity!r}",
+        f"loading.local_damping={local_damping!r}", f"loading.platen_velocity={platen_velocity!r}",
         "loading.snapshots=0"])
     sim, state, rng = _load_start(spec.run_dir, cfg)
     sim.timestep_factor = timestep_factor
@@ -1026,7 +1027,11 @@ def why_lines(res: Result) -> list[str]:
              + ", ".join(f"alpha = {r['local_damping']:g}: `e_q` {r['errors']['peak_deviatoric']:.1e}, "
                          f"`e_v` {r['errors']['eps_v_limit']:.1e}" for r in damp)
              + ". " + _on_axis(res, "test", "local_damping") + " " + reference
-             + f" {d.local_damping:g} is PFC's default (Itasca's manuals). What it costs is the dynamics"
+             + " PFC's default is 0.7 (Itasca's manuals), which biax keeps for the stages before loading "
+             "(`engine.local_damping`: generation and seating only need to reach rest). While loading, damping "
+             "is a force against the non-affine motion that the test is about; the less of it that still "
+             "keeps the test quasi-static, the closer the curve is to the slow reference, hence "
+             f"`loading.local_damping` = {d.local_damping:g}. What damping costs is the dynamics"
              f"{dynamics}, which a biaxial test does not need; a study of waves or impacts should set "
              "`engine.local_damping = 0`.")
     L.append("")
@@ -1083,7 +1088,7 @@ def page_lines(res: Result, png_name: str) -> list[str]:
          "otherwise.", "",
          f"![speed against error]({png_name})", "",
          "## The shipped defaults and the front", "",
-         f"Defaults: `engine.timestep_factor` = {d.timestep_factor:g}, `engine.local_damping` = "
+         f"Defaults: `engine.timestep_factor` = {d.timestep_factor:g}, `loading.local_damping` = "
          f"{d.local_damping:g}, `engine.skin_factor` = {d.skin_factor:g}, `loading.platen_velocity` = "
          f"{d.platen_velocity:g} m/s (Table 2's v_p; nominal I = {default['inertial_number']:.1e} on this "
          "specimen). A point is on the front when no other point is no more expensive and no less accurate "

@@ -226,8 +226,7 @@ def start(sim: Simulation, cfg, rng):
     if mode not in BOUNDARIES:
         raise base.StageError(f"boundary.mode = {mode!r}: the load stage of this version supports "
                               f"{sorted(BOUNDARIES)}")
-    if cfg.loading.local_damping is not None:
-        sim.local_damping = cfg.loading.local_damping
+    sim.local_damping = cfg.loading.local_damping
     return sim, {"load_cycles": 0, "finished": False}
 
 
