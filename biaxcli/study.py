@@ -60,7 +60,13 @@ TEST_ERRORS = {
     "eps_v_limit": ("e_v", "|eps_v - eps_v,ref| at the strain limit, over |strain limit|"),
     "confining": ("e_s3", "|<sigma_x,measured> - <sigma_x,measured>_ref| / sigma_x^t, <> the mean over "
                           "the test's rows (contact stress of the central full-height strip, branch-weighted)"),
+    "confining_max": ("e_s3max", "max over the test's rows of |sigma_x,measured / sigma_x^t - 1|: the largest "
+                                 "excursion of the confinement inside, which the membrane must keep within 2 % "
+                                 "(against the target, not the reference; the mean of e_s3 hides it)"),
 }
+#: errors of TEST_ERRORS measured against the target rather than the reference: their scatter floor is
+#: the spread of the value itself between the default run and its perturbed copies
+ABSOLUTE_ERRORS = ("confining_max",)
 ENGINE_ERRORS = {
     "duration": ("e_T", "head-on collision: |T / (pi sqrt(m_eff / Kn)) - 1|"),
     "restitution": ("e_e", "head-on collision: |v_out / v_in - 1| (undamped answer 1)"),
@@ -415,12 +421,13 @@ def run_load(spec: Specimen, *, timestep_factor: float, skin_factor: float, loca
 def curve_quantities(history: dict, strain_limit: float) -> dict:
     """The compared numbers of one load history: peak deviatoric stress (Pa, smoothed peak of
     :func:`biaxcli.report.summary.macro`), eps_v at the strain limit (interpolated between the
-    two rows around its first crossing; the load stage ends with a row just past it), mean
-    confining stress measured inside (Pa).  NaN for what a history lacks (eps_v when the test
+    two rows around its first crossing; the load stage ends with a row just past it), mean,
+    lowest and highest confining stress measured inside (Pa).  NaN for what a history lacks (eps_v when the test
     stopped before the limit)."""
     n = history["eps_y"].size if history else 0
     if n == 0:
-        return {"peak_deviatoric": math.nan, "eps_v_limit": math.nan, "confining": math.nan}
+        return {"peak_deviatoric": math.nan, "eps_v_limit": math.nan, "confining": math.nan,
+                "confining_low": math.nan, "confining_high": math.nan}
     q = summary.macro(history, None)["peak_deviatoric_stress"]
     ey, ev = history["eps_y"], history["eps_v"]
     past = np.flatnonzero(ey <= strain_limit)
@@ -430,7 +437,9 @@ def curve_quantities(history: dict, strain_limit: float) -> dict:
         t = (strain_limit - ey[k - 1]) / (ey[k] - ey[k - 1])
         eps_v = float(ev[k - 1] + t * (ev[k] - ev[k - 1]))
     return {"peak_deviatoric": math.nan if q is None else float(q), "eps_v_limit": eps_v,
-            "confining": float(np.mean(history["sigma_x_measured"]))}
+            "confining": float(np.mean(history["sigma_x_measured"])),
+            "confining_low": float(np.min(history["sigma_x_measured"])),
+            "confining_high": float(np.max(history["sigma_x_measured"]))}
 
 
 def curve_errors(quantities: dict, reference: dict, strain_limit: float, confining_stress: float) -> dict:
@@ -438,7 +447,9 @@ def curve_errors(quantities: dict, reference: dict, strain_limit: float, confini
     reference's (all relative, >= 0; NaN where a run has no value)."""
     return {"peak_deviatoric": abs(quantities["peak_deviatoric"] / reference["peak_deviatoric"] - 1.0),
             "eps_v_limit": abs(quantities["eps_v_limit"] - reference["eps_v_limit"]) / abs(strain_limit),
-            "confining": abs(quantities["confining"] - reference["confining"]) / confining_stress}
+            "confining": abs(quantities["confining"] - reference["confining"]) / confining_stress,
+            "confining_max": max(abs(quantities["confining_low"] / confining_stress - 1.0),
+                                 abs(quantities["confining_high"] / confining_stress - 1.0))}
 
 
 def load_variants(s: Settings, d: Defaults, spec: Specimen) -> list[dict]:
@@ -496,6 +507,7 @@ def run_test_part(s: Settings, d: Defaults, spec: Specimen, log=print) -> dict:
         res = run_load(spec, history_rows=s.history_rows, **kw)
         e = curve_errors(curve_quantities(res["history"], lo.strain_limit), default["quantities"], lo.strain_limit,
                         target)
+        e = e | {k: abs(e[k] - default["errors"][k]) for k in ABSOLUTE_ERRORS}
         floor = {key: max(floor[key], e[key]) for key in floor}
     log("floor (the default run against copies with f changed by "
         f"{', '.join(f'{x:+g}' for x in TIMESTEP_PERTURBATIONS[: s.floor_runs])}): "
@@ -837,7 +849,7 @@ def figure(res: Result, path: Path) -> None:
         ax.xaxis.set_major_formatter(FuncFormatter(lambda x, _: f"{x:g}"))
         ax.xaxis.set_minor_formatter(NullFormatter())
 
-    fig, axes = plt.subplots(2, 4, figsize=(20, 9), constrained_layout=True)
+    fig, axes = plt.subplots(2, 5, figsize=(24, 9), constrained_layout=True)
     speeds = sorted({r["platen_velocity"] for r in res.test["rows"]})
     factors = sorted({r["timestep_factor"] for r in res.test["rows"] if r["axis"].startswith("timestep")})
     cmap = plt.get_cmap("viridis")
@@ -902,8 +914,8 @@ def figure(res: Result, path: Path) -> None:
                 plt.Line2D([], [], marker="^", color="tab:orange", linestyle="", label="α (engine)")]
     fig.legend(handles=handles, fontsize=8, loc="outside right upper")
 
-    ax = axes[0][3]
-    for kind, marker in zip(TEST_ERRORS, "o^s"):
+    ax = axes[0][len(TEST_ERRORS)]
+    for kind, marker in zip(TEST_ERRORS, "o^sD"):
         pts = [(r["per_percent"][res.cost], r["errors"][kind], r["particles"]) for r in res.size[:-1]]
         if pts:
             xs, ys, ns = zip(*pts)
@@ -914,7 +926,7 @@ def figure(res: Result, path: Path) -> None:
     ax.set_yscale("log")
     plain_log_ticks(ax)
     ax.set_xlabel(f"load {_cost_name(res)} per 1 % strain (s)")
-    ax.set_ylabel("error against the largest specimen")
+    ax.set_ylabel("error against the largest specimen (e_s3max: the target)")
     ax.set_title(f"particle count (largest: {res.size[-1]['particles']} disks)" if res.size else "particle count",
                  fontsize=9)
     ax.legend(fontsize=7)
@@ -927,6 +939,8 @@ def figure(res: Result, path: Path) -> None:
             return "s", "tab:green", ""
         return "^", "tab:orange", f"α={r['local_damping']:g}"
 
+    for ax in axes[1][len(ENGINE_ERRORS):]:
+        ax.set_visible(False)
     for ax, (kind, (title, _)) in zip(axes[1], ENGINE_ERRORS.items()):
         panel(ax, res.engine, kind, title, front_candidates(res, "engine")[2].get(kind, 0.0), engine_style)
         ax.set_title(f"engine case: {title}", fontsize=9)
@@ -1025,8 +1039,14 @@ def why_lines(res: Result) -> list[str]:
     L.append(f"**Local damping alpha = {d.local_damping:g}.** It costs nothing per step (the same steps, the same "
              "time within the timing scatter) and buys the quasi-static response: "
              + ", ".join(f"alpha = {r['local_damping']:g}: `e_q` {r['errors']['peak_deviatoric']:.1e}, "
-                         f"`e_v` {r['errors']['eps_v_limit']:.1e}" for r in damp)
-             + ". " + _on_axis(res, "test", "local_damping") + " " + reference
+                         f"`e_v` {r['errors']['eps_v_limit']:.1e}, `e_s3` {r['errors']['confining']:.1e}, "
+                         f"`e_s3max` {r['errors']['confining_max']:.1e}" for r in damp)
+             + ". Less damping is less of a force against the non-affine motion, so the mean confinement "
+             "inside (`e_s3`) tends to come closer to the reference's; too little lets the load turn dynamic, "
+             "and the largest excursion (`e_s3max`, what the membrane must keep within 2 %) grows: on "
+             "configs/table2.toml (563 disks, 4,477 samples) it was 8.4 % at alpha = 0.1, 5.0 % at 0.3 and "
+             "6.6 % at 0.7 (docs/config.md, `loading.local_damping`). "
+             + _on_axis(res, "test", "local_damping") + " " + reference
              + " PFC's default is 0.7 (Itasca's manuals), which biax keeps for the stages before loading "
              "(`engine.local_damping`: generation and seating only need to reach rest). While loading, damping "
              "is a force against the non-affine motion that the test is about; the less of it that still "

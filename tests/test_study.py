@@ -100,6 +100,11 @@ def test_quantities_and_errors_of_known_histories():
     assert e["peak_deviatoric"] == pytest.approx(0.1, rel=1e-9)
     assert e["eps_v_limit"] == pytest.approx(0.0, abs=1e-12)
     assert e["confining"] == pytest.approx(0.02, rel=1e-9)
+    assert e["confining_max"] == pytest.approx(0.0, abs=1e-12)  # against the target: 1e6 held throughout
+    spiky = _history(sigma_x=1.0e6)
+    spiky["sigma_x_measured"][[10, 20]] = (1.03e6, 0.96e6)
+    assert study.curve_errors(study.curve_quantities(spiky, -0.01), ref, -0.01, 1e6)["confining_max"] == \
+        pytest.approx(0.04, rel=1e-9)
     bent = _history()
     bent["eps_v"] = bent["eps_v"] + 0.5 * bent["eps_y"] ** 2 / 0.01  # eps_v = 0.4 e + 50 e^2
     e = study.curve_errors(study.curve_quantities(bent, -0.01), ref, -0.01, 1e6)
