@@ -96,9 +96,14 @@ class Settings:
     local_dampings: tuple = (0.0, 0.1, 0.3, 0.5, 0.7, 0.9)
     skin_factors: tuple = (0.05, 0.1, 0.2, 0.4, 0.8)
     size_scales: tuple = (1.0, 1.5, 2.0, 3.0, 4.0, 5.0)
-    #: timed repeats of a run (median), for runs faster than ``repeat_below`` seconds
+    #: timed repeats of a run (median), for runs faster than ``repeat_below`` seconds; runs so
+    #: short that ``repeats`` of them take less than ``timed_total`` s are repeated up to that
+    #: total (at most ``max_repeats`` times): a 0.14 s load of the 123-disk specimen scattered by
+    #: ~8 % over 3 repeats, about the 10 % cost resolution of the front
     repeats: int = 3
     repeat_below: float = 3.0
+    timed_total: float = 1.5
+    max_repeats: int = 11
     #: floor runs (the default run with TIMESTEP_PERTURBATIONS[:floor_runs])
     floor_runs: int = 4
     #: the reference run repeated with these local dampings (does the reference depend on alpha?)
@@ -113,7 +118,8 @@ class Settings:
 FULL = Settings()
 FAST = Settings(timestep_factors=(0.15, 0.3, 0.6, 1.0), inertial_numbers=(1e-4, 1e-3, 1e-2),
                 local_dampings=(0.0, 0.4, 0.7, 0.9), skin_factors=(0.1, 0.2, 0.4), size_scales=(1.0, 2.0),
-                repeats=1, floor_runs=2, reference_dampings=(0.0,), energy_steps=20_000, label="fast")
+                repeats=1, timed_total=0.0, floor_runs=2, reference_dampings=(0.0,), energy_steps=20_000,
+                label="fast")
 
 
 @dataclass
@@ -181,15 +187,18 @@ def pareto_front(cost, error, cost_tolerance: float = 0.0, error_tolerance: floa
 # timing
 
 
-def repeated(fn, repeats: int = 1, repeat_below: float = math.inf) -> tuple[dict, float, float, int]:
+def repeated(fn, repeats: int = 1, repeat_below: float = math.inf, timed_total: float = 0.0,
+             max_repeats: int = 1) -> tuple[dict, float, float, int]:
     """Call ``fn()``, which returns a dict with its own ``wall_time`` and ``cpu_time`` (s, of the
-    timed part), once, and ``repeats - 1`` more times when the first took less than
-    ``repeat_below`` s; returns (the last result, median wall time, median CPU time, calls)."""
-    outs = []
-    for _ in range(max(1, repeats)):
-        outs.append(fn())
-        if outs[0]["wall_time"] >= repeat_below:
-            break
+    timed part), once, and more times when the first took less than ``repeat_below`` s:
+    ``repeats`` calls in all, or as many as take about ``timed_total`` s (at most ``max_repeats``)
+    when that is more; returns (the last result, median wall time, median CPU time, calls)."""
+    outs = [fn()]
+    first = outs[0]["wall_time"]
+    if first < repeat_below:
+        calls = max(repeats, min(max_repeats, math.ceil(timed_total / max(first, 1e-9))))
+        while len(outs) < calls:
+            outs.append(fn())
     return (outs[-1], float(np.median([o["wall_time"] for o in outs])),
             float(np.median([o["cpu_time"] for o in outs])), len(outs))
 
@@ -304,7 +313,7 @@ def run_engine_part(s: Settings, d: Defaults, log=print) -> list[dict]:
     for v in engine_variants(s, d):
         f, k, a = v["timestep_factor"], v["skin_factor"], v["local_damping"]
         res, wall, cpu, calls = repeated(lambda: energy_case(f, k, a, s.energy_steps, d.timestep_factor),
-                                         s.repeats, s.repeat_below)
+                                         s.repeats, s.repeat_below, s.timed_total, s.max_repeats)
         hit, roll = collision_case(f, k, a), rolling_case(f, k, a)
         row = {**v, "wall_time": wall, "cpu_time": cpu, "calls": calls, "steps": res["energy_steps"],
                "contact_steps": hit["contact_steps"], "rolling_resolution": roll["rolling_resolution"],
@@ -485,7 +494,7 @@ def run_test_part(s: Settings, d: Defaults, spec: Specimen, log=print) -> dict:
     for v in load_variants(s, d, spec):
         kw = {k: v[k] for k in choices}
         res, wall, cpu, calls = repeated(lambda: run_load(spec, history_rows=s.history_rows, **kw), s.repeats,
-                                         s.repeat_below)
+                                         s.repeat_below, s.timed_total, s.max_repeats)
         row = {**v, "inertial_number": spec.inertial_number(v["platen_velocity"]),
                "inertial_measured": float(np.mean(res["history"]["inertial_number"])) if res["steps"] else math.nan,
                "wall_time": wall, "cpu_time": cpu, "calls": calls,
@@ -534,7 +543,7 @@ def run_size_part(s: Settings, d: Defaults, base_cfg, workdir: Path, log=print) 
         res, wall, cpu, calls = repeated(lambda: run_load(spec, timestep_factor=d.timestep_factor,
                                                           skin_factor=d.skin_factor, local_damping=d.local_damping,
                                                           platen_velocity=v_p, history_rows=s.history_rows),
-                                         s.repeats, s.repeat_below)
+                                         s.repeats, s.repeat_below, s.timed_total, s.max_repeats)
         strain = abs(float(res["history"]["eps_y"][-1])) if res["steps"] else math.nan
         rows.append({"scale": scale, "particles": spec.particles, "platen_velocity": v_p,
                      "inertial_number": i_default, "build_time": spec.build_time, "wall_time": wall,
@@ -1059,7 +1068,10 @@ def why_lines(res: Result) -> list[str]:
              "sums the stiffness of every candidate within the skin: "
              + ", ".join(f"skin {r['skin_factor']:g}: {r['steps']:,} steps, {r[res.cost]:.3g} s" for r in skins)
              + ". A small skin rebuilds the list more often, a large one carries more candidates and a smaller "
-             "step. " + _on_axis(res, "test", "skin_factor") + " " + _on_axis(res, "engine", "skin_factor"))
+             "step. " + _on_axis(res, "test", "skin_factor") + " " + _on_axis(res, "engine", "skin_factor")
+             + " On this small specimen a rebuild's fixed overhead weighs most; on a larger one the extra "
+             "candidates do: the load stage of configs/table2.toml (563 disks, one thread, median of 2, "
+             "2026-12-13) cost 13.3, 13.6, 14.4 and 15.4 s CPU at skins 0.1, 0.2, 0.4 and 0.8.")
     L.append("")
     L.append(f"**Platen velocity v_p = {d.platen_velocity:g} m/s** (Table 2's). The largest lever of the "
              "whole test: " + ", ".join(f"I = {r['inertial_number']:.0e}: `e_v` {r['errors']['eps_v_limit']:.1e}, "
@@ -1104,8 +1116,8 @@ def page_lines(res: Result, png_name: str) -> list[str]:
          f"{np.median(quiet):.2f}). The front therefore compares the **{_cost_name(res)}** of the one-thread "
          "process, which is what the wall time of a quiet machine is and does not count other jobs' work; "
          "both are in the tables. Absolute times are of this machine; the ratios within this one run are what "
-         f"matter. Times are medians of {s.repeats} repeats for runs under {s.repeat_below:g} s, one run "
-         "otherwise.", "",
+         f"matter. Times are medians of {s.repeats} repeats for runs under {s.repeat_below:g} s (of as many "
+         f"as take {s.timed_total:g} s, at most {s.max_repeats}, for shorter ones), one run otherwise.", "",
          f"![speed against error]({png_name})", "",
          "## The shipped defaults and the front", "",
          f"Defaults: `engine.timestep_factor` = {d.timestep_factor:g}, `loading.local_damping` = "

@@ -131,6 +131,19 @@ def test_repeated_calls_only_cheap_runs_again():
     assert (n, wall, len(calls)) == (1, 3.0, 1)
 
 
+def test_repeated_repeats_very_short_runs_up_to_a_timed_total():
+    calls = []
+
+    def tiny():
+        calls.append(1)
+        return {"wall_time": 0.1, "cpu_time": 0.1}
+
+    assert study.repeated(tiny, repeats=3, repeat_below=3.0, timed_total=0.55, max_repeats=11)[3] == 6
+    calls.clear()
+    assert study.repeated(tiny, repeats=3, repeat_below=3.0, timed_total=5.0, max_repeats=11)[3] == 11  # capped
+    assert study.repeated(tiny, repeats=3, repeat_below=3.0, timed_total=0.1, max_repeats=11)[3] == 3  # at least
+
+
 # ------------------------------------------------------------------------------------------------
 # engine cases
 
