@@ -401,7 +401,6 @@ def run_load(spec: Specimen, *, timestep_factor: float, skin_factor: float, loca
         "loading.snapshots=0"])
     sim, state, rng = _load_start(spec.run_dir, cfg)
     sim.timestep_factor = timestep_factor
-    sim.local_damping = local_damping
     sim.skin = skin_factor * spec.skin_per_factor
     sim.rebuild()  # the list for this skin; refreshes dt (Eq. 9)
     cfg = C.config_with_overrides(cfg, [f"loading.history_interval={_history_interval(spec, cfg, history_rows, sim.dt)}"])

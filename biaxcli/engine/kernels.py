@@ -458,14 +458,13 @@ def run_steps(nsteps, pos, vel, omega, theta, radius, mass, inertia, force, acc,
     must be rebuilt before the next step).
     """
     nw = w_point.shape[0]
-    loaded = gx != 0.0 or gy != 0.0  # any applied force (the membrane's, gravity)?
+    # one pass: any applied force (the membrane's, gravity)? the largest |acceleration| of the last step
+    loaded = gx != 0.0 or gy != 0.0
+    a_max2 = 0.0
     for p in range(pos.shape[0]):
-        if ext_force[p, 0] != 0.0 or ext_force[p, 1] != 0.0:
-            loaded = True
-            break
-    a_max = 0.0  # largest |acceleration| of the last step
-    for p in range(pos.shape[0]):
-        a_max = max(a_max, math.sqrt(acc[p, 0] ** 2 + acc[p, 1] ** 2))
+        loaded = loaded or ext_force[p, 0] != 0.0 or ext_force[p, 1] != 0.0
+        a_max2 = max(a_max2, acc[p, 0] * acc[p, 0] + acc[p, 1] * acc[p, 1])
+    a_max = math.sqrt(a_max2)
     for s in range(nsteps):
         # |a_n| <= 2 max|a| this step; the last step's maximum, doubled, stands in for it
         a_bound = 4.0 * a_max

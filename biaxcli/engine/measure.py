@@ -178,10 +178,11 @@ def branch_stresses(particles: Particles, walls: Walls, c: Contacts, thickness: 
     sigma_xx is the mean over the strip's width of the horizontal force transmitted across each
     vertical line, over H t, which statics makes equal to the lateral boundary's force over H t
     (what is left is inertia and damping).  Measured on configs/table2.toml (563 disks) under the
-    membrane at 20 loading snapshots: largest deviation of the central strip 3.8 % with this
-    estimate, up to 7 % whole-particle with the strip's solid fraction.  The kinetic part
-    (-sum m v' v') is left out: at inertial numbers below 1e-3 it is below 1e-6 of the contact part.
-    Membrane forces act at particle centres (a zero branch) and do not enter.
+    membrane, one trajectory, 4,477 samples of the central strip: mean +1.84 %, largest 6.64 %
+    with this estimate, +2.23 % and 7.05 % whole-particle with the strip's solid fraction.  The
+    kinetic part (-sum m v' v') is left out: at the end of loading it was 1e-6 of the contact part
+    on Table 2 and 1e-5 on configs/shear-band.toml (2026-12-13).  Membrane forces act at particle
+    centres (a zero branch) and do not enter.
     """
     pos = particles.positions
     on = c.fn > 0
