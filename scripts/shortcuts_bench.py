@@ -11,7 +11,9 @@ prints one JSON line per pair with the medians and their ratio.  The pairs:
   same scene with the full law forced;
 * rolling resistance off (mu_r = 0, its kernels not called) against mu_r = 0.2;
 * nothing applied (no gravity, no external force) and alpha = 0: the gather keeps no work and
-  damping accounts; against gravity on, which needs them (the gravity term itself costs nothing).
+  damping accounts; against gravity on, which needs them (the gravity term itself costs nothing);
+* one material (every pair has the same Kn, ks, mu: Contacts.par_uniform): the pair kernel is
+  compiled without the per-pair parameter loads; against the general kernel forced.
 
 The membrane-detection shortcut is a stage-level one (boundary.redetect_fraction); its figures
 are in docs/engine.md, from `biax run` on Table 2 with the fraction 0 and 0.25.
@@ -60,6 +62,16 @@ def main() -> None:
     pair("rolling resistance off", scene(a.particles, 0.5), scene(a.particles, 0.5, rolling_friction=0.2))
     pair("nothing applied, undamped: no work or damping accounts (against gravity on)", scene(a.particles, 0.5),
          scene(a.particles, 0.5, gravity=(0.0, -9.81)))
+    general = scene(a.particles, 0.5)
+    rebuild = general.rebuild
+
+    def rebuild_general() -> None:
+        rebuild()
+        general.contacts.pair_par_uniform = np.zeros(0)  # as if the pairs differed
+
+    general.rebuild = rebuild_general
+    general.rebuild()
+    pair("one material: no per-pair parameter loads", scene(a.particles, 0.5), general)
 
 
 if __name__ == "__main__":

@@ -172,3 +172,41 @@ def test_unloaded_undamped_gather_shortcut_equals_full_accounts():
     assert np.abs(full["velocities"] - p.velocities).max() > 0.0  # the step did something
     for k in full:
         assert np.array_equal(full[k], fast[k]), k
+
+
+# ------------------------------------------------------------------------------------------------
+# compiled specializations of the pair kernel: no dashpots (visc_ratio None) and one parameter row
+# shared by every pair (par_uniform) against the general kernel
+
+
+def test_pair_kernel_specializations_equal_the_general_kernel():
+    from biaxcli.engine import kernels
+
+    p, w, _ = hex_box(spread=0.02, seed=7, mu=0.5, wall_mu=0.5)
+    shake(p, seed=17)
+    sim = Simulation(p, w, local_damping=0.0)
+    sim.run(500)
+    c = sim.contacts
+    assert c.par_uniform is not None and c.par_uniform == tuple(c.pair_par[0])
+    on = c.fn > 0
+    assert on.any() and (~on).any() and (c.fs != 0).any()  # touching, apart and loaded shear springs
+    out = []
+    for visc, uniform in ((0.0, None), (None, None), (None, c.par_uniform)):
+        fs, pair_out, pair_fn = c.fs.copy(), c.pair_out.copy(), c.pair_fn.copy()
+        sums = kernels.ball_ball_forces(p.positions, p.velocities, p.omega, p.radius, p.mass, p.acceleration,
+                                        c.pair_i, c.pair_j, c.pair_par, fs, pair_out, pair_fn, sim.dt, visc, 1e3,
+                                        True, uniform)
+        out.append((fs, pair_out, pair_fn, sums))
+    for fs, pair_out, pair_fn, sums in out[1:]:
+        assert np.array_equal(fs, out[0][0]) and np.array_equal(pair_out, out[0][1])
+        assert np.array_equal(pair_fn, out[0][2]) and sums[0] == out[0][3][0]
+    assert sums[0] > 0.0  # some contact slid this step
+
+
+def test_differing_pair_parameters_use_the_general_kernel():
+    p, w, _ = hex_box(spread=0.02, seed=7, mu=0.5, wall_mu=0.5)
+    sim = Simulation(p, w)
+    assert sim.contacts.par_uniform is not None
+    p.mu[0] = 0.1  # one weak disk
+    sim.properties_changed()
+    assert sim.contacts.par_uniform is None

@@ -89,23 +89,25 @@ def _shear_update(fs_old, ks, mu, fn, du, cs, vt):
     trial = fs_old - ks * du
     limit = mu * fn
     fs_new = min(max(trial, -limit), limit)
-    sliding = abs(trial) > limit  # sliding (or parting)
-    # work put in by the tangential motion minus the change of stored shear energy,
-    # -(fs_old + fs_new) du / 2 - (fs_new^2 - fs_old^2) / (2 ks), written with du = (fs_old - trial) / ks;
-    # computed for every contact and selected, not branched on: whether a contact slides is
-    # unpredictable, and the branch cost more than the arithmetic (measured ~2 % of the pair kernel)
+    # slip: the work put in by the tangential motion minus the change of stored shear energy,
+    # -(fs_old + fs_new) du / 2 - (fs_new^2 - fs_old^2) / (2 ks), written with du = (fs_old - trial) / ks.
+    # It is exactly zero while the contact sticks (the clamp returns trial itself), so no test of
+    # sliding is needed: whether a contact slides is unpredictable, and a select on it was compiled
+    # into a branch that cost 4-9 % of the pair kernel (20k disks, docs/engine.md)
     if ks > 0.0:
-        slip_v = (fs_old + fs_new) * (trial - fs_new) * (0.5 / ks)
+        slip = (fs_old + fs_new) * (trial - fs_new) * (0.5 / ks)
     else:
-        slip_v = -0.5 * (fs_old + fs_new) * du
-    slip = slip_v if sliding else 0.0
-    fd = 0.0 if sliding else -cs * vt
+        slip = -0.5 * (fs_old + fs_new) * du if abs(trial) > limit else 0.0
+    # the dashpot acts only while the contact sticks, as in PFC (zero without dashpots)
+    fd = 0.0
+    if cs > 0.0:
+        fd = 0.0 if abs(trial) > limit else -cs * vt
     return fs_new, fs_new + fd, slip, fd * vt
 
 
 @njit(parallel=True, cache=True, fastmath=FAST)
 def ball_ball_forces(pos, vel, omega, radius, mass, acc, pair_i, pair_j, pair_par, fs, pair_out, pair_fn, dt,
-                     visc_ratio, a_bound, shear=True):
+                     visc_ratio, a_bound, shear=True, par_uniform=None):
     """Forces of every candidate pair at time t; parallel over the pairs.
 
     Shapes: pos, vel, acc [n, 2] (acc: the accelerations of the last step, m/s^2, read only near
@@ -116,12 +118,15 @@ def ball_ball_forces(pos, vel, omega, radius, mass, acc, pair_i, pair_j, pair_pa
     Returns (slip dissipation, viscous dissipation) of this step in J.  ``shear = False`` (a scene
     where every pair has ks = 0 or mu = 0, e.g. frictionless generation) skips the tangential
     law: the same forces, without its arithmetic (Simulation decides, see ``shear_active``).
+    Compiled cases (numba prunes an ``is None`` test on an argument when it compiles):
+    ``visc_ratio`` None, no dashpots (their never-taken arithmetic cost ~4 ns per particle-step);
+    ``par_uniform`` = (Kn, ks, mu) shared by every pair instead of the rows of ``pair_par``.
 
     One flat loop over the pairs rather than rows of the half list: rows hold 2-4 pairs, and the
-    exit of such a short inner loop is mispredicted about once a row.  Measured in the full step
-    (20k disks, one thread, scripts/.. see docs/engine.md): 63 ns per particle-step flat, 68 by
-    rows; a branch-free variant that also computes the pairs apart, 72.  Every pair writes only its
-    own slots, so the results do not depend on the thread count.
+    exit of such a short inner loop is mispredicted about once a row (measured in the full step,
+    20k disks, one thread: 63 ns per particle-step flat, 68 by rows).  Past the early exit for
+    pairs apart there is no branch on touching or sliding (docs/engine.md, "Cost").  Every pair
+    writes only its own slots, so the results do not depend on the thread count.
     """
     m = pair_j.shape[0]
     slip_total = 0.0
@@ -145,41 +150,40 @@ def ball_ball_forces(pos, vel, omega, radius, mass, acc, pair_i, pair_j, pair_pa
                 continue
         d = math.sqrt(d2)
         overlap = ri + rj - d  # Eq. 2
-        if d > 0.0:
-            inv = 1.0 / d
-            nx = dx * inv  # Eq. 1
-            ny = dy * inv
-        else:
-            nx = 1.0
-            ny = 0.0
+        apart = d > 0.0  # coincident centres (d = 0) are pushed apart along x
+        inv = 1.0 / d if apart else 0.0
+        nx = dx * inv if apart else 1.0  # Eq. 1
+        ny = dy * inv
         vn = dvx * nx + dvy * ny
+        if par_uniform is None:  # decided when compiled
+            kn = pair_par[k, PAR_KN]
+            ks = pair_par[k, PAR_KS]
+            mu = pair_par[k, PAR_MU]
+        else:
+            kn = par_uniform[PAR_KN]
+            ks = par_uniform[PAR_KS]
+            mu = par_uniform[PAR_MU]
         u = max(overlap, 0.0)
-        if abs(overlap) < onset_window(vn, dt, a_bound):  # rare: contact onset or release
+        # rare: contact onset or release.  The first test bounds |vn| by |dvx| + |dvy| so that it
+        # need not wait for the normal (measured ~3 % of this kernel)
+        if abs(overlap) < onset_window(abs(dvx) + abs(dvy), dt, a_bound) and \
+                abs(overlap) < onset_window(vn, dt, a_bound):
             inv_m = 1.0 / mass[i] + 1.0 / mass[j]
             a_other = (acc[j, 0] - acc[i, 0]) * nx + (acc[j, 1] - acc[i, 1]) * ny - pair_fn[k] * inv_m
-            u = onset_overlap(overlap, vn, a_other, pair_par[k, PAR_KN] * inv_m, dt)
+            u = onset_overlap(overlap, vn, a_other, kn * inv_m, dt)
         arm_i = ri - 0.5 * overlap  # Eq. 3: contact point at x_i + arm_i n
         arm_j = rj - 0.5 * overlap
         tx = -ny
         ty = nx
         vt = dvx * tx + dvy * ty - omega[j] * arm_j - omega[i] * arm_i
-        if u <= 0.0:
-            if fs[k] != 0.0:
-                # the contact opens: the zero Coulomb limit releases the shear spring, and what
-                # it still held counts as slip dissipation (as for walls)
-                slip_total += _shear_update(fs[k], pair_par[k, PAR_KS], 0.0, 0.0, vt * dt, 0.0, vt)[2]
-            fs[k] = 0.0
-            pair_fn[k] = 0.0
-            for q in range(4):
-                pair_out[k, q] = 0.0
-            continue
-        kn = pair_par[k, PAR_KN]
-        ks = pair_par[k, PAR_KS]
-        mu = pair_par[k, PAR_MU]
+        # no branch on whether the pair touches (u > 0): for a pair apart, fn = 0 makes the Coulomb
+        # limit zero, which releases the shear spring (what it held counts as slip dissipation)
+        # and zeroes every output.  Whether a candidate touches is unpredictable; the branch cost
+        # ~11 % of this kernel (20k disks, docs/engine.md)
         fn = kn * u  # Eq. 10
         cs = 0.0
         fnd = 0.0
-        if visc_ratio > 0.0:  # the same for every pair: predicted
+        if visc_ratio is not None:  # decided when compiled: None compiles the kernel without dashpots
             meff = mass[i] * mass[j] / (mass[i] + mass[j])
             fnd = -2.0 * visc_ratio * math.sqrt(meff * kn) * vn
             fnd = max(fnd, -fn) if fn > 0.0 else 0.0  # a dashpot never pulls the disks together
@@ -188,6 +192,7 @@ def ball_ball_forces(pos, vel, omega, radius, mass, acc, pair_i, pair_j, pair_pa
         fnt = fn + fnd
         pair_fn[k] = fn
         if not shear:  # the same for every pair: predicted
+            fs[k] = fs[k] if u > 0.0 else 0.0  # history is dropped on separation
             pair_out[k, OUT_FX] = fnt * nx
             pair_out[k, OUT_FY] = fnt * ny
             pair_out[k, OUT_TQI] = 0.0
@@ -196,7 +201,8 @@ def ball_ball_forces(pos, vel, omega, radius, mass, acc, pair_i, pair_j, pair_pa
         fs_store, fs_tot, slip, pd = _shear_update(fs[k], ks, mu, fn, vt * dt, cs, vt)
         fs[k] = fs_store
         slip_total += slip
-        visc_total += -pd * dt
+        if visc_ratio is not None:
+            visc_total += -pd * dt
         pair_out[k, OUT_FX] = fnt * nx + fs_tot * tx
         pair_out[k, OUT_FY] = fnt * ny + fs_tot * ty
         pair_out[k, OUT_TQI] = -arm_i * fs_tot
@@ -364,8 +370,11 @@ def gather_and_integrate(pos, vel, omega, theta, mass, inertia, force, acc, mome
     max_disp2 = 0.0
     max_acc2 = 0.0
     for p in prange(n):
-        fxp = ext_force[p, 0] + mass[p] * gx
-        fyp = ext_force[p, 1] + mass[p] * gy
+        fxp = 0.0
+        fyp = 0.0
+        if loaded:  # the same for every particle: predicted; unloaded, the zeros are not read
+            fxp = ext_force[p, 0] + mass[p] * gx
+            fyp = ext_force[p, 1] + mass[p] * gy
         mp = 0.0
         for k in range(row_ptr[p], row_ptr[p + 1]):
             fxp -= pair_out[k, OUT_FX]
@@ -448,7 +457,7 @@ def run_steps(nsteps, pos, vel, omega, theta, radius, mass, inertia, force, acc,
               wall_p, wall_w, wall_ptr, wall_par, wall_fs, wall_out,
               w_point, w_normal, w_vel, w_force, ref_pos, ref_wall,
               gx, gy, alpha, visc_ratio, dt, skin, energy, damp_frame, pair_mr, wall_mr, mu_r, kr_factor,
-              shear=True):
+              shear=True, par_uniform=None):
     """Advance up to ``nsteps`` steps; stop early when the neighbour list must be rebuilt.
 
     The list stays valid while no particle has moved more than skin/2 and no particle plus wall
@@ -458,6 +467,7 @@ def run_steps(nsteps, pos, vel, omega, theta, radius, mass, inertia, force, acc,
     must be rebuilt before the next step).
     """
     nw = w_point.shape[0]
+    wall_visc = 0.0 if visc_ratio is None else visc_ratio
     # one pass: any applied force (the membrane's, gravity)? the largest |acceleration| of the last step
     loaded = gx != 0.0 or gy != 0.0
     a_max2 = 0.0
@@ -469,11 +479,11 @@ def run_steps(nsteps, pos, vel, omega, theta, radius, mass, inertia, force, acc,
         # |a_n| <= 2 max|a| this step; the last step's maximum, doubled, stands in for it
         a_bound = 4.0 * a_max
         slip, visc = ball_ball_forces(pos, vel, omega, radius, mass, acc, pair_i, pair_j, pair_par, fs,
-                                      pair_out, pair_fn, dt, visc_ratio, a_bound, shear)
+                                      pair_out, pair_fn, dt, visc_ratio, a_bound, shear, par_uniform)
         energy[E_FRICTION] += slip
         energy[E_VISCOUS] += visc
         ball_wall_forces(pos, vel, omega, radius, mass, acc, wall_p, wall_w, wall_par, wall_fs, wall_out,
-                         w_point, w_normal, w_vel, w_force, dt, visc_ratio, energy, a_bound, shear)
+                         w_point, w_normal, w_vel, w_force, dt, wall_visc, energy, a_bound, shear)
         if mu_r > 0.0:
             energy[E_FRICTION] += ball_ball_rolling(omega, radius, pair_i, pair_j, pair_par, pair_fn, pair_mr,
                                                     pair_out, dt, mu_r, kr_factor)

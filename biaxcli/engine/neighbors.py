@@ -223,6 +223,8 @@ def pair_parameters(particles: Particles, walls: Walls, c: Contacts) -> None:
     p = particles
     c.pair_par = np.empty((c.n_pairs, 3))
     _fill_parameters(c.pair_i, c.pair_j, p.kn, p.ks, p.mu, p.kn, p.ks, p.mu, c.pair_par)
+    uniform = c.n_pairs > 0 and bool((c.pair_par == c.pair_par[0]).all())
+    c.pair_par_uniform = c.pair_par[0].copy() if uniform else np.zeros(0)
     c.wall_par = np.empty((c.n_wall, 3))
     if c.n_wall:
         _fill_parameters(c.wall_p, c.wall_w, p.kn, p.ks, p.mu, walls.kn, walls.ks, walls.mu, c.wall_par)

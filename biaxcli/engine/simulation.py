@@ -165,9 +165,9 @@ class Simulation:
                 c.pair_fn,
                 c.wall_p, c.wall_w, c.wall_ptr, c.wall_par, c.wall_fs, c.wall_out,
                 w.point, w.normal, w.velocity, w.force, c.ref_positions, c.ref_wall_points,
-                self.gravity[0], self.gravity[1], self.local_damping, self.viscous_damping,
+                self.gravity[0], self.gravity[1], self.local_damping, self.viscous_damping or None,
                 self.dt, self.skin, self.energy, self.damping_frame, c.pair_mr, c.wall_mr,
-                self.rolling_friction, self.rolling_stiffness, shear)
+                self.rolling_friction, self.rolling_stiffness, shear, c.par_uniform)
             self.step_count += done
             self.time += done * self.dt
             left -= done

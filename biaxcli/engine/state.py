@@ -220,6 +220,10 @@ class Contacts:
         particle; zero unless rolling resistance is on, kernels.ball_ball_rolling)
     ref_positions : [n, 2] float64, m, positions at the last rebuild
     ref_wall_points : [w, 2] float64, m, wall points at the last rebuild
+    pair_par_uniform : [3] float64, the row every row of ``pair_par`` equals, or [0] when they
+        differ; set with ``pair_par`` by neighbors.pair_parameters.  Given as ``par_uniform``
+        (a tuple or None), the pair kernel is compiled without the per-pair parameter loads
+        (24 bytes a candidate; measured ~1 ns of ~26 per particle-step at 20k disks, 2 threads)
     """
 
     pair_i: np.ndarray
@@ -241,12 +245,20 @@ class Contacts:
     ref_wall_points: np.ndarray
     pair_mr: np.ndarray = None
     wall_mr: np.ndarray = None
+    pair_par_uniform: np.ndarray = None
 
     def __post_init__(self):
         if self.pair_mr is None:
             self.pair_mr = np.zeros(self.pair_j.shape[0])
         if self.wall_mr is None:
             self.wall_mr = np.zeros(self.wall_p.shape[0])
+        if self.pair_par_uniform is None:
+            self.pair_par_uniform = np.zeros(0)
+
+    @property
+    def par_uniform(self) -> tuple | None:
+        """(Kn, ks, mu) shared by every candidate pair, or None (kernels.ball_ball_forces)."""
+        return tuple(float(v) for v in self.pair_par_uniform) if self.pair_par_uniform.size else None
 
     @property
     def n_pairs(self) -> int:
