@@ -4,7 +4,8 @@ lateral boundaries): from the end of homogenize to the strain limit,
 
 * the confining stress measured inside (``sigma_x_measured``: the contact stress of the central
   full-height strip, branch-weighted, biaxcli/stages/load.py) within 2 % of the target at every
-  sample;
+  sample; where the run has them, the parts of its excess from the strip's force balance
+  (boundary, damping, inertia: measure.strip_force_balance) are printed after the checks;
 * the left and right membrane forces equal to 0.1 % of either;
 * no particle outside the specimen (between the platens and inside the membranes' envelope);
 * the loading quasi-static (inertial number below 1e-3).
@@ -51,6 +52,14 @@ def main(run_dir: str) -> int:
     ]
     for name, ok, text in checks:
         print(f"{'PASS' if ok else 'FAIL'}  {name}: {text}")
+    if "sigma_x_inertia" in h:  # the strip's force balance (runs written since these series exist)
+        parts = {k: h[f"sigma_x_{k}"] / target for k in ("boundary", "damping", "inertia")}
+        parts["boundary"] = parts["boundary"] - 1.0
+        worst = int(np.argmax(np.abs(err)))
+        print("where the excess comes from (strip force balance, parts of sigma_x_measured / target - 1): " +
+              "; ".join(f"{k} mean {v.mean():+.2%}, std {v.std():.2%}" for k, v in parts.items()) +
+              f"; at the largest excursion ({err[worst]:+.2%}, eps_y {h['eps_y'][worst]:.4f}): " +
+              ", ".join(f"{k} {v[worst]:+.2%}" for k, v in parts.items()))
     print(f"strain reached {h['eps_y'][-1]:.4f}; peak deviator {h['deviatoric'].max():.4g} Pa at eps_y "
           f"{h['eps_y'][int(np.argmax(h['deviatoric']))]:.4f}; eps_v at the end {h['eps_v'][-1]:.4f}")
     return 0 if all(ok for _, ok, _ in checks) else 1

@@ -71,3 +71,30 @@ def test_branch_stress_of_a_full_height_strip_equals_the_wall_stress():
         assert sigma[0, 0] / sxx_wall - 1.0 == pytest.approx(0.0, abs=1e-5)
         errors.append(abs(sim.stress(strip)[0, 0] / sxx_wall - 1.0))
     assert max(errors) > 1e-3  # the whole-particle estimate has an edge error the branch one lacks
+
+
+@pytest.mark.parametrize("wall_mu", [0.0, 0.5])
+def test_strip_force_balance_sums_to_the_strip_stress(wall_mu):
+    """Away from equilibrium the strip's sigma_xx is its boundary forces plus its damping forces
+    minus its particles' inertia (Newton's second law of the particles left of each line): the
+    three parts of measure.strip_force_balance sum to the branch-weighted sigma_xx to rounding,
+    in a shaken, damped assembly with gravity, external forces, rough walls and spinning disks;
+    the inertia part is not small there, so the identity is not a trivial one."""
+    from biaxcli.engine import Simulation
+    from biaxcli.scenes import hex_box, shake
+
+    t = 0.1
+    p, w, box = hex_box(spread=0.02, seed=3, mu=0.5, wall_mu=wall_mu, thickness=t)
+    shake(p, seed=5, speed=0.2)
+    rng = np.random.default_rng(9)
+    left = p.positions[:, 0] < box[0] + 0.1 * (box[1] - box[0])
+    p.external_force[left, 0] = rng.uniform(0.0, 1.0, size=left.sum())  # pushes on the left column
+    sim = Simulation(p, w, local_damping=0.3, gravity=(0.3, -9.81), thickness=t)
+    sim.run(150)
+    x0, x1, y0, y1 = box
+    for lo, hi in ((0.3, 0.7), (0.0, 1.0), (0.45, 0.62)):
+        strip = (x0 + lo * (x1 - x0), x0 + hi * (x1 - x0), y0, y1)
+        sxx = sim.branch_stresses([strip])[0][0, 0]
+        boundary, damping, inertia = sim.strip_force_balance(strip)
+        assert boundary + damping + inertia == pytest.approx(sxx, rel=1e-9)
+        assert abs(inertia) > 1e-2 * abs(sxx) and abs(damping) > 1e-3 * abs(sxx)

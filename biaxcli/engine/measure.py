@@ -205,6 +205,45 @@ def branch_stresses(particles: Particles, walls: Walls, c: Contacts, thickness: 
     return out
 
 
+def strip_force_balance(particles: Particles, walls: Walls, c: Contacts, thickness: float, gravity,
+                        strip) -> tuple[float, float, float]:
+    """Horizontal force balance of a vertical strip ``(x0, x1, y0, y1)`` (m) spanning every
+    particle's height: the strip's sigma_xx of :func:`branch_stresses` split exactly into what
+    the boundary, the damping and the particles' inertia contribute, (boundary, damping,
+    inertia) in Pa, compression positive, summing to that sigma_xx to rounding.
+
+    Each vertical line x in [x0, x1] carries the horizontal force of the contacts it cuts; by
+    Newton's second law for the particles to its left that force is their applied forces (the
+    membranes' external forces, gravity, wall contacts) plus their damping forces minus m a_x.
+    Averaged over the strip's lines, a particle's (or wall contact's) force counts with the
+    fraction of the strip to the right of its point, (x1 - clip(x, x0, x1)) / (x1 - x0):
+
+        sigma_xx H t = sum_p w_p (E_p + D_p - m_p a_p)_x + sum_c w_c W_c,x
+
+    with E the external force and m g, D = m a - F the damping force (and the force holding a
+    held velocity component), F the resultant of the last step (before damping), a its applied
+    acceleration, W the wall contact forces on the particles (applied at the contact point).
+    The boundary part is therefore the applied confining stress wherever the boundary's points
+    lie outside the strip.  Shapes: the state's arrays; ``gravity`` (gx, gy) m/s^2.
+    """
+    x0, x1 = strip[0], strip[1]
+    span, height = x1 - x0, strip[3] - strip[2]
+    pos, m = particles.positions, particles.mass
+    w_p = (x1 - np.clip(pos[:, 0], x0, x1)) / span
+    applied = particles.external_force[:, 0] + m * float(gravity[0])
+    damping = m * particles.acceleration[:, 0] - particles.force[:, 0]
+    inertia = m * particles.acceleration[:, 0]
+    boundary = float(w_p @ applied)
+    if c.n_wall:
+        won = c.wall_fn > 0
+        p = c.wall_p[won]
+        ov = wall_overlaps(particles, walls, c)[won]
+        tip_x = pos[p, 0] - (particles.radius[p] - 0.5 * ov) * walls.normal[c.wall_w[won], 0]
+        boundary += float(((x1 - np.clip(tip_x, x0, x1)) / span) @ c.wall_fx[won])
+    scale = 1.0 / (height * thickness)
+    return boundary * scale, float(w_p @ damping) * scale, -float(w_p @ inertia) * scale
+
+
 def _subset(particles: Particles, subset) -> np.ndarray:
     """[n] bool: the particles a measurement is over (all of them when ``subset`` is None)."""
     return np.ones(particles.n, dtype=bool) if subset is None else np.asarray(subset, dtype=bool)

@@ -200,6 +200,13 @@ class Simulation:
         (:func:`measure.branch_stresses`), no edge error from straddling particles."""
         return measure.branch_stresses(self.particles, self.walls, self.contacts, self.thickness, regions)
 
+    def strip_force_balance(self, strip) -> tuple[float, float, float]:
+        """(boundary, damping, inertia) parts, Pa, of the sigma_xx of a full-height vertical strip
+        ``(x0, x1, y0, y1)`` (:func:`measure.strip_force_balance`); they sum to
+        ``branch_stresses([strip])[0][0, 0]``."""
+        return measure.strip_force_balance(self.particles, self.walls, self.contacts, self.thickness, self.gravity,
+                                           strip)
+
     def unbalanced_ratio(self, subset=None) -> float:
         """PFC's equilibrium measure, of the particles of ``subset`` ([n] bool) or all."""
         return measure.unbalanced_ratio(self.particles, self.contacts, subset=subset)

@@ -38,7 +38,10 @@ from the strip's solid fraction) adds an edge error of the order of a diameter o
 width: measured on configs/table2.toml (563 disks, stress mode) over 4,477 samples, mean +2.23 %,
 largest 7.05 % whole-particle, against +1.84 % and 6.64 % branch-weighted.  A region of partial height
 measures the heterogeneity as well: ``sigma_x_core`` (the central 80 % x 80 %) is recorded beside
-it.  Measured on configs/shear-band.toml at -1.2 % strain, after the peak: strip +0.4 %, central
+it.  ``sigma_x_boundary`` + ``sigma_x_damping`` + ``sigma_x_inertia`` = ``sigma_x_measured`` exactly
+(:func:`biaxcli.engine.measure.strip_force_balance`): the strip's horizontal force balance, which
+tells a boundary that confines wrongly (the boundary part off the target) from a specimen that is
+not in equilibrium (the inertia part) and from local damping's body forces (the damping part).  Measured on configs/shear-band.toml at -1.2 % strain, after the peak: strip +0.4 %, central
 80 % x 80 % +1.4 %, its lower half +3.0 %, its upper half -0.3 % (Table 2's 563 disks: halves at
 +10 % and -13 %).
 
@@ -60,7 +63,8 @@ from . import base, columns, membranes
 
 #: series recorded every ``loading.history_interval`` cycles (one float64 dataset each)
 SERIES = ("cycle", "time", "eps_y", "eps_x", "eps_v", "height", "width", "platen_velocity", "sigma_y_platen",
-          "sigma_x_applied", "sigma_x_measured", "sigma_y_measured", "sigma_x_core", "sigma_y_core", "deviatoric",
+          "sigma_x_applied", "sigma_x_measured", "sigma_y_measured", "sigma_x_core", "sigma_y_core",
+          "sigma_x_boundary", "sigma_x_damping", "sigma_x_inertia", "deviatoric",
           "unbalanced_ratio",
           "coordination", "kinetic_energy", "inertial_number", "force_left", "force_right")
 
@@ -279,8 +283,9 @@ def _sample(sim: Simulation, cfg, boundary, w0: float, h0: float, speed: float) 
     spec = boundary.specimen
     r = sim.particles.radius if spec is None else sim.particles.radius[spec]
     span = inner_span(sim, spec)
-    inside, core = sim.branch_stresses([central_region(sim, height_fraction=1.0, span=span),
-                                        central_region(sim, span=span)])
+    strip = central_region(sim, height_fraction=1.0, span=span)
+    inside, core = sim.branch_stresses([strip, central_region(sim, span=span)])
+    boundary_part, damping_part, inertia_part = sim.strip_force_balance(strip)
     left, right = boundary.lateral_forces(sim)
     applied = boundary.applied_stress(sim)
     d_mean = 2.0 * float(np.mean(r))
@@ -289,6 +294,7 @@ def _sample(sim: Simulation, cfg, boundary, w0: float, h0: float, speed: float) 
             "height": height, "width": width, "platen_velocity": speed, "sigma_y_platen": sigma_y,
             "sigma_x_applied": applied, "sigma_x_measured": inside[0, 0],
             "sigma_y_measured": inside[1, 1], "sigma_x_core": core[0, 0], "sigma_y_core": core[1, 1],
+            "sigma_x_boundary": boundary_part, "sigma_x_damping": damping_part, "sigma_x_inertia": inertia_part,
             "deviatoric": sigma_y - applied,
             "unbalanced_ratio": sim.unbalanced_ratio(spec), "coordination": sim.coordination(spec),
             "kinetic_energy": sim.kinetic_energy(spec),
