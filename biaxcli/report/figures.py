@@ -94,6 +94,40 @@ def stress_strain(curves: list, path: Path, title: str = "Macro response") -> Pa
     return _save(fig, path)
 
 
+def confinement(h: dict, target: float, path: Path, bound: float = 0.02,
+                title: str = "Confining stress inside the specimen") -> Path:
+    """Top: the central strip's sigma_x against the target, sigma_x / sigma_x^t - 1 (%), with the
+    +-``bound`` band and the boundary's part.  Bottom: the parts of that excess from the strip's
+    horizontal force balance (``sigma_x_boundary`` - target, ``sigma_x_damping``,
+    ``sigma_x_inertia``; they sum to the measured line), each as a moving average over 2 % of the
+    rows, with the standard deviation of its raw rows in the legend; against -eps_y."""
+    from .summary import moving_average
+
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(6.4, 6.4), sharex=True, layout="constrained")
+    x = -100.0 * h["eps_y"]
+    pct = lambda v: 100.0 * np.asarray(v, dtype=float) / target
+    measured = pct(np.asarray(h["sigma_x_measured"]) - target)
+    parts = [("inertia", pct(h["sigma_x_inertia"]), "C0"), ("damping", pct(h["sigma_x_damping"]), "C1"),
+             ("boundary − target", pct(np.asarray(h["sigma_x_boundary"]) - target), "C2")]
+    a1.plot(x, measured, lw=0.6, color="k", label="measured inside − target")
+    a1.plot(x, parts[2][1], lw=1.0, color="C2", label="its boundary part − target")
+    for a in (a1, a2):
+        for sgn in (-1.0, 1.0):
+            a.axhline(sgn * 100.0 * bound, color="0.5", ls="--", lw=0.8)
+        a.grid(alpha=0.3)
+    a1.set_ylabel("σ_x / σ_x^t − 1 (%)")
+    a1.set_title(title)
+    a1.legend(fontsize=7, loc="best")
+    window = max(3, int(0.02 * x.size) | 1)
+    for name, v, color in parts:
+        a2.plot(x, moving_average(v, window), lw=1.2, color=color, label=f"{name} (raw std {np.std(v):.2f} %)")
+    a2.plot(x, moving_average(measured, window), lw=1.2, color="k", label="measured − target")
+    a2.set_ylabel(f"parts, moving average over {window} rows (%)")
+    a2.set_xlabel("axial strain −ε_y (%)")
+    a2.legend(fontsize=7, loc="best")
+    return _save(fig, path)
+
+
 def force_chains(positions, radius, pair_i, pair_j, fn, bounds, path: Path, title: str = "Force chains") -> Path:
     """Touching ball-ball contacts as lines between centres, width proportional to the normal
     force (the largest 4 pt)."""
