@@ -184,7 +184,7 @@ class ParticlesConfig(_Section):
                                    symbol="k_n/k_s")
     friction: NonNegFloat = _f(desc="Ball friction coefficient", unit="1", symbol="mu")
     # not in the paper: Iwashita & Oda (1998) rolling resistance, the usual way to get realistic
-    # shear bands from disks (kernels.rolling_moment)
+    # shear bands from disks (kernels.ball_ball_rolling)
     rolling_friction: NonNegFloat = _f(
         0.0, desc="Rolling resistance coefficient: limit moment mu_r R_r Fn with R_r = r_i r_j/(r_i + r_j); "
                   "0 = no rolling resistance (the paper's model)", unit="1", symbol="mu_r")

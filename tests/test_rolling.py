@@ -1,4 +1,4 @@
-"""Rolling resistance (optional contact law, kernels.rolling_moment inside ball_ball_forces, kernels.ball_wall_rolling).
+"""Rolling resistance (optional contact law, kernels.ball_ball_rolling / ball_wall_rolling).
 
 Known answers: a disk rolling on a flat wall under gravity decelerates at the rate the limit
 moment gives, (I + m r^2) d omega / dt = -mu_r r m g, i.e. d omega / dt = -mu_r g / (1.5 r); a

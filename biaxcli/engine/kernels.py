@@ -107,7 +107,7 @@ def _shear_update(fs_old, ks, mu, fn, du, cs, vt):
 
 @njit(parallel=True, cache=True, fastmath=FAST)
 def ball_ball_forces(pos, vel, omega, radius, mass, acc, pair_i, pair_j, pair_par, fs, pair_out, pair_fn, dt,
-                     visc_ratio, a_bound, shear=True, par_uniform=None, rolling=None, mr=None):
+                     visc_ratio, a_bound, shear=True, par_uniform=None):
     """Forces of every candidate pair at time t; parallel over the pairs.
 
     Shapes: pos, vel, acc [n, 2] (acc: the accelerations of the last step, m/s^2, read only near
@@ -120,9 +120,7 @@ def ball_ball_forces(pos, vel, omega, radius, mass, acc, pair_i, pair_j, pair_pa
     law: the same forces, without its arithmetic (Simulation decides, see ``shear_active``).
     Compiled cases (numba prunes an ``is None`` test on an argument when it compiles):
     ``visc_ratio`` None, no dashpots (their never-taken arithmetic cost ~4 ns per particle-step);
-    ``par_uniform`` = (Kn, ks, mu) shared by every pair instead of the rows of ``pair_par``;
-    ``rolling`` = (mu_r, beta_r): rolling resistance in the same pass (:func:`rolling_moment`),
-    its spring history in ``mr [m]`` (N m, the moment on j); None: off.
+    ``par_uniform`` = (Kn, ks, mu) shared by every pair instead of the rows of ``pair_par``.
 
     One flat loop over the pairs rather than rows of the half list: rows hold 2-4 pairs, and the
     exit of such a short inner loop is mispredicted about once a row (measured in the full step,
@@ -193,17 +191,12 @@ def ball_ball_forces(pos, vel, omega, radius, mass, acc, pair_i, pair_j, pair_pa
             visc_total += -fnd * vn * dt
         fnt = fn + fnd
         pair_fn[k] = fn
-        m_roll = 0.0
-        if rolling is not None:  # decided when compiled
-            m_roll, slip_r = rolling_moment(mr[k], ks, ri, rj, fn, (omega[j] - omega[i]) * dt, rolling[0], rolling[1])
-            mr[k] = m_roll
-            slip_total += slip_r
         if not shear:  # the same for every pair: predicted
             fs[k] = fs[k] if u > 0.0 else 0.0  # history is dropped on separation
             pair_out[k, OUT_FX] = fnt * nx
             pair_out[k, OUT_FY] = fnt * ny
-            pair_out[k, OUT_TQI] = -m_roll
-            pair_out[k, OUT_TQJ] = m_roll
+            pair_out[k, OUT_TQI] = 0.0
+            pair_out[k, OUT_TQJ] = 0.0
             continue
         fs_store, fs_tot, slip, pd = _shear_update(fs[k], ks, mu, fn, vt * dt, cs, vt)
         fs[k] = fs_store
@@ -212,8 +205,8 @@ def ball_ball_forces(pos, vel, omega, radius, mass, acc, pair_i, pair_j, pair_pa
             visc_total += -pd * dt
         pair_out[k, OUT_FX] = fnt * nx + fs_tot * tx
         pair_out[k, OUT_FY] = fnt * ny + fs_tot * ty
-        pair_out[k, OUT_TQI] = -arm_i * fs_tot - m_roll
-        pair_out[k, OUT_TQJ] = -arm_j * fs_tot + m_roll
+        pair_out[k, OUT_TQI] = -arm_i * fs_tot
+        pair_out[k, OUT_TQJ] = -arm_j * fs_tot
     return slip_total, visc_total
 
 
@@ -305,23 +298,39 @@ def _rolling_update(m_old, kr, limit_per_fn, fn, du):
     return m_new, slip
 
 
-@njit(cache=True, inline="always")
-def rolling_moment(m_old, ks, ri, rj, fn, du, mu_r, kr_factor):
-    """Rolling resistance of a ball-ball pair, one step: (moment on j N m, slip dissipation J);
-    the moment on i is its opposite.  Elastic-plastic rolling spring after Iwashita & Oda (1998,
-    J. Eng. Mech. 124(3)) in the form of Ai et al. (2011, Powder Technol. 206, "EPSD" model): the
-    moment grows with the relative rotation ``du`` = (omega_j - omega_i) dt of j to i,
-    M <- M - k_r du, with k_r = ``kr_factor`` ks R_r^2 (R_r the rolling radius), limited to
-    |M| <= ``mu_r`` R_r Fn (the limit moment); released when the contact opens (Fn = 0).
-    Computed inside :func:`ball_ball_forces` (one pass over the pairs instead of two)."""
-    rr = rolling_radius(ri, rj)
-    return _rolling_update(m_old, kr_factor * ks * rr * rr, mu_r * rr, fn, du)
+@njit(parallel=True, cache=True, fastmath=FAST)
+def ball_ball_rolling(omega, radius, pair_i, pair_j, pair_par, pair_fn, mr, pair_out, dt, mu_r, kr_factor):
+    """Rolling resistance of every candidate pair (optional; run only when ``mu_r > 0``).
+
+    Elastic-plastic rolling spring after Iwashita & Oda (1998, J. Eng. Mech. 124(3)) in the form
+    of Ai et al. (2011, Powder Technol. 206, "EPSD" model): the moment on j grows with the relative
+    rotation of j to i, M <- M - k_r (omega_j - omega_i) dt, with k_r = ``kr_factor`` ks R_r^2
+    (R_r the rolling radius), limited to |M| <= ``mu_r`` R_r Fn (the limit moment); the moment
+    on i is -M.  Adds to the moments of ``pair_out`` written by :func:`ball_ball_forces` in this
+    step and keeps the spring history in ``mr [m]`` (N m), released when the contact opens.
+    Returns the rolling slip dissipation of this step, J (booked with friction).
+    """
+    m = pair_j.shape[0]
+    slip_total = 0.0
+    for k in prange(m):
+        if pair_fn[k] == 0.0 and mr[k] == 0.0:
+            continue  # apart, no spring: nothing to add (most non-touching candidates)
+        i = pair_i[k]
+        j = pair_j[k]
+        rr = rolling_radius(radius[i], radius[j])
+        m_new, slip = _rolling_update(mr[k], kr_factor * pair_par[k, PAR_KS] * rr * rr, mu_r * rr, pair_fn[k],
+                                      (omega[j] - omega[i]) * dt)
+        mr[k] = m_new
+        slip_total += slip
+        pair_out[k, OUT_TQI] -= m_new
+        pair_out[k, OUT_TQJ] += m_new
+    return slip_total
 
 
 @njit(cache=True)
 def ball_wall_rolling(omega, radius, wall_p, wall_par, wall_mr, wall_out, dt, mu_r, kr_factor):
     """Rolling resistance of ball-wall contacts (a wall does not rotate; R_r = r), as
-    :func:`rolling_moment`; ``wall_mr [k]`` is the moment on the particle.  Returns the
+    :func:`ball_ball_rolling`; ``wall_mr [k]`` is the moment on the particle.  Returns the
     rolling slip dissipation, J."""
     slip_total = 0.0
     for c in range(wall_p.shape[0]):
@@ -447,16 +456,15 @@ def run_steps(nsteps, pos, vel, omega, theta, radius, mass, inertia, force, acc,
               row_ptr, pair_i, pair_j, col_ptr, col_pair, pair_par, fs, pair_out, pair_fn,
               wall_p, wall_w, wall_ptr, wall_par, wall_fs, wall_out,
               w_point, w_normal, w_vel, w_force, ref_pos, ref_wall,
-              gx, gy, alpha, visc_ratio, dt, skin, energy, damp_frame, pair_mr, wall_mr, rolling,
+              gx, gy, alpha, visc_ratio, dt, skin, energy, damp_frame, pair_mr, wall_mr, mu_r, kr_factor,
               shear=True, par_uniform=None):
     """Advance up to ``nsteps`` steps; stop early when the neighbour list must be rebuilt.
 
     The list stays valid while no particle has moved more than skin/2 and no particle plus wall
     displacement exceeds the skin since the last rebuild.  Rolling resistance (``pair_mr``,
-    ``wall_mr`` histories) runs only when ``rolling`` = (mu_r, beta_r) is given (None: off; the
-    kernels are then compiled without it); ``visc_ratio`` None: no dashpots; ``shear = False``
-    skips the tangential law and the rotation (``Simulation.shear_active``).  Returns (steps
-    done, whether the list must be rebuilt before the next step).
+    ``wall_mr`` histories) runs only when ``mu_r > 0``; ``shear = False`` skips the tangential
+    law and the rotation (``Simulation.shear_active``).  Returns (steps done, whether the list
+    must be rebuilt before the next step).
     """
     nw = w_point.shape[0]
     wall_visc = 0.0 if visc_ratio is None else visc_ratio
@@ -471,19 +479,20 @@ def run_steps(nsteps, pos, vel, omega, theta, radius, mass, inertia, force, acc,
         # |a_n| <= 2 max|a| this step; the last step's maximum, doubled, stands in for it
         a_bound = 4.0 * a_max
         slip, visc = ball_ball_forces(pos, vel, omega, radius, mass, acc, pair_i, pair_j, pair_par, fs,
-                                      pair_out, pair_fn, dt, visc_ratio, a_bound, shear, par_uniform, rolling,
-                                      pair_mr)
+                                      pair_out, pair_fn, dt, visc_ratio, a_bound, shear, par_uniform)
         energy[E_FRICTION] += slip
         energy[E_VISCOUS] += visc
         ball_wall_forces(pos, vel, omega, radius, mass, acc, wall_p, wall_w, wall_par, wall_fs, wall_out,
                          w_point, w_normal, w_vel, w_force, dt, wall_visc, energy, a_bound, shear)
-        if rolling is not None:
-            energy[E_FRICTION] += ball_wall_rolling(omega, radius, wall_p, wall_par, wall_mr, wall_out, dt,
-                                                    rolling[0], rolling[1])
+        if mu_r > 0.0:
+            energy[E_FRICTION] += ball_ball_rolling(omega, radius, pair_i, pair_j, pair_par, pair_fn, pair_mr,
+                                                    pair_out, dt, mu_r, kr_factor)
+            energy[E_FRICTION] += ball_wall_rolling(omega, radius, wall_p, wall_par, wall_mr, wall_out, dt, mu_r,
+                                                    kr_factor)
         damp, work, max_p, a_max = gather_and_integrate(pos, vel, omega, theta, mass, inertia, force, acc, moment,
                                                  ext_force, fixed, row_ptr, col_ptr, col_pair, pair_out,
                                                  wall_ptr, wall_out, gx, gy, alpha, dt, ref_pos, damp_frame,
-                                                 shear or rolling is not None, loaded)
+                                                 shear or mu_r > 0.0, loaded)
         energy[E_LOCAL_DAMPING] += damp
         energy[E_BOUNDARY_WORK] += work
         max_w = 0.0

@@ -288,7 +288,7 @@ def kinetic_energy(particles: Particles, subset=None) -> float:
 def elastic_energy(particles: Particles, walls: Walls, c: Contacts, rolling_stiffness: float = 0.0) -> float:
     """Energy stored in the contact springs, J: Kn U^2 / 2 + Fs^2 / (2 ks), U from the current
     positions and Fs the stored shear force, plus M_r^2 / (2 k_r) of the rolling springs
-    (k_r = ``rolling_stiffness`` ks R_r^2, kernels.rolling_moment) when that is > 0."""
+    (k_r = ``rolling_stiffness`` ks R_r^2, kernels.ball_ball_rolling) when that is > 0."""
     _, overlap = pair_geometry(particles, c)
     on = overlap > 0
     e = 0.5 * (c.pair_kn[on] * overlap[on] ** 2).sum()

@@ -167,8 +167,7 @@ class Simulation:
                 w.point, w.normal, w.velocity, w.force, c.ref_positions, c.ref_wall_points,
                 self.gravity[0], self.gravity[1], self.local_damping, self.viscous_damping or None,
                 self.dt, self.skin, self.energy, self.damping_frame, c.pair_mr, c.wall_mr,
-                (self.rolling_friction, self.rolling_stiffness) if self.rolling_friction > 0.0 else None,
-                shear, c.par_uniform)
+                self.rolling_friction, self.rolling_stiffness, shear, c.par_uniform)
             self.step_count += done
             self.time += done * self.dt
             left -= done

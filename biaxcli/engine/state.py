@@ -217,7 +217,7 @@ class Contacts:
     wall_fs : [k] float64, N, shear history of ball-wall contacts
     wall_out : [k, 4] float64, last step's (force on the particle x, y N; moment N m; normal force N)
     pair_mr, wall_mr : [m], [k] float64, N m, rolling-spring history (moment on j / on the
-        particle; zero unless rolling resistance is on, kernels.rolling_moment)
+        particle; zero unless rolling resistance is on, kernels.ball_ball_rolling)
     ref_positions : [n, 2] float64, m, positions at the last rebuild
     ref_wall_points : [w, 2] float64, m, wall points at the last rebuild
     pair_par_uniform : [3] float64, the row every row of ``pair_par`` equals, or [0] when they
