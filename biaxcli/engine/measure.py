@@ -28,6 +28,13 @@ def wall_overlaps(particles: Particles, walls: Walls, c: Contacts) -> np.ndarray
     return particles.radius[p] - d
 
 
+def wall_arms(particles: Particles, walls: Walls, c: Contacts) -> np.ndarray:
+    """[k, 2], m: from each ball-wall candidate's particle centre to its contact point (Eq. 3,
+    ball-wall case: r - U/2 along the wall's inward normal, reversed)."""
+    ov = wall_overlaps(particles, walls, c)
+    return -(particles.radius[c.wall_p] - 0.5 * ov)[:, None] * walls.normal[c.wall_w]
+
+
 def region_mask(particles: Particles, region) -> tuple[np.ndarray, float]:
     """Particles whose centres lie in ``region = (x0, x1, y0, y1)`` (m) and the region's area (m^2)."""
     x0, x1, y0, y1 = region
@@ -59,10 +66,8 @@ def contact_dyads(particles: Particles, walls: Walls, c: Contacts):
     np.add.at(out, c.pair_i, arm_i[:, :, None] * -f[:, None, :])
     np.add.at(out, c.pair_j, arm_j[:, :, None] * f[:, None, :])
     if c.n_wall:
-        ov = wall_overlaps(particles, walls, c)
-        arm = -(r[c.wall_p] - 0.5 * ov)[:, None] * walls.normal[c.wall_w]
         fw = np.column_stack([c.wall_fx, c.wall_fy])
-        np.add.at(out, c.wall_p, arm[:, :, None] * fw[:, None, :])
+        np.add.at(out, c.wall_p, wall_arms(particles, walls, c)[:, :, None] * fw[:, None, :])
     return out
 
 
@@ -191,9 +196,8 @@ def branch_stresses(particles: Particles, walls: Walls, c: Contacts, thickness: 
     f = np.column_stack([c.fx[on], c.fy[on]])
     if c.n_wall:
         won = c.wall_fn > 0
-        p, w = c.wall_p[won], c.wall_w[won]
-        ov = wall_overlaps(particles, walls, c)[won]
-        tip = pos[p] - (particles.radius[p] - 0.5 * ov)[:, None] * walls.normal[w]
+        p = c.wall_p[won]
+        tip = pos[p] + wall_arms(particles, walls, c)[won]
         a, b = np.concatenate([a, pos[p]]), np.concatenate([b, tip])
         f = np.concatenate([f, -np.column_stack([c.wall_fx[won], c.wall_fy[won]])])
     branch = b - a
@@ -231,14 +235,12 @@ def strip_force_balance(particles: Particles, walls: Walls, c: Contacts, thickne
     pos, m = particles.positions, particles.mass
     w_p = (x1 - np.clip(pos[:, 0], x0, x1)) / span
     applied = particles.external_force[:, 0] + m * float(gravity[0])
-    damping = m * particles.acceleration[:, 0] - particles.force[:, 0]
     inertia = m * particles.acceleration[:, 0]
+    damping = inertia - particles.force[:, 0]
     boundary = float(w_p @ applied)
     if c.n_wall:
         won = c.wall_fn > 0
-        p = c.wall_p[won]
-        ov = wall_overlaps(particles, walls, c)[won]
-        tip_x = pos[p, 0] - (particles.radius[p] - 0.5 * ov) * walls.normal[c.wall_w[won], 0]
+        tip_x = pos[c.wall_p[won], 0] + wall_arms(particles, walls, c)[won, 0]
         boundary += float(((x1 - np.clip(tip_x, x0, x1)) / span) @ c.wall_fx[won])
     scale = 1.0 / (height * thickness)
     return boundary * scale, float(w_p @ damping) * scale, -float(w_p @ inertia) * scale

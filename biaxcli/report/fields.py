@@ -166,9 +166,7 @@ def contact_arms(particles, walls, contacts, external: bool = True):
     parts = [(c.pair_i, (r[c.pair_i] - 0.5 * overlap)[:, None] * nrm, -f_j),
              (c.pair_j, -(r[c.pair_j] - 0.5 * overlap)[:, None] * nrm, f_j)]
     if c.n_wall:
-        ov = measure.wall_overlaps(p, walls, c)
-        parts.append((c.wall_p, -(r[c.wall_p] - 0.5 * ov)[:, None] * walls.normal[c.wall_w],
-                      np.column_stack([c.wall_fx, c.wall_fy])))
+        parts.append((c.wall_p, measure.wall_arms(p, walls, c), np.column_stack([c.wall_fx, c.wall_fy])))
     if external:
         arm, f = external_arms(p)
         on = np.flatnonzero(np.any(f != 0, axis=1))

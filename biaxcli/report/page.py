@@ -24,8 +24,8 @@ REPORT_DIR = "report"
 #: every file the report writes; those left from an earlier report are removed first, so the
 #: directory holds only what this report found
 REPORT_FILES = ("summary.json", "report.md", "history_load.csv", "cells_end.csv", "cell_history.csv", "fields.npz",
-                "stress_strain.png", "confinement.png", "force_chains.png", "displacement.png", "rotations.png", "shear_strain.png",
-                "void_ratio.png", "stress_fields.png", "cells.png", "band.png", "cell_history.png")
+                "stress_strain.png", "confinement.png", "force_chains.png", "displacement.png", "rotations.png",
+                "shear_strain.png", "void_ratio.png", "stress_fields.png", "cells.png", "band.png", "cell_history.png")
 _BRANCH_RE = re.compile(r"branched from (.+?) at the end of ")
 
 

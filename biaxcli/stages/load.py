@@ -41,7 +41,8 @@ measures the heterogeneity as well: ``sigma_x_core`` (the central 80 % x 80 %) i
 it.  ``sigma_x_boundary`` + ``sigma_x_damping`` + ``sigma_x_inertia`` = ``sigma_x_measured`` exactly
 (:func:`biaxcli.engine.measure.strip_force_balance`): the strip's horizontal force balance, which
 tells a boundary that confines wrongly (the boundary part off the target) from a specimen that is
-not in equilibrium (the inertia part) and from local damping's body forces (the damping part).  Measured on configs/shear-band.toml at -1.2 % strain, after the peak: strip +0.4 %, central
+not in equilibrium (the inertia part) and from local damping's body forces (the damping part).
+Measured on configs/shear-band.toml at -1.2 % strain, after the peak: strip +0.4 %, central
 80 % x 80 % +1.4 %, its lower half +3.0 %, its upper half -0.3 % (Table 2's 563 disks: halves at
 +10 % and -13 %).
 
