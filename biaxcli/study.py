@@ -33,13 +33,18 @@ errors that differ by less than it as equal (:func:`dominance`'s ``error_toleran
 Times: wall (``time.perf_counter``) and CPU (``time.process_time``) of the timed part, medians
 of ``repeats`` where a run is cheap.  The front compares :attr:`Result.cost`: on one numba thread
 the CPU time, which is the wall time of a quiet machine and, on a shared one, leaves out other
-jobs' work.  Nothing here knows the CLI; :func:`write_doc` renders the tables and the figure.
+jobs' work.  Nothing here knows the CLI.  The page (:func:`write_doc`) is the template
+``templates/speed-vs-error.md.in``, which holds the prose, filled with this run's numbers, verdicts and
+tables (:func:`page_values`); the figure and the results (JSON, :func:`save_result`) lie beside it.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import json
 import math
 import shutil
+import string
 import tempfile
 import time
 from dataclasses import dataclass, field
@@ -74,14 +79,13 @@ ENGINE_ERRORS = {
     "energy_drift": ("e_E", "frictional box: |E_total(T) - E_total(0)| / (E_kin + E_el)(0), "
                             "E_total counting friction and damping work"),
 }
-#: relative timing scatter below which two costs count as equal on the front (measured on the
-#: shared development machine: repeats of one run differ by up to ~10 %)
+#: relative timing scatter below which two costs count as equal on the front: the scatter between
+#: repeats of one run (docs/speed-vs-error.md, "Timing resolution")
 TIME_TOLERANCE = 0.10
 #: relative changes of the time-step factor of the floor runs: a change whose systematic effect
 #: is nil (the step's error goes as f^2, so 0.1 % of f moves it by 0.2 % of itself) but which
 #: decorrelates the trajectory from the first step on, as any real change of a choice does
-#: (moving the particles by 1e-6 to 1e-4 mean radii instead gave an e_q floor 3-10 times
-#: smaller on quick.toml: such a perturbation apparently has not fully grown within one test)
+#: (docs/speed-vs-error.md, "Scatter floor", on why not a perturbation of the positions)
 TIMESTEP_PERTURBATIONS = (1e-3, -1e-3, 2e-3, -2e-3)
 
 
@@ -98,8 +102,8 @@ class Settings:
     size_scales: tuple = (1.0, 1.5, 2.0, 3.0, 4.0, 5.0)
     #: timed repeats of a run (median), for runs faster than ``repeat_below`` seconds; runs so
     #: short that ``repeats`` of them take less than ``timed_total`` s are repeated up to that
-    #: total (at most ``max_repeats`` times): a 0.14 s load of the 123-disk specimen scattered by
-    #: ~8 % over 3 repeats, about the 10 % cost resolution of the front
+    #: total (at most ``max_repeats`` times), so that their median's scatter stays within the
+    #: front's cost resolution (docs/speed-vs-error.md, "Timing resolution")
     repeats: int = 3
     repeat_below: float = 3.0
     timed_total: float = 1.5
@@ -291,7 +295,8 @@ def energy_case(timestep_factor: float, skin_factor: float, local_damping: float
         sim.run(max(1, int(math.ceil((horizon - sim.time) / sim.dt))))
     spent = clock.read()
     e = sim.energy_balance()
-    return {"energy_drift": abs(e["total"] - e0["total"]) / mech0, "energy_steps": sim.step_count, **spent}
+    return {"energy_drift": abs(e["total"] - e0["total"]) / mech0, "energy_steps": sim.step_count,
+            "particles": p.n, **spent}
 
 
 def engine_variants(s: Settings, d: Defaults) -> list[dict]:
@@ -316,7 +321,7 @@ def run_engine_part(s: Settings, d: Defaults, log=print) -> list[dict]:
                                          s.repeats, s.repeat_below, s.timed_total, s.max_repeats)
         hit, roll = collision_case(f, k, a), rolling_case(f, k, a)
         row = {**v, "wall_time": wall, "cpu_time": cpu, "calls": calls, "steps": res["energy_steps"],
-               "contact_steps": hit["contact_steps"], "rolling_resolution": roll["rolling_resolution"],
+               "box_particles": res["particles"], "contact_steps": hit["contact_steps"], "rolling_resolution": roll["rolling_resolution"],
                "errors": {"duration": hit["duration"], "restitution": hit["restitution"], "rolling": roll["rolling"],
                           "energy_drift": res["energy_drift"]},
                "default": (f, k, a) == (d.timestep_factor, d.skin_factor, 0.0)}
@@ -526,7 +531,8 @@ def run_test_part(s: Settings, d: Defaults, spec: Specimen, log=print) -> dict:
         e = curve_errors(curve_quantities(res["history"], lo.strain_limit), ref["quantities"], lo.strain_limit, target)
         ref_damping.append({"local_damping": a, "errors": e})
         log(f"reference with alpha = {a:g}: " + "  ".join(f"{TEST_ERRORS[k][0]}={v:.2e}" for k, v in e.items()))
-    return {"rows": rows, "reference": ref, "floor": floor, "target": target, "reference_damping": ref_damping}
+    return {"rows": rows, "reference": ref, "floor": floor, "target": target, "reference_damping": ref_damping,
+            "acceleration_cycles": lo.acceleration_cycles}
 
 
 def run_size_part(s: Settings, d: Defaults, base_cfg, workdir: Path, log=print) -> list[dict]:
@@ -577,13 +583,13 @@ class Result:
     size: list = field(default_factory=list)
     wall_time: float = 0.0
     threads: int = 1
+    date: str = ""  # local time the study finished, YYYY-MM-DD HH:MM
 
     @property
     def cost(self) -> str:
         """The row key the front compares: on one thread the CPU time of the process, which is
-        the wall time of a quiet machine (here wall = CPU within 1 % whenever the machine was
-        quiet) and, unlike the wall time of a shared machine, does not count other jobs' work;
-        with more threads, the wall time."""
+        the wall time of a quiet machine and, unlike the wall time of a shared machine, does not
+        count other jobs' work; with more threads, the wall time."""
         return "cpu_time" if self.threads == 1 else "wall_time"
 
 
@@ -663,12 +669,13 @@ def run_study(config_path: str | Path = "configs/quick.toml", settings: Settings
         if workdir is None:
             shutil.rmtree(tmp, ignore_errors=True)
     res.wall_time = time.perf_counter() - t0
+    res.date = time.strftime("%Y-%m-%d %H:%M", time.localtime())
     mark_fronts(res)
     return res
 
 
 # ------------------------------------------------------------------------------------------------
-# verdicts, tables, figure, page
+# verdicts and tables (data)
 
 
 def _choice(r: dict, base: dict) -> str:
@@ -683,6 +690,8 @@ def _cost_name(res: Result) -> str:
     return "CPU time" if res.cost == "cpu_time" else "wall time"
 
 
+def _cheapest(rows: list, cost: str) -> dict:
+    return min(rows, key=lambda r: r[cost])
 
 
 def verdicts(res: Result) -> list[str]:
@@ -697,37 +706,30 @@ def verdicts(res: Result) -> list[str]:
             line = f"{part} {title}: {'NOT ' if beat else ''}on the front ({default[res.cost]:.3g} s, " \
                 f"{title} {default['errors'][kind]:.1e})"
             if beat:
-                best = min(beat, key=lambda r: r[res.cost])
+                best = _cheapest(beat, res.cost)
                 line += (f": {len(beat)} point(s) beat it, the cheapest {_choice(best, default)} "
                          f"({best[res.cost]:.3g} s, {title} {best['errors'][kind]:.1e})")
             lines.append(line)
     return lines
 
 
-def axis_table(res: Result) -> list[str]:
-    """Each default on its own axis (the other choices at their defaults): on the front, or what
-    beats it, per error kind."""
-    d = res.defaults
-    head = ["default", "part", *(t for t, _ in TEST_ERRORS.values()), *(t for t, _ in ENGINE_ERRORS.values())]
-    out = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    for axis in AXES:
-        for part in ("test", "engine"):
-            if AXES[axis][0 if part == "test" else 1] is None:
-                continue
-            rows, kinds, _ = front_candidates(res, part, axis)
-            default = next(r for r in rows if r["default"])
-            cells = {}
-            for kind, (title, _) in kinds.items():
-                beat = beaten_by(res, part, default, kind, axis)
-                if beat:
-                    best = min(beat, key=lambda r: r[res.cost])
-                    cells[kind] = (f"no: {_choice(best, default)} ({best[res.cost]:.2g} s, "
-                                   f"{best['errors'][kind]:.1e})")
-                else:
-                    cells[kind] = "on"
-            out.append("| " + " | ".join([f"{axis} = {getattr(d, axis):g}", part,
-                                          *(cells.get(k, "") for k in (*TEST_ERRORS, *ENGINE_ERRORS))]) + " |")
-    return out
+def on_axis(res: Result, part: str, axis: str) -> str:
+    """'On its test axis the default is on the front of `e_q`; it is beaten on `e_v` by f=1 (...).'
+    for the default on ``axis`` (one of :data:`AXES`) of ``part``."""
+    rows, kinds, _ = front_candidates(res, part, axis)
+    default = next(r for r in rows if r["default"])
+    on, off = [], []
+    for kind, (title, _) in kinds.items():
+        beat = beaten_by(res, part, default, kind, axis)
+        if beat:
+            best = _cheapest(beat, res.cost)
+            off.append(f"`{title}` by {_choice(best, default)} ({best[res.cost]:.3g} s against "
+                       f"{default[res.cost]:.3g} s, {best['errors'][kind]:.1e} against {default['errors'][kind]:.1e})")
+        else:
+            on.append(f"`{title}`")
+    text = f"On its {part} axis the default is on the front of {', '.join(on)}" if on else \
+        f"On its {part} axis the default is on no front"
+    return text + ("; it is beaten on " + "; on ".join(off) if off else "") + "."
 
 
 def joint_rows(res: Result, axis: str) -> tuple[list, list, list]:
@@ -760,7 +762,7 @@ def joint_verdicts(res: Result) -> list[str]:
     """One line per choice: is its default on the joint front of its axis (:func:`dominance_all`),
     and if not, which value beats it in every error."""
     d = res.defaults
-    titles = {**{k: t for k, (t, _) in TEST_ERRORS.items()}, **{k: t for k, (t, _) in ENGINE_ERRORS.items()}}
+    titles = {k: t for k, (t, _) in (TEST_ERRORS | ENGINE_ERRORS).items()}
     lines = []
     for axis in AXES:
         rows, kinds, tols = joint_rows(res, axis)
@@ -771,7 +773,7 @@ def joint_verdicts(res: Result) -> list[str]:
         errs = ", ".join(titles[x] for x in kinds)
         head = f"`{axis}` = {getattr(d, axis):g}: "
         if beat:
-            best = min(beat, key=lambda r: r["cost"])
+            best = _cheapest(beat, "cost")
             lines.append(head + f"NOT on the joint front of its {len(rows)} values ({errs}): {best['label']} "
                          f"costs {best['cost']:.3g} s against {rows[k]['cost']:.3g} s and is no worse in any "
                          "error")
@@ -790,6 +792,26 @@ def joint_verdicts(res: Result) -> list[str]:
     return lines
 
 
+@dataclass
+class Table:
+    """A table as data: column titles, rows of formatted cells, and which rows are the defaults'
+    (emphasised)."""
+
+    head: list
+    rows: list = field(default_factory=list)
+    emphasis: list = field(default_factory=list)
+
+    def add(self, cells: list, emphasis: bool = False) -> None:
+        self.rows.append(list(cells))
+        self.emphasis.append(emphasis)
+
+    def markdown(self) -> list[str]:
+        out = ["| " + " | ".join(self.head) + " |", "|" + "---|" * len(self.head)]
+        for cells, strong in zip(self.rows, self.emphasis):
+            out.append("| " + " | ".join([f"**{c}**" if c and strong else c for c in cells]) + " |")
+        return out
+
+
 def _e(x: float) -> str:
     return "n/a" if not np.isfinite(x) else f"{x:.1e}"
 
@@ -798,48 +820,68 @@ def _fronts(r: dict, kinds: dict) -> str:
     return " ".join(kinds[k][0] for k, on in r.get("front", {}).items() if on) or "–"
 
 
-def _bold_row(cells: list) -> list:
-    return [f"**{c}**" if c else c for c in cells]
+def axis_table(res: Result) -> Table:
+    """Each default on its own axis (the other choices at their defaults): on the front, or what
+    beats it, per error kind."""
+    d = res.defaults
+    table = Table(["default", "part", *(t for t, _ in TEST_ERRORS.values()), *(t for t, _ in ENGINE_ERRORS.values())])
+    for axis in AXES:
+        for part in ("test", "engine"):
+            if AXES[axis][0 if part == "test" else 1] is None:
+                continue
+            rows, kinds, _ = front_candidates(res, part, axis)
+            default = next(r for r in rows if r["default"])
+            cells = {}
+            for kind in kinds:
+                beat = beaten_by(res, part, default, kind, axis)
+                best = _cheapest(beat, res.cost) if beat else None
+                cells[kind] = "on" if best is None else \
+                    f"no: {_choice(best, default)} ({best[res.cost]:.2g} s, {best['errors'][kind]:.1e})"
+            table.add([f"{axis} = {getattr(d, axis):g}", part, *(cells.get(k, "") for k in TEST_ERRORS | ENGINE_ERRORS)])
+    return table
 
 
-def load_table(res: Result) -> list[str]:
-    head = ["f", "skin", "alpha", "v_p (m/s)", "I nominal", "I measured", "steps", "wall (s)", "CPU (s)",
-            *(t for t, _ in TEST_ERRORS.values()), "on the front of", "note"]
-    out = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+def load_table(res: Result) -> Table:
+    """The whole test's runs: choices, inertial numbers, steps, times, errors, fronts."""
+    table = Table(["f", "skin", "alpha", "v_p (m/s)", "I nominal", "I measured", "steps", "wall (s)", "CPU (s)",
+                   *(t for t, _ in TEST_ERRORS.values()), "on the front of", "note"])
     for r in res.test["rows"]:
         note = "defaults" if r["default"] else "reference" if r.get("reference") else \
             ("" if r["status"] == "ok" else r["status"])
-        cells = [f"{r['timestep_factor']:g}", f"{r['skin_factor']:g}", f"{r['local_damping']:g}",
-                 f"{r['platen_velocity']:.3g}", f"{r['inertial_number']:.1e}", f"{r['inertial_measured']:.1e}",
-                 f"{r['steps']:,}", f"{r['wall_time']:.3g}", f"{r['cpu_time']:.3g}",
-                 *(_e(r["errors"][k]) for k in TEST_ERRORS), _fronts(r, TEST_ERRORS), note]
-        out.append("| " + " | ".join(_bold_row(cells) if r["default"] else cells) + " |")
-    return out
+        table.add([f"{r['timestep_factor']:g}", f"{r['skin_factor']:g}", f"{r['local_damping']:g}",
+                   f"{r['platen_velocity']:.3g}", f"{r['inertial_number']:.1e}", f"{r['inertial_measured']:.1e}",
+                   f"{r['steps']:,}", f"{r['wall_time']:.3g}", f"{r['cpu_time']:.3g}",
+                   *(_e(r["errors"][k]) for k in TEST_ERRORS), _fronts(r, TEST_ERRORS), note], r["default"])
+    return table
 
 
-def engine_table(res: Result) -> list[str]:
-    head = ["varied", "f", "skin", "alpha", "box steps", "collision steps", "wall (s)", "CPU (s)",
-            *(t for t, _ in ENGINE_ERRORS.values()), "on the front of"]
-    out = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+def engine_table(res: Result) -> Table:
+    """The engine cases' rows: choices, steps, times, errors, fronts."""
+    table = Table(["varied", "f", "skin", "alpha", "box steps", "collision steps", "wall (s)", "CPU (s)",
+                   *(t for t, _ in ENGINE_ERRORS.values()), "on the front of"])
     for r in res.engine:
-        cells = [r["axis"], f"{r['timestep_factor']:g}", f"{r['skin_factor']:g}", f"{r['local_damping']:g}",
-                 f"{r['steps']:,}", f"{r['contact_steps']}", f"{r['wall_time']:.3g}", f"{r['cpu_time']:.3g}",
-                 *(_e(r["errors"][k]) for k in ENGINE_ERRORS), _fronts(r, ENGINE_ERRORS)]
-        out.append("| " + " | ".join(_bold_row(cells) if r["default"] else cells) + " |")
-    return out
+        table.add([r["axis"], f"{r['timestep_factor']:g}", f"{r['skin_factor']:g}", f"{r['local_damping']:g}",
+                   f"{r['steps']:,}", f"{r['contact_steps']}", f"{r['wall_time']:.3g}", f"{r['cpu_time']:.3g}",
+                   *(_e(r["errors"][k]) for k in ENGINE_ERRORS), _fronts(r, ENGINE_ERRORS)], r["default"])
+    return table
 
 
-def size_table(res: Result) -> list[str]:
-    head = ["scale", "disks", "v_p (m/s)", "steps", "build (s)", "load wall (s)", "load CPU (s)",
-            f"{_cost_name(res)} per 1 % strain (s)", *(t for t, _ in TEST_ERRORS.values()), "note"]
-    out = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+def size_table(res: Result) -> Table:
+    """The particle-count rows: size, times, cost per strain, errors against the largest."""
+    table = Table(["scale", "disks", "v_p (m/s)", "steps", "build (s)", "load wall (s)", "load CPU (s)",
+                   f"{_cost_name(res)} per 1 % strain (s)", *(t for t, _ in TEST_ERRORS.values()), "note"])
     for k, r in enumerate(res.size):
         note = "reference (largest)" if k == len(res.size) - 1 else ("" if r["status"] == "ok" else r["status"])
-        out.append("| " + " | ".join([f"{r['scale']:g}", f"{r['particles']:,}", f"{r['platen_velocity']:.3g}",
-                                      f"{r['steps']:,}", f"{r['build_time']:.3g}", f"{r['wall_time']:.3g}",
-                                      f"{r['cpu_time']:.3g}", f"{r['per_percent'][res.cost]:.3g}",
-                                      *(_e(r["errors"][kk]) for kk in TEST_ERRORS), note]) + " |")
-    return out
+        table.add([f"{r['scale']:g}", f"{r['particles']:,}", f"{r['platen_velocity']:.3g}", f"{r['steps']:,}",
+                   f"{r['build_time']:.3g}", f"{r['wall_time']:.3g}", f"{r['cpu_time']:.3g}",
+                   f"{r['per_percent'][res.cost]:.3g}", *(_e(r["errors"][kk]) for kk in TEST_ERRORS), note])
+    return table
+
+
+def console_lines(res: Result) -> list[str]:
+    """What ``biax bench --study`` prints: the verdicts and the three tables."""
+    return verdicts(res) + [""] + load_table(res).markdown() + [""] + engine_table(res).markdown() + [""] \
+        + size_table(res).markdown()
 
 
 def figure(res: Result, path: Path) -> None:
@@ -952,51 +994,65 @@ def figure(res: Result, path: Path) -> None:
     for ax, (kind, (title, _)) in zip(axes[1], ENGINE_ERRORS.items()):
         panel(ax, res.engine, kind, title, front_candidates(res, "engine")[2].get(kind, 0.0), engine_style)
         ax.set_title(f"engine case: {title}", fontsize=9)
-        ax.set_xlabel(f"{_cost_name(res)} of the 144-disk box over a fixed simulated time (s)")
+        ax.set_xlabel(f"{_cost_name(res)} of the {res.engine[0]['box_particles']}-disk box over a fixed simulated time (s)")
     fig.suptitle(f"biax: speed against error ({res.settings.label} settings, {res.threads} numba thread(s), "
                  f"shared machine: cost = {_cost_name(res)})")
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
 
-def write_doc(res: Result, path: str | Path) -> Path:
-    """Write the page (markdown) at ``path`` and its figure beside it (same name, .png)."""
-    path = Path(path)
-    png = path.with_suffix(".png")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    figure(res, png)
-    path.write_text("\n".join(page_lines(res, png.name)) + "\n")
-    return path
+
+# ------------------------------------------------------------------------------------------------
+# the page: the prose is a template (TEMPLATE), the numbers and verdicts come from the Result
+
+#: the page's prose: fragments of markdown with string.Template placeholders (format at its top)
+TEMPLATE = Path(__file__).resolve().parent / "templates" / "speed-vs-error.md.in"
+#: nominal inertial number below which a test counts as quasi-static (GDR MiDi 2004)
+QUASI_STATIC_INERTIAL = 1e-3
 
 
-def _row(rows: list, **match) -> dict | None:
-    """The first row whose keys equal ``match`` (None if none)."""
-    return next((r for r in rows if all(r.get(k) == v for k, v in match.items())), None)
+def read_template(path: str | Path = TEMPLATE) -> dict[str, str]:
+    """The fragments of a template file, {name: text}: a line ``@@ name`` starts one, which runs
+    to the next ``@@`` line (trailing blank lines dropped); lines starting ``@@#`` are comments."""
+    fragments, name, lines = {}, None, []
+    for line in [*Path(path).read_text().splitlines(), "@@ "]:
+        if line.startswith("@@#"):
+            continue
+        if line.startswith("@@ "):
+            if name is not None:
+                fragments[name] = "\n".join(lines).rstrip("\n")
+            name, lines = line[3:].strip(), []
+        elif name is not None:
+            lines.append(line)
+        elif line.strip():
+            raise ValueError(f"{path}: text before the first fragment: {line!r}")
+    return fragments
 
 
-def _on_axis(res: Result, part: str, axis: str) -> str:
-    """'on the front of e_q, e_v' / 'beaten on e_q by f=1 (...)', for the default on ``axis``."""
-    rows, kinds, _ = front_candidates(res, part, axis)
-    default = next(r for r in rows if r["default"])
-    on, off = [], []
-    for kind, (title, _) in kinds.items():
-        beat = beaten_by(res, part, default, kind, axis)
-        if beat:
-            best = min(beat, key=lambda r: r[res.cost])
-            off.append(f"`{title}` by {_choice(best, default)} ({best[res.cost]:.3g} s against "
-                       f"{default[res.cost]:.3g} s, {best['errors'][kind]:.1e} against {default['errors'][kind]:.1e})")
-        else:
-            on.append(f"`{title}`")
-    text = f"On its {part} axis the default is on the front of {', '.join(on)}" if on else \
-        f"On its {part} axis the default is on no front"
-    return text + ("; it is beaten on " + "; on ".join(off) if off else "") + "."
+def fill(text: str, values: dict) -> str:
+    """``text`` with its ``${name}`` placeholders replaced by ``values`` (string.Template); a
+    placeholder without a value, or a stray ``$``, is an error, not a hole in the page."""
+    t = string.Template(text)
+    missing = sorted(set(t.get_identifiers()) - set(values))
+    if missing or not t.is_valid():
+        raise ValueError(f"template placeholders without a value: {missing}" if missing else
+                         "template has a '$' that is no placeholder (write '$$' for a dollar sign)")
+    return t.substitute(values)
 
 
-def why_lines(res: Result) -> list[str]:
-    """The reasons for each default, with this run's numbers; what the run decides (front or
-    not) is computed, the mechanisms are stated."""
-    d, t = res.defaults, res.test
-    floor = t["floor"]
+def _bullets(lines: list[str]) -> str:
+    return "\n".join(f"- {line}" for line in lines)
+
+
+def page_values(res: Result, png_name: str, fragments: dict[str, str]) -> dict[str, str]:
+    """Every placeholder of the page, formatted from ``res``: the run's settings and defaults, the
+    verdicts, the tables, and the numbers each paragraph quotes; the conditional sentences are
+    ``fragments`` filled and picked here."""
+    s, d, t = res.settings, res.defaults, res.test
+    ref, floor = t["reference"], t["floor"]
+    titles = {k: title for k, (title, _) in TEST_ERRORS.items()}
+    default = next(r for r in t["rows"] if r["default"])
+    quiet = [r["wall_time"] / r["cpu_time"] for r in t["rows"] if r["cpu_time"] > 0]
     eng = [r for r in res.engine if r["axis"] == "timestep_factor"]
     eng_d = next(r for r in eng if r["default"])
     fmax = max(eng, key=lambda r: r["timestep_factor"])
@@ -1007,184 +1063,122 @@ def why_lines(res: Result) -> list[str]:
     skins = sorted([r for r in t["rows"] if r["axis"] == "skin_factor" or r["default"]], key=lambda r: r["skin_factor"])
     speeds = sorted([r for r in t["rows"] if r["axis"].startswith("timestep") and r["timestep_factor"] == d.timestep_factor],
                     key=lambda r: r["platen_velocity"])
-    L = []
-    L.append(f"**Time-step factor f = {d.timestep_factor:g}.** Its cost is the number of steps, ~1/f. The engine "
-             f"cases resolve it: at f = {d.timestep_factor:g} a collision takes {eng_d['contact_steps']} steps, its "
-             f"duration is short by {eng_d['errors']['duration']:.1e} (the leapfrog's dispersion, "
-             "1 - (f/2)/asin(f/2) for equal disks), the restitution is off by "
-             f"{eng_d['errors']['restitution']:.1e} and the undamped box drifts by {eng_d['errors']['energy_drift']:.1e}; "
-             f"at f = {fmax['timestep_factor']:g} these are {fmax['errors']['duration']:.1e}, "
-             f"{fmax['errors']['restitution']:.1e} and {fmax['errors']['energy_drift']:.1e} for "
-             f"{eng_d[res.cost] / fmax[res.cost]:.1f} times less cost (errors ~f^2, cost ~1/f); the rolling "
-             "speed does not depend on f within its resolution "
-             f"({front_candidates(res, 'engine')[2]['rolling']:.0e}). "
-             + _on_axis(res, "engine", "timestep_factor") + " "
-             f"The whole test hardly resolves f: with local damping {d.local_damping:g} and I = "
-             f"{grid_v[0]['inertial_number']:.1e} the load stage is quasi-static, and at the default v_p every f "
-             f"up to {max(r['timestep_factor'] for r in grid_v):g} "
-             f"stays within {worst_f['errors']['peak_deviatoric']:.1e} of the reference in `e_q` (scatter floor "
-             f"{floor['peak_deviatoric']:.1e}). " + _on_axis(res, "test", "timestep_factor") + " "
-             "The reasons for 0.3 are therefore the dynamic accuracy above and the margin to instability (the "
-             "leapfrog is stable while omega dt < 2 for the fastest mode of the assembly, and Eq. 9 only "
-             "estimates that mode particle by particle, so f = 1 keeps a margin that a stiff cluster can use "
-             "up); the quasi-static curve of this specimen alone would take a larger f at no visible error.")
-    L.append("")
-    eng_a = _row(res.engine, axis="local_damping", local_damping=d.local_damping)
-    dynamics = "" if eng_a is None else (
-        f" (engine rows: at alpha = {d.local_damping:g} a head-on collision rebounds "
-        f"{eng_a['errors']['restitution']:.0%} slower and a sliding disk ends rolling "
-        f"{eng_a['errors']['rolling']:.0%} slower than undamped)")
-    moved = "; ".join(f"alpha = {x['local_damping']:g}: `e_q` {x['errors']['peak_deviatoric']:.1e}, `e_v` "
-                      f"{x['errors']['eps_v_limit']:.1e}" for x in t.get("reference_damping", []))
-    beyond = [f"{x['local_damping']:g}" for x in t.get("reference_damping", [])
-              if any(x["errors"][k] > floor[k] for k in TEST_ERRORS)]
-    reference = "The reference is itself damped at the default alpha." if not moved else (
-        "The reference is itself damped at the default alpha; loaded as slowly with another alpha it moves by "
-        f"{moved} (scatter floor `e_q` {floor['peak_deviatoric']:.1e}, `e_v` {floor['eps_v_limit']:.1e}). "
-        + (f"So even at the reference's I the curve depends on alpha = {', '.join(beyond)} beyond the scatter: "
-           "with little damping the platens' work is dissipated by friction alone, and the test is not "
-           "quasi-static yet." if beyond else "So the reference does not depend on alpha within the scatter."))
-    L.append(f"**Local damping alpha = {d.local_damping:g}.** It costs nothing per step (the same steps, the same "
-             "time within the timing scatter) and buys the quasi-static response: "
-             + ", ".join(f"alpha = {r['local_damping']:g}: `e_q` {r['errors']['peak_deviatoric']:.1e}, "
-                         f"`e_v` {r['errors']['eps_v_limit']:.1e}, `e_s3` {r['errors']['confining']:.1e}, "
-                         f"`e_s3max` {r['errors']['confining_max']:.1e}" for r in damp)
-             + ". Less damping is less of a force against the non-affine motion, so the mean confinement "
-             "inside (`e_s3`) tends to come closer to the reference's; too little lets the load turn dynamic, "
-             "and the largest excursion (`e_s3max`, what the membrane must keep within 2 %) grows: on "
-             "configs/table2.toml (563 disks, 4,477 samples) it was 8.4 % at alpha = 0.1, 5.0 % at 0.3 and "
-             "6.6 % at 0.7 (docs/config.md, `loading.local_damping`). "
-             + _on_axis(res, "test", "local_damping") + " " + reference
-             + " PFC's default is 0.7 (Itasca's manuals), which biax keeps for the stages before loading "
-             "(`engine.local_damping`: generation and seating only need to reach rest). While loading, damping "
-             "is a force against the non-affine motion that the test is about; the less of it that still "
-             "keeps the test quasi-static, the closer the curve is to the slow reference, hence "
-             f"`loading.local_damping` = {d.local_damping:g}. What damping costs is the dynamics"
-             f"{dynamics}, which a biaxial test does not need; a study of waves or impacts should set "
-             "`engine.local_damping = 0`.")
-    L.append("")
-    L.append(f"**Verlet skin = {d.skin_factor:g} mean radii.** It changes no physics but Eq. 9's step, which "
-             "sums the stiffness of every candidate within the skin: "
-             + ", ".join(f"skin {r['skin_factor']:g}: {r['steps']:,} steps, {r[res.cost]:.3g} s" for r in skins)
-             + ". A small skin rebuilds the list more often, a large one carries more candidates and a smaller "
-             "step. " + _on_axis(res, "test", "skin_factor") + " " + _on_axis(res, "engine", "skin_factor")
-             + " On this small specimen a rebuild's fixed overhead weighs most; on a larger one the extra "
-             "candidates do: the load stage of configs/table2.toml (563 disks, one thread, median of 2, "
-             "2026-12-13) cost 13.3, 13.6, 14.4 and 15.4 s CPU at skins 0.1, 0.2, 0.4 and 0.8.")
-    L.append("")
-    L.append(f"**Platen velocity v_p = {d.platen_velocity:g} m/s** (Table 2's). The largest lever of the "
-             "whole test: " + ", ".join(f"I = {r['inertial_number']:.0e}: `e_v` {r['errors']['eps_v_limit']:.1e}, "
-                                        f"{r[res.cost]:.3g} s" for r in speeds)
-             + ". " + _on_axis(res, "test", "platen_velocity") + " Below I ~ 1e-3 (GDR MiDi's quasi-static "
-             "limit) the response converges; Table 2's specimen (4 times quick.toml's height, about twice its "
-             "grain size) loaded at the same v_p has I ~ 1.6e-4.")
-    L.append("")
+    v = {
+        "date": res.date or "(not recorded)", "label": s.label, "config_path": res.config_path,
+        "particles": f"{res.particles}", "threads": f"{res.threads}", "total_time": f"{res.wall_time:.0f}",
+        "quiet_low": f"{min(quiet):.1f}", "quiet_high": f"{max(quiet):.1f}", "quiet_median": f"{np.median(quiet):.2f}",
+        "cost_name": _cost_name(res), "repeats": f"{s.repeats}", "repeat_below": f"{s.repeat_below:g}",
+        "timed_total": f"{s.timed_total:g}", "max_repeats": f"{s.max_repeats}", "figure": png_name,
+        "timestep_factor": f"{d.timestep_factor:g}", "local_damping": f"{d.local_damping:g}",
+        "skin_factor": f"{d.skin_factor:g}", "platen_velocity": f"{d.platen_velocity:g}",
+        "default_inertial": f"{default['inertial_number']:.1e}", "time_tolerance": f"{TIME_TOLERANCE:.0%}",
+        "verdicts": _bullets(verdicts(res)), "joint_verdicts": _bullets(joint_verdicts(res)),
+        "axis_table": "\n".join(axis_table(res).markdown()),
+        # time-step factor
+        "f_contact_steps": f"{eng_d['contact_steps']}", "f_duration": f"{eng_d['errors']['duration']:.1e}",
+        "f_restitution": f"{eng_d['errors']['restitution']:.1e}", "f_drift": f"{eng_d['errors']['energy_drift']:.1e}",
+        "fmax": f"{fmax['timestep_factor']:g}", "fmax_duration": f"{fmax['errors']['duration']:.1e}",
+        "fmax_restitution": f"{fmax['errors']['restitution']:.1e}", "fmax_drift": f"{fmax['errors']['energy_drift']:.1e}",
+        "fmax_saving": f"{eng_d[res.cost] / fmax[res.cost]:.1f}",
+        "rolling_resolution": f"{front_candidates(res, 'engine')[2]['rolling']:.0e}",
+        "engine_axis_f": on_axis(res, "engine", "timestep_factor"),
+        "grid_inertial": f"{grid_v[0]['inertial_number']:.1e}",
+        "grid_fmax": f"{max(r['timestep_factor'] for r in grid_v):g}",
+        "grid_worst_q": f"{worst_f['errors']['peak_deviatoric']:.1e}", "floor_q": f"{floor['peak_deviatoric']:.1e}",
+        "floor_v": f"{floor['eps_v_limit']:.1e}", "test_axis_f": on_axis(res, "test", "timestep_factor"),
+        # local damping
+        "damping_list": ", ".join(f"alpha = {r['local_damping']:g}: " + ", ".join(
+            f"`{titles[k]}` {r['errors'][k]:.1e}" for k in TEST_ERRORS) for r in damp),
+        "test_axis_alpha": on_axis(res, "test", "local_damping"),
+        # skin, platen velocity
+        "skin_list": ", ".join(f"skin {r['skin_factor']:g}: {r['steps']:,} steps, {r[res.cost]:.3g} s" for r in skins),
+        "test_axis_skin": on_axis(res, "test", "skin_factor"), "engine_axis_skin": on_axis(res, "engine", "skin_factor"),
+        "speed_list": ", ".join(f"I = {r['inertial_number']:.0e}: `e_v` {r['errors']['eps_v_limit']:.1e}, "
+                                f"{r[res.cost]:.3g} s" for r in speeds),
+        "test_axis_vp": on_axis(res, "test", "platen_velocity"), "quasi_static_inertial": f"{QUASI_STATIC_INERTIAL:.0e}".replace("e-0", "e-"),
+        # what is measured
+        "history_rows": f"{s.history_rows}", "ref_f": f"{ref['timestep_factor']:g}",
+        "ref_vp": f"{ref['platen_velocity']:.3g}", "ref_inertial": f"{ref['inertial_number']:.1e}",
+        "test_errors": _bullets([f"`{title}`: {what}" for title, what in TEST_ERRORS.values()]),
+        "floor_runs": f"{s.floor_runs}",
+        "floor_changes": ", ".join(f"{x:+.1%}" for x in TIMESTEP_PERTURBATIONS[: s.floor_runs]),
+        "floor_list": ", ".join(f"`{titles[k]}` {x:.1e}" for k, x in floor.items()),
+        "acceleration_cycles": f"{t['acceleration_cycles']}", "box_particles": f"{eng_d['box_particles']}", "energy_steps": f"{s.energy_steps:,}",
+        "engine_errors": _bullets([f"`{title}`: {what}" for title, what in ENGINE_ERRORS.values()]),
+        # tables
+        "test_table": "\n".join(load_table(res).markdown()), "engine_table": "\n".join(engine_table(res).markdown()),
+        "size_table": "\n".join(size_table(res).markdown()),
+        "ref_peak_kpa": f"{ref['quantities']['peak_deviatoric'] / 1e3:.1f}",
+        "ref_eps_v": f"{ref['quantities']['eps_v_limit']:.4g}",
+        "ref_confining_kpa": f"{ref['quantities']['confining'] / 1e3:.1f}", "target_kpa": f"{t['target'] / 1e3:.0f}",
+    }
+    # the reference at other dampings (reference_dampings), against the floor
+    moved = t.get("reference_damping", [])
+    beyond = [f"{x['local_damping']:g}" for x in moved if any(x["errors"][k] > floor[k] for k in TEST_ERRORS)]
+    verdict = fill(fragments["reference_depends"], {"alphas": ", ".join(beyond)}) if beyond else \
+        fill(fragments["reference_holds"], {})
+    v["reference_damping"] = fill(fragments["reference_alone"], v) if not moved else fill(
+        fragments["reference_moves"], v | {"verdict": verdict, "moved": "; ".join(
+            f"alpha = {x['local_damping']:g}: `e_q` {x['errors']['peak_deviatoric']:.1e}, "
+            f"`e_v` {x['errors']['eps_v_limit']:.1e}" for x in moved)})
+    eng_a = next((r for r in res.engine if r["axis"] == "local_damping" and r["local_damping"] == d.local_damping), None)
+    v["damped_dynamics"] = "" if eng_a is None else fill(fragments["damped_dynamics"], v | {
+        "restitution": f"{eng_a['errors']['restitution']:.0%}", "rolling": f"{eng_a['errors']['rolling']:.0%}"})
+    v["particle_count"] = ""
     sz = res.size
     if len(sz) > 1:
-        slow = [r["errors"]["peak_deviatoric"] for r in t["rows"] if r["inertial_number"] <= 1e-3]
-        L.append("**Particle count.** Not a shipped default (the paper fixes the specimen). Against the largest "
-                 f"specimen ({sz[-1]['particles']:,} disks): "
-                 + ", ".join(f"{r['particles']:,} disks `e_q` {r['errors']['peak_deviatoric']:.1e}" for r in sz[:-1])
-                 + f"; the cost per strain grows from {sz[0]['per_percent'][res.cost]:.3g} to "
-                 f"{sz[-1]['per_percent'][res.cost]:.3g} s per 1 % strain, {sz[-1]['per_percent'][res.cost] / sz[0]['per_percent'][res.cost]:.0f} "
-                 f"times for {sz[-1]['particles'] / sz[0]['particles']:.0f} times the disks (the fixed work of each "
-                 "control interval weighs on small specimens). The size error of the study's own "
-                 f"{sz[0]['particles']}-disk specimen is {sz[0]['errors']['peak_deviatoric'] / max(slow):.0f} times the "
-                 f"largest `e_q` of any choice above with I <= 1e-3 ({max(slow):.1e}): its numbers rank the "
-                 "choices, they do not measure the material.")
-    return L
+        slow = max(r["errors"]["peak_deviatoric"] for r in t["rows"] if r["inertial_number"] <= QUASI_STATIC_INERTIAL)
+        first, last = sz[0]["per_percent"][res.cost], sz[-1]["per_percent"][res.cost]
+        v["particle_count"] = fill(fragments["particle_count"], v | {
+            "largest_particles": f"{sz[-1]['particles']:,}",
+            "size_list": ", ".join(f"{r['particles']:,} disks `e_q` {r['errors']['peak_deviatoric']:.1e}" for r in sz[:-1]),
+            "size_cost_first": f"{first:.3g}", "size_cost_last": f"{last:.3g}", "size_cost_ratio": f"{last / first:.0f}",
+            "size_particle_ratio": f"{sz[-1]['particles'] / sz[0]['particles']:.0f}",
+            "own_particles": f"{sz[0]['particles']}",
+            "size_error_ratio": f"{sz[0]['errors']['peak_deviatoric'] / slow:.0f}", "slow_worst_q": f"{slow:.1e}"})
+    return v
 
 
-def page_lines(res: Result, png_name: str) -> list[str]:
-    """The markdown page: how it was made, the verdicts, why the defaults, the tables."""
-    s, d, t = res.settings, res.defaults, res.test
-    ref, floor = t["reference"], t["floor"]
-    default = next(r for r in t["rows"] if r["default"])
-    stamp = time.strftime("%Y-%m-%d %H:%M", time.localtime())
-    quiet = [r["wall_time"] / r["cpu_time"] for r in t["rows"] if r["cpu_time"] > 0]
-    L = ["# Speed against error", "",
-         "What each accuracy choice costs in time and what it costs in error, so that a time-step factor, a "
-         "loading velocity, a damping coefficient, a Verlet skin and a specimen size can be chosen from one "
-         "page. Generated by `biax bench --study` (`scripts/speed_vs_error.sh`) with `biaxcli/study.py`; the "
-         "engine's closed-form scenes are `biaxcli/scenes.py` (shared with `tests/test_engine.py`).", "",
-         f"**This run**: {stamp}, **{s.label} settings** (`--fast` is the ~1 minute smoke version), base config "
-         f"`{res.config_path}` ({res.particles} disks), {res.threads} numba thread(s) "
-         "(`NUMBA_NUM_THREADS=1`: on the shared, oversubscribed 2-core development machine parallel numba gives "
-         f"meaningless timings), {res.wall_time:.0f} s in all. The machine was shared with other agents' work "
-         f"while it ran: the wall time of a run was 1.0 to {max(quiet):.1f} times its CPU time (median "
-         f"{np.median(quiet):.2f}). The front therefore compares the **{_cost_name(res)}** of the one-thread "
-         "process, which is what the wall time of a quiet machine is and does not count other jobs' work; "
-         "both are in the tables. Absolute times are of this machine; the ratios within this one run are what "
-         f"matter. Times are medians of {s.repeats} repeats for runs under {s.repeat_below:g} s (of as many "
-         f"as take {s.timed_total:g} s, at most {s.max_repeats}, for shorter ones), one run otherwise.", "",
-         f"![speed against error]({png_name})", "",
-         "## The shipped defaults and the front", "",
-         f"Defaults: `engine.timestep_factor` = {d.timestep_factor:g}, `loading.local_damping` = "
-         f"{d.local_damping:g}, `engine.skin_factor` = {d.skin_factor:g}, `loading.platen_velocity` = "
-         f"{d.platen_velocity:g} m/s (Table 2's v_p; nominal I = {default['inertial_number']:.1e} on this "
-         "specimen). A point is on the front when no other point is no more expensive and no less accurate "
-         f"and better in one beyond the resolution: costs within {TIME_TOLERANCE:.0%} count as equal, and "
-         "whole-test errors within the scatter floor (below). The engine part's front is that of its undamped "
-         "rows (f and skin). Against all the points of each part:", ""]
-    L += [f"- {line}" for line in verdicts(res)]
-    L += ["", "A user picks one value of each choice and gets all its errors at once, so the front a default "
-          "must sit on is the joint one: on its axis (the other choices at their defaults), no other value "
-          "may be no more expensive and no less accurate in every error, whole test and engine cases "
-          "together (`study.dominance_all`; the same resolutions). The per-error fronts above and in the "
-          "table below show what each error alone would choose:", ""]
-    L += [f"- {line}" for line in joint_verdicts(res)]
-    L += ["", "Each default on its own axis (the other choices at their defaults; \"no\" names the cheapest "
-          "point that beats it, with its cost and error):", ""]
-    L += axis_table(res)
-    L += ["", "## Why these defaults", ""]
-    L += why_lines(res)
-    L += ["", "## What is measured", "",
-          "**Whole test** (`run_test_part`): the specimen of the base config is generated, seated and "
-          "homogenized once by the pipeline; the load stage then runs from the pipeline's own starting point "
-          "(the end checkpoint of the stage before) once per choice, through `stages.load.advance` in the "
-          "pipeline's chunks with its blow-up check (snapshots off, about "
-          f"{s.history_rows} history rows per run). The time is that of the load stage alone. Choices: the "
-          "grid f x v_p at the default skin and alpha, then alpha and the skin one at a time. The reference is "
-          f"the run with the smallest factor and the slowest platens (f = {ref['timestep_factor']:g}, v_p = "
-          f"{ref['platen_velocity']:.3g} m/s, I = {ref['inertial_number']:.1e}). Errors:", ""]
-    L += [f"- `{title}`: {what}" for title, what in TEST_ERRORS.values()]
-    L += ["",
-          f"**Scatter floor**: the default run repeated {s.floor_runs} times with f changed by "
-          f"{', '.join(f'{x:+.1%}' for x in TIMESTEP_PERTURBATIONS[: s.floor_runs])}: no systematic effect (the "
-          "step's error goes as f^2), but a trajectory decorrelated from the first step on, as by any real "
-          "change of a choice. The largest difference to the default run is the resolution of one run of this "
-          "specimen: " + ", ".join(f"`{TEST_ERRORS[k][0]}` {v:.1e}" for k, v in floor.items())
-          + ". (Moving the particles by 1e-6 to 1e-4 mean radii instead gave an `e_q` floor 3 to 10 times "
-          "smaller on quick.toml, measured once while writing the study: such a perturbation apparently has "
-          "not grown fully within one test.)", "",
-          "**Inertial number**: I = (2 v_p / H0) d sqrt(rho / p) (`stages.load.inertial_number`, GDR MiDi 2004) "
-          "with p the confining stress for the nominal value; the measured one is the mean of the load "
-          "history's `inertial_number` (p = the platen stress, the acceleration over N_p = "
-          f"{res.test.get('acceleration_cycles', 400)} cycles included, so it is below the nominal one, most "
-          "when the test is short).", "",
-          "**Engine cases** (`run_engine_part`): the time-step factor and the skin varied undamped, local "
-          "damping at the default factor and skin. The answers are the undamped ones, so a damped row shows "
-          "what local damping does to a dynamic event, not an integration error. The cost is that of the "
-          f"144-disk frictional box over the simulated time of {s.energy_steps:,} steps at f = "
-          f"{d.timestep_factor:g}; the collision and the rolling disk cost ~1/f too.", ""]
-    L += [f"- `{title}`: {what}" for title, what in ENGINE_ERRORS.values()]
-    L += ["",
-          "**Particle count** (`run_size_part`): the base specimen's width and height scaled, each specimen "
-          "generated, seated and homogenized, then loaded with the defaults at the same nominal I (v_p scaled "
-          "with the height, so the steps to the strain limit stay the same). The errors are against the "
-          "largest specimen, so they hold the size effect and the specimen-to-specimen scatter (one seed per "
-          "size) together.", "",
-          "## Whole test", ""]
-    L += load_table(res)
-    L += ["", f"Reference: peak q = {ref['quantities']['peak_deviatoric'] / 1e3:.1f} kPa, eps_v at the limit = "
-          f"{ref['quantities']['eps_v_limit']:.4g}, mean sigma_x measured = "
-          f"{ref['quantities']['confining'] / 1e3:.1f} kPa (target {t['target'] / 1e3:.0f} kPa).",
-          "", "## Engine cases", ""]
-    L += engine_table(res)
-    L += ["", "## Particle count", ""]
-    L += size_table(res)
-    L += ["", "## Rerun", "", "```bash",
-          "scripts/speed_vs_error.sh            # the default settings: writes this page and its figure",
-          "scripts/speed_vs_error.sh --fast     # the ~1 minute smoke version (overwrites them too)",
-          "biax bench --study --fast --doc /tmp/sve.md   # elsewhere; --config, --workdir, --threads", "```"]
-    return L
+def render_page(res: Result, png_name: str, template: str | Path = TEMPLATE) -> str:
+    """The markdown page of ``res``: the template's ``page`` fragment filled by :func:`page_values`."""
+    fragments = read_template(template)
+    return fill(fragments["page"], page_values(res, png_name, fragments)) + "\n"
+
+
+def write_doc(res: Result, path: str | Path, template: str | Path = TEMPLATE) -> Path:
+    """Write the page (markdown) at ``path``, its figure beside it (same name, .png) and the
+    results it was made from (.json, :func:`save_result`)."""
+    path = Path(path)
+    png = path.with_suffix(".png")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    page = render_page(res, png.name, template)
+    figure(res, png)
+    save_result(res, path.with_suffix(".json"))
+    path.write_text(page)
+    return path
+
+
+def _plain(x):
+    """JSON for numpy scalars (rows hold python and numpy numbers alike)."""
+    if isinstance(x, np.generic):
+        return x.item()
+    raise TypeError(f"not JSON: {type(x).__name__}")
+
+
+def save_result(res: Result, path: str | Path) -> Path:
+    """``res`` as JSON (NaN for a missing value), so the page can be rendered again without a run."""
+    path = Path(path)
+    out = dataclasses.asdict(res)
+    out["test"] = {k: v for k, v in out.get("test", {}).items() if k != "reference"}  # the row marked reference
+    path.write_text(json.dumps(out, default=_plain, indent=1) + "\n")
+    return path
+
+
+def load_result(path: str | Path) -> Result:
+    """The Result that :func:`save_result` wrote."""
+    raw = json.loads(Path(path).read_text())
+    settings = Settings(**{k: tuple(x) if isinstance(x, list) else x for k, x in raw.pop("settings").items()})
+    res = Result(settings=settings, defaults=Defaults(**raw.pop("defaults")), **raw)
+    rows = res.test.get("rows", [])
+    res.test["reference"] = next((r for r in rows if r.get("reference")), None)
+    return res

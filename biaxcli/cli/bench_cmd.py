@@ -22,16 +22,17 @@ def register(app: typer.Typer) -> None:
         damping: Annotated[float, typer.Option(help="local damping coefficient")] = 0.0,
         threads: Annotated[Optional[int], typer.Option(help="numba threads (default: all cores; 1 with --study)")] = None,
         write_packing: Annotated[Optional[str], typer.Option(help="also write the scene as CSV here")] = None,
-        study: Annotated[bool, typer.Option("--study", help="run the speed-error study instead (docs/speed-vs-error.md)")] = False,
-        fast: Annotated[bool, typer.Option("--fast", help="with --study: the ~1 minute smoke version")] = False,
+        study: Annotated[bool, typer.Option("--study", help="run the speed-error study instead (writes a page, its figure and its results)")] = False,
+        fast: Annotated[bool, typer.Option("--fast", help="with --study: the smoke version (fewer choices, no repeats)")] = False,
         config: Annotated[str, typer.Option(help="with --study: the specimen's config")] = "configs/quick.toml",
-        doc: Annotated[str, typer.Option(help="with --study: the page to write (its figure beside it, .png)")] = "docs/speed-vs-error.md",
+        output: Annotated[str, typer.Option("--output", "-o", help="with --study: the page to write (its figure .png and results .json beside it)")] = "speed-vs-error.md",
+        from_results: Annotated[Optional[str], typer.Option(help="with --study: write the page from these results (.json) instead of running the study")] = None,
         workdir: Annotated[Optional[str], typer.Option(help="with --study: keep the specimens' runs here (default: a temporary directory)")] = None,
     ) -> None:
         """Nanoseconds per particle-step of the engine (median of repeats, JIT excluded); with
         --study, the speed-error study: wall time against error for each accuracy choice."""
         if study:
-            _study(fast, config, doc, workdir, 1 if threads is None else threads)
+            _study(fast, config, output, workdir, 1 if threads is None else threads, from_results)
             return
         if fast:
             typer.echo("error: --fast: only with --study", err=True)
@@ -50,8 +51,9 @@ def register(app: typer.Typer) -> None:
         typer.echo(out)
 
 
-def _study(fast: bool, config: str, doc: str, workdir: str | None, threads: int) -> None:
-    """``biax bench --study``: run :func:`biaxcli.study.run_study`, write the page, print the tables."""
+def _study(fast: bool, config: str, doc: str, workdir: str | None, threads: int, from_results: str | None) -> None:
+    """``biax bench --study``: run :func:`biaxcli.study.run_study` (or load its results), write the
+    page, print the tables."""
     from .. import study as st
     from ..pipeline import RunError
     from ..stages.base import StageError
@@ -63,14 +65,21 @@ def _study(fast: bool, config: str, doc: str, workdir: str | None, threads: int)
         typer.echo(f"error: --threads = {threads}: must be in [1, {numba.config.NUMBA_NUM_THREADS}] "
                    f"(NUMBA_NUM_THREADS)", err=True)
         raise typer.Exit(2)
-    _load(config, None)  # exit 2 with the problems of a bad config, before anything runs
+    if from_results is None:
+        _load(config, None)  # exit 2 with the problems of a bad config, before anything runs
+    else:
+        try:
+            stored = st.load_result(from_results)
+        except (OSError, ValueError) as exc:
+            typer.echo(f"error: --from-results {from_results}: {exc}", err=True)
+            raise typer.Exit(2)
     try:
-        res = st.run_study(config, st.FAST if fast else st.FULL, workdir=workdir, threads=threads,
-                           log=lambda line: typer.echo(line, err=True))
+        res = stored if from_results else st.run_study(
+            config, st.FAST if fast else st.FULL, workdir=workdir, threads=threads,
+            log=lambda line: typer.echo(line, err=True))
         page = st.write_doc(res, doc)
     except (RunError, StageError, OSError) as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(1)
-    typer.echo("\n".join(st.verdicts(res) + [""] + st.load_table(res) + [""] + st.engine_table(res) + [""]
-                         + st.size_table(res)))
-    typer.echo(f"wrote {page} and {page.with_suffix('.png')}", err=True)
+    typer.echo("\n".join(st.console_lines(res)))
+    typer.echo(f"wrote {page}, {page.with_suffix('.png')} and {page.with_suffix('.json')}", err=True)
