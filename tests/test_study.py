@@ -8,6 +8,7 @@ kernels cached).
 from __future__ import annotations
 
 import math
+import string
 from pathlib import Path
 
 import numpy as np
@@ -210,3 +211,152 @@ def test_cli_refuses_bad_study_options(tmp_path):
     assert r.exit_code == 2 and "--study" in r.output
     r = runner.invoke(app, ["bench", "--study", "--config", str(tmp_path / "missing.toml")])
     assert r.exit_code == 2 and "missing.toml" in r.output
+
+
+# ------------------------------------------------------------------------------------------------
+# the page: the template filled from a fabricated Result (no run)
+
+
+def _fabricated_result():
+    """A small study Result with every key the page reads and distinctive numbers: 3 factors x 3
+    platen velocities, two other dampings, one other skin, three specimen sizes."""
+    s = study.Settings(timestep_factors=(0.1, 0.3, 1.0), inertial_numbers=(1e-4, 1e-2), local_dampings=(0.0, 0.3, 0.7),
+                       skin_factors=(0.2, 0.4), size_scales=(1.0, 2.0, 3.0), repeats=2, floor_runs=2,
+                       reference_dampings=(0.0, 0.7), energy_steps=5000, label="fabricated")
+    d = study.Defaults(0.3, 0.3, 0.2, 0.05)
+    engine = []
+    for k, (axis, f, skin, a) in enumerate([("timestep_factor", 0.1, 0.2, 0.0), ("timestep_factor", 0.3, 0.2, 0.0),
+                                            ("timestep_factor", 1.0, 0.2, 0.0), ("skin_factor", 0.3, 0.4, 0.0),
+                                            ("local_damping", 0.3, 0.2, 0.3), ("local_damping", 0.3, 0.2, 0.7)]):
+        cost = 0.29 / f * (1.0 + 0.01 * k)
+        engine.append({"axis": axis, "timestep_factor": f, "skin_factor": skin, "local_damping": a,
+                       "wall_time": 1.01 * cost, "cpu_time": cost, "calls": 1, "steps": int(30000 / f) + k,
+                       "contact_steps": round(math.pi / f), "rolling_resolution": 6.1e-6, "box_particles": 144,
+                       "errors": {"duration": 0.04 * f * f + 1e-5 * k, "restitution": 0.011 * f * f + 0.3 * a,
+                                  "rolling": 3.1e-7 + 0.5 * a, "energy_drift": 7.3e-3 * f * f},
+                       "default": (f, skin, a) == (0.3, 0.2, 0.0)})
+    rows = [{"axis": "timestep_factor x platen_velocity", "timestep_factor": f, "skin_factor": 0.2,
+             "local_damping": 0.3, "platen_velocity": v} for v in (0.00483, 0.05, 0.483) for f in s.timestep_factors]
+    rows += [{"axis": "local_damping", "timestep_factor": 0.3, "skin_factor": 0.2, "local_damping": a,
+              "platen_velocity": 0.05} for a in (0.0, 0.7)]
+    rows += [{"axis": "skin_factor", "timestep_factor": 0.3, "skin_factor": 0.4, "local_damping": 0.3,
+              "platen_velocity": 0.05}]
+    for k, r in enumerate(rows):
+        steps = int(4800 * 0.3 / r["timestep_factor"] * 0.05 / r["platen_velocity"]) + 10 * k
+        r.update({"inertial_number": 3.3e-4 * r["platen_velocity"] / 0.05,
+                  "inertial_measured": 2.9e-4 * r["platen_velocity"] / 0.05, "wall_time": 2.754e-5 * steps,
+                  "cpu_time": 2.7e-5 * steps, "calls": 1, "steps": steps, "dt": 1e-7, "status": "ok",
+                  "quantities": {"peak_deviatoric": 6.244e5 * (1 + 0.001 * k), "eps_v_limit": -0.006583 - 1e-5 * k,
+                                 "confining": 1.0002e6, "confining_low": 0.99e6, "confining_high": 1.01e6},
+                  "errors": {"peak_deviatoric": 1.1e-3 * (k + 1) + 0.02 * r["platen_velocity"],
+                             "eps_v_limit": 1.3e-3 * ((7 * k) % 5 + 1) + 0.03 * r["platen_velocity"],
+                             "confining": 1.9e-5 * ((3 * k) % 4 + 1), "confining_max": 3.0e-3 + 1e-4 * k},
+                  "default": (r["timestep_factor"], r["skin_factor"], r["local_damping"], r["platen_velocity"])
+                  == (0.3, 0.2, 0.3, 0.05)})
+    rows[0]["reference"] = True
+    rows[0]["errors"] = {"peak_deviatoric": 0.0, "eps_v_limit": 0.0, "confining": 0.0, "confining_max": 1.5e-3}
+    rows[-1]["status"] = "blew up: overlap"
+    errs = lambda q, v: {"peak_deviatoric": q, "eps_v_limit": v, "confining": 1e-5, "confining_max": 5e-4}
+    test = {"rows": rows, "reference": rows[0], "target": 1e6, "acceleration_cycles": 400,
+            "floor": {"peak_deviatoric": 7.1e-3, "eps_v_limit": 3.4e-3, "confining": 2.1e-5, "confining_max": 7.2e-4},
+            "reference_damping": [{"local_damping": 0.0, "errors": errs(0.13, 0.086)},
+                                  {"local_damping": 0.7, "errors": errs(5.4e-3, 1.3e-3)}]}
+    size = []
+    for k, (scale, n) in enumerate([(1.0, 123), (2.0, 495), (3.0, 1114)]):
+        cost = 0.13 * n / 123
+        last = k == 2
+        size.append({"scale": scale, "particles": n, "platen_velocity": 0.05 * scale, "inertial_number": 3.3e-4,
+                     "build_time": 0.386 * scale, "wall_time": cost, "cpu_time": cost, "calls": 1, "steps": 4800 + k,
+                     "status": "ok", "per_percent": {"wall_time": cost, "cpu_time": cost}, "quantities": {},
+                     "errors": {"peak_deviatoric": 0.0 if last else 0.26 / (k + 1),
+                                "eps_v_limit": 0.0 if last else 0.12 / (k + 1),
+                                "confining": 0.0 if last else 2.5e-4, "confining_max": 3.0e-3}})
+    res = study.Result(s, d, "configs/quick.toml", 123, engine=engine, test=test, size=size, wall_time=165.0,
+                       threads=1, date="2026-12-13 17:05")
+    study.mark_fronts(res)
+    return res
+
+
+def _section(page: str, title: str) -> str:
+    return page.split(f"## {title}\n", 1)[1].split("\n## ", 1)[0]
+
+
+def test_page_fills_every_placeholder_and_carries_the_numbers():
+    res = _fabricated_result()
+    fragments = study.read_template()
+    names = set().union(*(string.Template(text).get_identifiers() for text in fragments.values()))
+    assert {"page", "particle_count", "reference_moves", "damped_dynamics"} <= set(fragments) and len(names) > 50
+    page = study.render_page(res, "fig.png")
+    assert "$" not in page and "@@" not in page  # every placeholder filled, no template syntax left
+    assert "**This run**: 2026-12-13 17:05, **fabricated settings**" in page and "![speed against error](fig.png)" in page
+    # the tables carry the rows given, one line each, the defaults' row emphasised
+    whole = _section(page, "Whole test")
+    for r in res.test["rows"]:
+        line = next(x for x in whole.splitlines() if f"| {r['steps']:,} |" in x.replace("**", ""))
+        for k in study.TEST_ERRORS:
+            assert f" {r['errors'][k]:.1e} " in line.replace("**", "")
+        assert line.startswith("| **0.3** |") == r["default"]
+    assert "| 0.3 | 0.4 | 0.3 | 0.05 |" in whole and "blew up: overlap" in whole
+    assert "peak q = 624.4 kPa, eps_v at the limit = -0.006583, mean sigma_x measured = 1000.2 kPa (target 1000 kPa)" in whole
+    engine = _section(page, "Engine cases")
+    for r in res.engine:
+        assert f"| {r['steps']:,} | {r['contact_steps']} | {r['wall_time']:.3g} | {r['cpu_time']:.3g} | " \
+               f"{r['errors']['duration']:.1e} |" in engine.replace("**", "")
+    sizes = _section(page, "Particle count")
+    assert "| 3 | 1,114 | 0.15 | 4,802 | 1.16 |" in sizes and "reference (largest)" in sizes
+    # the prose quotes the run's numbers: the floor, the reference's other dampings, the sizes
+    assert "`e_q` 7.1e-03, `e_v` 3.4e-03, `e_s3` 2.1e-05, `e_s3max` 7.2e-04" in page
+    assert "alpha = 0: `e_q` 1.3e-01, `e_v` 8.6e-02; alpha = 0.7: `e_q` 5.4e-03, `e_v` 1.3e-03" in page
+    assert "the curve depends on alpha = 0 beyond the scatter" in page  # 0.7 moves it less than the floor
+    assert "a head-on collision rebounds 9% slower and a sliding disk ends rolling 15% slower" in page
+    assert "Against the largest specimen (1,114 disks): 123 disks `e_q` 2.6e-01, 495 disks `e_q` 1.3e-01" in page
+    assert "the 144-disk frictional box over the simulated time of 5,000 steps at f = 0.3" in page
+    assert all(f"- {line}\n" in page for line in study.verdicts(res) + study.joint_verdicts(res))
+
+
+def test_page_picks_its_sentences_by_the_results():
+    res = _fabricated_result()
+    for x in res.test["reference_damping"]:
+        x["errors"] = {k: 0.1 * v for k, v in res.test["floor"].items()}
+    page = study.render_page(res, "fig.png")
+    assert "So the reference does not depend on alpha within the scatter." in page and "depends on alpha =" not in page
+    res.test["reference_damping"] = []
+    res.engine = [r for r in res.engine if r["local_damping"] != res.defaults.local_damping]
+    res.size = res.size[:1]
+    page = study.render_page(res, "fig.png")
+    assert "The reference is itself damped at the default alpha. PFC's" in page and "moves by" not in page
+    assert "What damping costs is the dynamics, which" in page and "**Particle count.**" not in page
+    assert "$" not in page
+
+
+def test_template_format(tmp_path):
+    t = tmp_path / "t.md.in"
+    t.write_text("@@# a comment\n@@ page\n# ${title}\n\n${body}\n\n@@ body\n  indented ${x}\n@@# another\n")
+    frags = study.read_template(t)
+    assert frags == {"page": "# ${title}\n\n${body}", "body": "  indented ${x}"}
+    assert study.fill(frags["page"], {"title": "T", "body": "B", "unused": "U"}) == "# T\n\nB"
+    with pytest.raises(ValueError, match="body"):
+        study.fill(frags["page"], {"title": "T"})
+    with pytest.raises(ValueError, match="placeholder"):
+        study.fill("costs $5", {})
+    t.write_text("stray text\n@@ page\nx\n")
+    with pytest.raises(ValueError, match="before the first fragment"):
+        study.read_template(t)
+
+
+def test_results_round_trip_and_cli_writes_into_the_working_directory(tmp_path, monkeypatch):
+    res = _fabricated_result()
+    res.test["rows"][3]["errors"]["eps_v_limit"] = math.nan  # a run without a value survives too
+    stored = study.save_result(res, tmp_path / "results.json")
+    again = study.load_result(stored)
+    assert again.settings == res.settings and again.test["reference"] is again.test["rows"][0]
+    assert study.render_page(again, "fig.png") == study.render_page(res, "fig.png")
+    monkeypatch.chdir(tmp_path)
+    r = CliRunner().invoke(app, ["bench", "--study", "--from-results", str(stored)])
+    assert r.exit_code == 0, r.output
+    assert {p.name for p in tmp_path.iterdir()} >= {"speed-vs-error.md", "speed-vs-error.png", "speed-vs-error.json"}
+    assert (tmp_path / "speed-vs-error.md").read_text() == study.render_page(res, "speed-vs-error.png")
+    r = CliRunner().invoke(app, ["bench", "--study", "--from-results", str(stored), "-o", "out/page.md"])
+    assert r.exit_code == 0 and (tmp_path / "out" / "page.md").exists() and (tmp_path / "out" / "page.png").exists()
+    r = CliRunner().invoke(app, ["bench", "--study", "--from-results", str(tmp_path / "missing.json")])
+    assert r.exit_code == 2 and "missing.json" in r.output
