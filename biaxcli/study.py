@@ -690,8 +690,22 @@ def _cost_name(res: Result) -> str:
     return "CPU time" if res.cost == "cpu_time" else "wall time"
 
 
-def _cheapest(rows: list, cost: str) -> dict:
-    return min(rows, key=lambda r: r[cost])
+def _title(kind: str) -> str:
+    """The column title of an error kind of :data:`TEST_ERRORS` or :data:`ENGINE_ERRORS`."""
+    return (TEST_ERRORS | ENGINE_ERRORS)[kind][0]
+
+
+def standing(res: Result, part: str, axis: str | None = None) -> tuple[dict, dict]:
+    """Where the defaults' point of ``part`` stands among the part's points (or those on ``axis``
+    through the defaults): (its row, {error kind: (the rows that dominate it, the cheapest of them
+    or None)})."""
+    rows, kinds, _ = front_candidates(res, part, axis)
+    default = next(r for r in rows if r["default"])
+    out = {}
+    for kind in kinds:
+        beat = beaten_by(res, part, default, kind, axis)
+        out[kind] = (beat, min(beat, key=lambda r: r[res.cost]) if beat else None)
+    return default, out
 
 
 def verdicts(res: Result) -> list[str]:
@@ -699,14 +713,12 @@ def verdicts(res: Result) -> list[str]:
     points, and if not, what beats it."""
     lines = []
     for part in ("test", "engine"):
-        rows, kinds, _ = front_candidates(res, part)
-        default = next(r for r in rows if r["default"])
-        for kind, (title, _) in kinds.items():
-            beat = beaten_by(res, part, default, kind)
+        default, kinds = standing(res, part)
+        for kind, (beat, best) in kinds.items():
+            title = _title(kind)
             line = f"{part} {title}: {'NOT ' if beat else ''}on the front ({default[res.cost]:.3g} s, " \
                 f"{title} {default['errors'][kind]:.1e})"
             if beat:
-                best = _cheapest(beat, res.cost)
                 line += (f": {len(beat)} point(s) beat it, the cheapest {_choice(best, default)} "
                          f"({best[res.cost]:.3g} s, {title} {best['errors'][kind]:.1e})")
             lines.append(line)
@@ -716,13 +728,11 @@ def verdicts(res: Result) -> list[str]:
 def on_axis(res: Result, part: str, axis: str) -> str:
     """'On its test axis the default is on the front of `e_q`; it is beaten on `e_v` by f=1 (...).'
     for the default on ``axis`` (one of :data:`AXES`) of ``part``."""
-    rows, kinds, _ = front_candidates(res, part, axis)
-    default = next(r for r in rows if r["default"])
+    default, kinds = standing(res, part, axis)
     on, off = [], []
-    for kind, (title, _) in kinds.items():
-        beat = beaten_by(res, part, default, kind, axis)
+    for kind, (beat, best) in kinds.items():
+        title = _title(kind)
         if beat:
-            best = _cheapest(beat, res.cost)
             off.append(f"`{title}` by {_choice(best, default)} ({best[res.cost]:.3g} s against "
                        f"{default[res.cost]:.3g} s, {best['errors'][kind]:.1e} against {default['errors'][kind]:.1e})")
         else:
@@ -762,7 +772,6 @@ def joint_verdicts(res: Result) -> list[str]:
     """One line per choice: is its default on the joint front of its axis (:func:`dominance_all`),
     and if not, which value beats it in every error."""
     d = res.defaults
-    titles = {k: t for k, (t, _) in (TEST_ERRORS | ENGINE_ERRORS).items()}
     lines = []
     for axis in AXES:
         rows, kinds, tols = joint_rows(res, axis)
@@ -770,10 +779,10 @@ def joint_verdicts(res: Result) -> list[str]:
                           TIME_TOLERANCE, tols)
         k = next(i for i, r in enumerate(rows) if r["default"])
         beat = [r for r, flag in zip(rows, m[k]) if flag]
-        errs = ", ".join(titles[x] for x in kinds)
+        errs = ", ".join(_title(x) for x in kinds)
         head = f"`{axis}` = {getattr(d, axis):g}: "
         if beat:
-            best = _cheapest(beat, "cost")
+            best = min(beat, key=lambda r: r["cost"])
             lines.append(head + f"NOT on the joint front of its {len(rows)} values ({errs}): {best['label']} "
                          f"costs {best['cost']:.3g} s against {rows[k]['cost']:.3g} s and is no worse in any "
                          "error")
@@ -785,7 +794,7 @@ def joint_verdicts(res: Result) -> list[str]:
                 for r in cheaper:
                     lost = max(kinds, key=lambda x, r=r: (r["errors"][x] - rows[k]["errors"][x]) /
                                max(abs(rows[k]["errors"][x]), 1e-300))
-                    worse.append(f"{r['label']} loses on {titles[lost]} ({r['errors'][lost]:.1e} against "
+                    worse.append(f"{r['label']} loses on {_title(lost)} ({r['errors'][lost]:.1e} against "
                                  f"{rows[k]['errors'][lost]:.1e})")
                 why = "; every cheaper value is worse in some error: " + "; ".join(worse)
             lines.append(head + f"on the joint front of its {len(rows)} values ({errs}){why}")
@@ -829,12 +838,9 @@ def axis_table(res: Result) -> Table:
         for part in ("test", "engine"):
             if AXES[axis][0 if part == "test" else 1] is None:
                 continue
-            rows, kinds, _ = front_candidates(res, part, axis)
-            default = next(r for r in rows if r["default"])
+            default, kinds = standing(res, part, axis)
             cells = {}
-            for kind in kinds:
-                beat = beaten_by(res, part, default, kind, axis)
-                best = _cheapest(beat, res.cost) if beat else None
+            for kind, (_, best) in kinds.items():
                 cells[kind] = "on" if best is None else \
                     f"no: {_choice(best, default)} ({best[res.cost]:.2g} s, {best['errors'][kind]:.1e})"
             table.add([f"{axis} = {getattr(d, axis):g}", part, *(cells.get(k, "") for k in TEST_ERRORS | ENGINE_ERRORS)])
@@ -1050,7 +1056,6 @@ def page_values(res: Result, png_name: str, fragments: dict[str, str]) -> dict[s
     ``fragments`` filled and picked here."""
     s, d, t = res.settings, res.defaults, res.test
     ref, floor = t["reference"], t["floor"]
-    titles = {k: title for k, (title, _) in TEST_ERRORS.items()}
     default = next(r for r in t["rows"] if r["default"])
     quiet = [r["wall_time"] / r["cpu_time"] for r in t["rows"] if r["cpu_time"] > 0]
     eng = [r for r in res.engine if r["axis"] == "timestep_factor"]
@@ -1088,7 +1093,7 @@ def page_values(res: Result, png_name: str, fragments: dict[str, str]) -> dict[s
         "floor_v": f"{floor['eps_v_limit']:.1e}", "test_axis_f": on_axis(res, "test", "timestep_factor"),
         # local damping
         "damping_list": ", ".join(f"alpha = {r['local_damping']:g}: " + ", ".join(
-            f"`{titles[k]}` {r['errors'][k]:.1e}" for k in TEST_ERRORS) for r in damp),
+            f"`{_title(k)}` {r['errors'][k]:.1e}" for k in TEST_ERRORS) for r in damp),
         "test_axis_alpha": on_axis(res, "test", "local_damping"),
         # skin, platen velocity
         "skin_list": ", ".join(f"skin {r['skin_factor']:g}: {r['steps']:,} steps, {r[res.cost]:.3g} s" for r in skins),
@@ -1102,7 +1107,7 @@ def page_values(res: Result, png_name: str, fragments: dict[str, str]) -> dict[s
         "test_errors": _bullets([f"`{title}`: {what}" for title, what in TEST_ERRORS.values()]),
         "floor_runs": f"{s.floor_runs}",
         "floor_changes": ", ".join(f"{x:+.1%}" for x in TIMESTEP_PERTURBATIONS[: s.floor_runs]),
-        "floor_list": ", ".join(f"`{titles[k]}` {x:.1e}" for k, x in floor.items()),
+        "floor_list": ", ".join(f"`{_title(k)}` {x:.1e}" for k, x in floor.items()),
         "acceleration_cycles": f"{t['acceleration_cycles']}", "box_particles": f"{eng_d['box_particles']}", "energy_steps": f"{s.energy_steps:,}",
         "engine_errors": _bullets([f"`{title}`: {what}" for title, what in ENGINE_ERRORS.values()]),
         # tables
