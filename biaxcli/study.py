@@ -1002,7 +1002,7 @@ def figure(res: Result, path: Path) -> None:
         ax.set_title(f"engine case: {title}", fontsize=9)
         ax.set_xlabel(f"{_cost_name(res)} of the {res.engine[0]['box_particles']}-disk box over a fixed simulated time (s)")
     fig.suptitle(f"biax: speed against error ({res.settings.label} settings, {res.threads} numba thread(s), "
-                 f"shared machine: cost = {_cost_name(res)})")
+                 f"cost = {_cost_name(res)})")
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
