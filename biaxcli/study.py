@@ -321,7 +321,8 @@ def run_engine_part(s: Settings, d: Defaults, log=print) -> list[dict]:
                                          s.repeats, s.repeat_below, s.timed_total, s.max_repeats)
         hit, roll = collision_case(f, k, a), rolling_case(f, k, a)
         row = {**v, "wall_time": wall, "cpu_time": cpu, "calls": calls, "steps": res["energy_steps"],
-               "box_particles": res["particles"], "contact_steps": hit["contact_steps"], "rolling_resolution": roll["rolling_resolution"],
+               "box_particles": res["particles"], "contact_steps": hit["contact_steps"],
+               "rolling_resolution": roll["rolling_resolution"],
                "errors": {"duration": hit["duration"], "restitution": hit["restitution"], "rolling": roll["rolling"],
                           "energy_drift": res["energy_drift"]},
                "default": (f, k, a) == (d.timestep_factor, d.skin_factor, 0.0)}
@@ -1100,7 +1101,8 @@ def page_values(res: Result, png_name: str, fragments: dict[str, str]) -> dict[s
         "test_axis_skin": on_axis(res, "test", "skin_factor"), "engine_axis_skin": on_axis(res, "engine", "skin_factor"),
         "speed_list": ", ".join(f"I = {r['inertial_number']:.0e}: `e_v` {r['errors']['eps_v_limit']:.1e}, "
                                 f"{r[res.cost]:.3g} s" for r in speeds),
-        "test_axis_vp": on_axis(res, "test", "platen_velocity"), "quasi_static_inertial": f"{QUASI_STATIC_INERTIAL:.0e}".replace("e-0", "e-"),
+        "test_axis_vp": on_axis(res, "test", "platen_velocity"),
+        "quasi_static_inertial": f"{QUASI_STATIC_INERTIAL:.0e}".replace("e-0", "e-"),
         # what is measured
         "history_rows": f"{s.history_rows}", "ref_f": f"{ref['timestep_factor']:g}",
         "ref_vp": f"{ref['platen_velocity']:.3g}", "ref_inertial": f"{ref['inertial_number']:.1e}",
@@ -1108,7 +1110,8 @@ def page_values(res: Result, png_name: str, fragments: dict[str, str]) -> dict[s
         "floor_runs": f"{s.floor_runs}",
         "floor_changes": ", ".join(f"{x:+.1%}" for x in TIMESTEP_PERTURBATIONS[: s.floor_runs]),
         "floor_list": ", ".join(f"`{_title(k)}` {x:.1e}" for k, x in floor.items()),
-        "acceleration_cycles": f"{t['acceleration_cycles']}", "box_particles": f"{eng_d['box_particles']}", "energy_steps": f"{s.energy_steps:,}",
+        "acceleration_cycles": f"{t['acceleration_cycles']}", "box_particles": f"{eng_d['box_particles']}",
+        "energy_steps": f"{s.energy_steps:,}",
         "engine_errors": _bullets([f"`{title}`: {what}" for title, what in ENGINE_ERRORS.values()]),
         # tables
         "test_table": "\n".join(load_table(res).markdown()), "engine_table": "\n".join(engine_table(res).markdown()),
@@ -1126,7 +1129,8 @@ def page_values(res: Result, png_name: str, fragments: dict[str, str]) -> dict[s
         fragments["reference_moves"], v | {"verdict": verdict, "moved": "; ".join(
             f"alpha = {x['local_damping']:g}: `e_q` {x['errors']['peak_deviatoric']:.1e}, "
             f"`e_v` {x['errors']['eps_v_limit']:.1e}" for x in moved)})
-    eng_a = next((r for r in res.engine if r["axis"] == "local_damping" and r["local_damping"] == d.local_damping), None)
+    eng_a = next((r for r in res.engine if r["axis"] == "local_damping" and r["local_damping"] == d.local_damping),
+                 None)
     v["damped_dynamics"] = "" if eng_a is None else fill(fragments["damped_dynamics"], v | {
         "restitution": f"{eng_a['errors']['restitution']:.0%}", "rolling": f"{eng_a['errors']['rolling']:.0%}"})
     v["particle_count"] = ""
@@ -1136,7 +1140,8 @@ def page_values(res: Result, png_name: str, fragments: dict[str, str]) -> dict[s
         first, last = sz[0]["per_percent"][res.cost], sz[-1]["per_percent"][res.cost]
         v["particle_count"] = fill(fragments["particle_count"], v | {
             "largest_particles": f"{sz[-1]['particles']:,}",
-            "size_list": ", ".join(f"{r['particles']:,} disks `e_q` {r['errors']['peak_deviatoric']:.1e}" for r in sz[:-1]),
+            "size_list": ", ".join(f"{r['particles']:,} disks `e_q` {r['errors']['peak_deviatoric']:.1e}"
+                                   for r in sz[:-1]),
             "size_cost_first": f"{first:.3g}", "size_cost_last": f"{last:.3g}", "size_cost_ratio": f"{last / first:.0f}",
             "size_particle_ratio": f"{sz[-1]['particles'] / sz[0]['particles']:.0f}",
             "own_particles": f"{sz[0]['particles']}",
