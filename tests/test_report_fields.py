@@ -248,8 +248,8 @@ def test_friction_dilatancy_and_secant_modulus_known_values():
     hist = {"deviatoric": q, "eps_y": eps_y, "eps_x": -0.5 * eps_y, "eps_v": 0.5 * eps_y, "sigma_x_applied": np.full(n, 1e6),
             "sigma_y_platen": 1e6 + q, "sigma_x_measured": np.full(n, 1.01e6)}
     m = S.macro(hist, 1e6)
-    assert 1.5e6 <= m["peak_deviatoric_stress"] < 1.6e6
-    assert m["phi_peak_deg"] < S.friction_angle(2.6e6, 1e6)
+    assert 1.5e6 <= m["deviatoric_max"] < 1.6e6
+    assert m["phi_max_deg"] < S.friction_angle(2.6e6, 1e6)
     assert m["confining_stress_error_max"] == pytest.approx(0.01)
     assert np.array_equal(S.moving_average(q, 1), q)
     assert S.moving_average([1.0, 2.0, 3.0, 4.0], 3) == pytest.approx([1.5, 2.0, 3.0, 3.5])

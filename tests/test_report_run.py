@@ -74,18 +74,24 @@ def test_report_of_a_finished_run(runs):
     assert s["particles"] == records["generate"]["particles"] == 58
     assert s["porosity_after_generate"] == records["generate"]["porosity_final"]
     q = h["deviatoric"]
-    assert q.min() < s["peak_deviatoric_stress"] <= q.max() and s["peak_deviatoric_stress"] > 0
-    k = int(np.flatnonzero(h["eps_y"] == s["eps_y_at_peak"])[0])
-    assert s["eps_v_at_peak"] == h["eps_v"][k]
+    assert q.min() < s["deviatoric_max"] <= q.max() and s["deviatoric_max"] > 0
+    k = int(np.flatnonzero(h["eps_y"] == s["eps_y_at_deviatoric_max"])[0])
     phi = friction_angle(h["sigma_y_platen"], h["sigma_x_applied"])
-    assert phi.min() < s["phi_peak_deg"] <= phi.max()
+    assert phi.min() < s["phi_max_deg"] <= phi.max()
+    # a peak, or null peak fields with the reason
+    assert isinstance(s["peak_reached"], bool)
+    if s["peak_reached"]:
+        assert s["peak_deviatoric_stress"] == s["deviatoric_max"] and s["eps_v_at_peak"] == h["eps_v"][k]
+    else:
+        assert s["peak_deviatoric_stress"] is None and s["peak_reason"].startswith("no peak reached")
+        assert s["phi_residual_deg"] is None and s["residual_reason"]
     assert s["E50"] > 0 and s["load_rows"] == h["eps_y"].size
     err = np.abs(h["sigma_x_measured"] / 1e6 - 1.0)
     assert s["confining_stress_error_max"] == pytest.approx(float(err.max()))
     assert set(s["wall_time_s"]) == set(s["stages_configured"])
     sb = s["shear_band"]
     assert isinstance(sb["detected"], bool) and sb["count"] == len(sb["bands"])
-    assert sb["mohr_coulomb_deg"] == pytest.approx(45 + s["phi_peak_deg"] / 2)
+    assert sb["mohr_coulomb_deg"] == pytest.approx(45 + s["phi_max_deg"] / 2)
     assert sb["roscoe_deg"] == pytest.approx(45 + s["dilatancy_angle_deg"] / 2)
     # every figure and data file, each figure on the page
     got = files(full)
@@ -126,7 +132,7 @@ def test_report_of_a_run_cut_mid_load_lists_what_exists(runs):
     total = ck.read_stages(pipeline.run_file(full))["load"]["steps"]
     full_rows = ck.read_history(pipeline.run_file(full), "load")["eps_y"].size
     assert 0 < s["load_rows"] < full_rows and s["steps"]["load"] <= total // 2 + 10
-    assert s["peak_deviatoric_stress"] is not None and s["eps_y_final"] > -0.004
+    assert s["deviatoric_max"] is not None and s["eps_y_final"] > -0.004
     assert isinstance(s["shear_band"]["detected"], bool)
     got = files(cut)
     assert {"stress_strain.png", "force_chains.png"} | FIELD_FIGURES <= got

@@ -162,7 +162,7 @@ def _check_table(rows):
     for c in (5e5, 1e6):
         ok, bad, refused = by[(c, 50000)], by[(c, 1)], by[(c, 0)]
         assert ok["status"] == "done" and ok["error"] == ""
-        assert 0.0 < ok["phi_peak_deg"] < 90.0 and ok["complete"] is True
+        assert 0.0 < ok["phi_max_deg"] < 90.0 and ok["complete"] is True
         assert ok["confining_stress_target"] == c
         assert bad["status"] == "failed" and "homogenize: no equilibrium" in bad["error"]
         assert refused["status"] == "refused" and "boundary.settle_cycles = 0: must be >= 1" in refused["error"]

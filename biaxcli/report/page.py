@@ -289,11 +289,18 @@ def page(summary: dict, written: dict, a: Analysis) -> str:
           f"| peak deviatoric stress q | {_fmt(s['peak_deviatoric_stress'], '.4g', 1e-6, 'MPa')} |",
           f"| vertical strain at peak | {_fmt(s['eps_y_at_peak'], '.3f', 100, '%')} |",
           f"| peak friction angle φ | {_fmt(s['phi_peak_deg'], '.2f', 1, '°')} |",
+          f"| largest q of the test (smoothed) | {_fmt(s['deviatoric_max'], '.4g', 1e-6, 'MPa')} at "
+          f"{_fmt(s['eps_y_at_deviatoric_max'], '.3f', 100, '%')} |",
+          f"| largest mobilised friction angle | {_fmt(s['phi_max_deg'], '.2f', 1, '°')} |",
           f"| residual friction angle | {_fmt(s['phi_residual_deg'], '.2f', 1, '°')} |",
           f"| dilatancy angle ψ (max) | {_fmt(s['dilatancy_angle_deg'], '.2f', 1, '°')} |",
           f"| E50 | {_fmt(s['E50'], '.4g', 1e-6, 'MPa')} |",
           f"| largest confining-stress error inside | {_fmt(s['confining_stress_error_max'], '.2f', 100, '%')} |",
           f"| final vertical strain | {_fmt(s['eps_y_final'], '.3f', 100, '%')} |", ""]
+    notes = [f"**{r[0].upper() + r[1:]}**: the peak values are not given." for r in [s.get("peak_reason")] if r]
+    if s.get("peak_reached") and s.get("residual_reason"):
+        notes.append(f"**No residual**: {s['residual_reason']}.")
+    L += [n + "\n" for n in notes]
     sb = s["shear_band"]
     L += ["## Shear band", ""]
     if sb.get("detected"):

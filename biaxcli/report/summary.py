@@ -24,6 +24,18 @@ from .. import config as C
 #: the fraction of the load's vertical-strain range at its end over which the residual friction
 #: angle is averaged
 RESIDUAL_FRACTION = 0.1
+#: a peak is reached when the smoothed deviator falls at least this fraction of its maximum after
+#: it (and the maximum is not within the last smoothing window): a maximum at the end of the test
+#: is a hardening or plateau response, not a peak
+PEAK_DROP = 0.02
+#: a residual needs the test to go past the peak by at least the peak strain again:
+#: |eps_y_final| >= RESIDUAL_STRAIN_FACTOR |eps_y_at_peak| (the softening of dense granular
+#: specimens spans a few times the peak strain, so a test that stops sooner reads a point on the
+#: softening branch, not the residual)
+RESIDUAL_STRAIN_FACTOR = 2.0
+#: ... and the smoothed friction angle to have levelled off over the residual window: its
+#: least-squares change across the window below this, deg
+RESIDUAL_MAX_DRIFT_DEG = 1.0
 #: the fraction of the history's rows in the centred moving average of the stresses before their
 #: peaks are taken
 PEAK_SMOOTHING = 0.02
@@ -107,15 +119,63 @@ def secant_modulus_50(eps_y, q, q_peak: float | None = None) -> float | None:
     return None if eps50 <= 0 else half / eps50
 
 
+def peak_and_residual(eps_y, q_smooth, phi_smooth, window: int) -> dict:
+    """Whether the test reached a peak and went far enough past it for a residual (the rules of
+    :data:`PEAK_DROP`, :data:`RESIDUAL_STRAIN_FACTOR`, :data:`RESIDUAL_MAX_DRIFT_DEG`).
+
+    ``eps_y`` [n] the vertical strain from the start of loading (negative), ``q_smooth`` [n] the
+    smoothed deviator, ``phi_smooth`` [n] the mobilised friction angle (deg) from the smoothed
+    stresses, ``window`` the smoothing window (rows).  Returns ``k`` (the row of the largest
+    smoothed deviator), ``peak_reached`` (bool), ``peak_reason`` (None or why not),
+    ``phi_residual_deg`` (None when there is no residual) and ``residual_reason``."""
+    ey, qs, phi = (np.asarray(a, dtype=float) for a in (eps_y, q_smooth, phi_smooth))
+    n = qs.size
+    k = int(np.argmax(qs))
+    out = {"k": k, "peak_reached": False, "peak_reason": None, "phi_residual_deg": None, "residual_reason": None}
+    drop = (qs[k] - float(np.min(qs[k:]))) / qs[k] if qs[k] > 0 else 0.0
+    if k >= n - max(window // 2, 1) or drop < PEAK_DROP:
+        out["peak_reason"] = ("no peak reached: the deviator is at its largest at the end of the test"
+                              if k >= n - max(window // 2, 1) else
+                              f"no peak reached: the deviator falls only {100 * drop:.2g} % after its maximum "
+                              f"(a peak needs {100 * PEAK_DROP:g} %)")
+        out["residual_reason"] = "no peak reached"
+        return out
+    out["peak_reached"] = True
+    eps_peak, eps_end = abs(float(ey[k])), abs(float(ey[-1]))
+    if eps_end < RESIDUAL_STRAIN_FACTOR * eps_peak:
+        out["residual_reason"] = (f"the test ends too soon after the peak: |eps_y_final| = {100 * eps_end:.3g} % < "
+                                  f"{RESIDUAL_STRAIN_FACTOR:g} x |eps_y_at_peak| = "
+                                  f"{100 * RESIDUAL_STRAIN_FACTOR * eps_peak:.3g} %")
+        return out
+    span = float(ey[0] - ey[-1])
+    tail = (ey <= ey[-1] + RESIDUAL_FRACTION * span) & np.isfinite(phi)
+    if np.count_nonzero(tail) < 2 or np.ptp(ey[tail]) <= 0:
+        out["residual_reason"] = "too few rows at the end of the test"
+        return out
+    e, f = ey[tail], phi[tail]
+    ec = e - e.mean()
+    drift = abs(float(ec @ (f - f.mean()) / (ec @ ec))) * float(np.ptp(e))
+    if drift > RESIDUAL_MAX_DRIFT_DEG:
+        out["residual_reason"] = (f"the friction angle is still changing at the end of the test: {drift:.2g} deg "
+                                  f"across the last {100 * RESIDUAL_FRACTION:g} % of the strain "
+                                  f"(> {RESIDUAL_MAX_DRIFT_DEG:g} deg)")
+        return out
+    out["phi_residual_deg"] = _finite(np.mean(f))
+    return out
+
+
 def macro(history: dict, confining_target: float | None) -> dict:
     """Macro response of the load stage's history (``load.SERIES``) as summary keys."""
-    keys = ("load_rows", "eps_y_final", "peak_deviatoric_stress", "eps_y_at_peak", "eps_v_at_peak",
-            "phi_peak_deg", "phi_residual_deg", "dilatancy_angle_deg", "dilatancy_angle_at_peak_deg",
-            "E50", "confining_stress_error_max", "confining_stress_error_mean", "confining_stress_target")
+    keys = ("load_rows", "eps_y_final", "peak_reached", "peak_reason", "deviatoric_max", "eps_y_at_deviatoric_max",
+            "phi_max_deg", "peak_deviatoric_stress", "eps_y_at_peak", "eps_v_at_peak",
+            "phi_peak_deg", "phi_residual_deg", "residual_reason", "dilatancy_angle_deg",
+            "dilatancy_angle_at_peak_deg", "E50", "confining_stress_error_max", "confining_stress_error_mean",
+            "confining_stress_target")
     out: dict = dict.fromkeys(keys)
     out["confining_stress_target"] = _finite(confining_target)
     if not history or "deviatoric" not in history or history["deviatoric"].size == 0:
         out["load_rows"] = 0
+        out["peak_reason"] = out["residual_reason"] = "no load history"
         return out
     h = history
     q, ey, ex, ev = h["deviatoric"], h["eps_y"], h["eps_x"], h["eps_v"]
@@ -123,27 +183,37 @@ def macro(history: dict, confining_target: float | None) -> dict:
     out["load_rows"] = n
     out["eps_y_final"] = _finite(ey[-1])
     # the platen stress fluctuates (elastic waves): peaks of the smoothed series
-    window = max(1, int(PEAK_SMOOTHING * n)) | 1
+    window = smoothing_window(n)
     qs = moving_average(q, window)
-    k = int(np.argmax(qs))
-    out["peak_deviatoric_stress"] = _finite(qs[k])
-    out["eps_y_at_peak"] = _finite(ey[k])
-    out["eps_v_at_peak"] = _finite(ev[k])
     phi = friction_angle(moving_average(h["sigma_y_platen"], window), moving_average(h["sigma_x_applied"], window))
-    out["phi_peak_deg"] = _finite(np.nanmax(phi)) if np.any(np.isfinite(phi)) else None
-    span = float(ey[0] - ey[-1])
-    tail = ey <= ey[-1] + RESIDUAL_FRACTION * span if span > 0 else np.arange(n) == n - 1
-    out["phi_residual_deg"] = _finite(np.nanmean(phi[tail])) if np.any(np.isfinite(phi[tail])) else None
+    pr = peak_and_residual(ey, qs, phi, window)
+    k = pr["k"]
+    out["deviatoric_max"] = _finite(qs[k])
+    out["eps_y_at_deviatoric_max"] = _finite(ey[k])
+    out["phi_max_deg"] = _finite(np.nanmax(phi)) if np.any(np.isfinite(phi)) else None
+    out["peak_reached"], out["peak_reason"] = pr["peak_reached"], pr["peak_reason"]
+    out["phi_residual_deg"], out["residual_reason"] = pr["phi_residual_deg"], pr["residual_reason"]
     psi = dilatancy_angles(ev, ey, ex, max(DILATANCY_MIN_ROWS, int(DILATANCY_WINDOW * n)))
     if np.any(np.isfinite(psi)):
         out["dilatancy_angle_deg"] = _finite(np.nanmax(psi))
-        out["dilatancy_angle_at_peak_deg"] = _finite(psi[k])
+    if pr["peak_reached"]:
+        out["peak_deviatoric_stress"] = out["deviatoric_max"]
+        out["eps_y_at_peak"] = out["eps_y_at_deviatoric_max"]
+        out["eps_v_at_peak"] = _finite(ev[k])
+        out["phi_peak_deg"] = out["phi_max_deg"]
+        if np.any(np.isfinite(psi)):
+            out["dilatancy_angle_at_peak_deg"] = _finite(psi[k])
     out["E50"] = _finite(secant_modulus_50(ey, q, qs[k]))
     if confining_target:
         err = np.abs(h["sigma_x_measured"] - confining_target) / confining_target
         out["confining_stress_error_max"] = _finite(np.max(err))
         out["confining_stress_error_mean"] = _finite(np.mean(err))
     return out
+
+
+def smoothing_window(rows: int) -> int:
+    """Rows (odd) of the centred moving average before peaks are taken (:data:`PEAK_SMOOTHING`)."""
+    return max(1, int(PEAK_SMOOTHING * rows)) | 1
 
 
 def band_angles(phi_deg: float | None, psi_deg: float | None) -> dict:
@@ -202,6 +272,6 @@ def summarize(run_dir: Path, *, band: dict | None = None) -> dict:
 
         band = band_from_run(run_dir)
     sb = dict(band)
-    sb.update(band_angles(out["phi_peak_deg"], out["dilatancy_angle_deg"]))
+    sb.update(band_angles(out["phi_max_deg"], out["dilatancy_angle_deg"]))
     out["shear_band"] = sb
     return out
