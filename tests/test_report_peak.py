@@ -81,3 +81,28 @@ def test_test_far_past_the_peak_and_levelled_off_gives_the_residual():
     assert m["peak_reached"] is True and m["residual_reason"] is None
     assert m["phi_residual_deg"] == pytest.approx(math.degrees(math.asin(2 / 4)), abs=0.3)  # q = 2 s3
     assert m["eps_y_at_peak"] == pytest.approx(-0.01, abs=1e-3)
+
+
+def test_stress_strain_figure_marks_the_summary_peak(monkeypatch, tmp_path):
+    """The figure's peak dot is the summary's (smoothed) peak, not the highest raw row; the
+    smoothed curve and the friction-angle panel are drawn."""
+    from biaxcli.report import figures as G
+
+    h = history(-0.04, peak_then_soft, noise=0.03, seed=7)
+    h["deviatoric"][150] = 4 * S3  # a raw spike above the peak, before it
+    h["sigma_y_platen"] = h["deviatoric"] + S3
+    m = S.macro(h, S3)
+    drawn = {}
+    monkeypatch.setattr(G, "_save", lambda fig, path: drawn.setdefault("fig", fig))
+    G.stress_strain([("run", h)], tmp_path / "ss.png")
+    a1, a2, a3 = drawn["fig"].axes
+    dots = [ln for ln in a1.get_lines() if ln.get_marker() == "o"]
+    assert len(dots) == 1
+    x, y = dots[0].get_xdata()[0], dots[0].get_ydata()[0]
+    assert x == pytest.approx(-100 * m["eps_y_at_peak"]) and y == pytest.approx(m["peak_deviatoric_stress"] / 1e6)
+    assert y < h["deviatoric"].max() / 1e6
+    smooth = S.moving_average(h["deviatoric"], S.smoothing_window(h["eps_y"].size)) / 1e6
+    assert any(np.allclose(ln.get_ydata(), smooth) for ln in a1.get_lines())
+    assert "friction angle" in a2.get_ylabel() and "dilation" in a3.get_ylabel()
+    phi = [ln for ln in a2.get_lines() if len(ln.get_xdata()) == h["eps_y"].size][0].get_ydata()
+    assert np.nanmax(phi) == pytest.approx(m["phi_max_deg"])

@@ -71,26 +71,59 @@ def _band_lines(ax, band: dict | None, color="k"):
 
 
 def stress_strain(curves: list, path: Path, title: str = "Macro response") -> Path:
-    """Deviatoric stress q = sigma_y - sigma_x and volumetric strain eps_v against the vertical
-    strain, one line per ``(label, history)`` in ``curves`` (history: the load series)."""
-    fig, (a1, a2) = plt.subplots(2, 1, figsize=(6.4, 7.0), sharex=True, layout="constrained")
+    """Against the vertical strain, one colour per ``(label, history)`` in ``curves`` (history:
+    the load series): the deviatoric stress q = sigma_y - sigma_x raw (thin, faint) under its
+    moving average (the summary's smoothing, :func:`summary.smoothing_window`), with the
+    summary's peak marked (a filled dot; an open one at the largest q when no peak is reached);
+    the mobilised friction angle from the smoothed stresses, with the residual's window and
+    value when the summary gives one; the volumetric strain (dilation positive)."""
+    from .summary import RESIDUAL_FRACTION, friction_angle, macro, moving_average, smoothing_window
+
+    fig, (a1, a2, a3) = plt.subplots(3, 1, figsize=(6.4, 9.0), sharex=True, layout="constrained")
     for label, h in curves:
         if not h or "eps_y" not in h or h["eps_y"].size == 0:
             continue
         x = -100.0 * h["eps_y"]
-        (line,) = a1.plot(x, h["deviatoric"] / 1e6, lw=1.4, label=label)
-        k = int(np.argmax(h["deviatoric"]))
-        a1.plot(x[k], h["deviatoric"][k] / 1e6, "o", color=line.get_color(), ms=5)
-        a2.plot(x, 100.0 * h["eps_v"], lw=1.4, color=line.get_color(), label=label)
+        w = smoothing_window(h["eps_y"].size)
+        (line,) = a1.plot(x, moving_average(h["deviatoric"], w) / 1e6, lw=1.5,
+                          label=label if len(curves) > 1 else
+                          f"moving average over {w} rows" if w > 1 else "rows (too few to smooth)")
+        color = line.get_color()
+        if w > 1:
+            a1.plot(x, h["deviatoric"] / 1e6, lw=0.5, color=color, alpha=0.35, zorder=line.get_zorder() - 1,
+                    label=None if len(curves) > 1 else "raw rows")
+        m = macro(h, None)
+        if m["peak_reached"]:
+            a1.plot(-100.0 * m["eps_y_at_peak"], m["peak_deviatoric_stress"] / 1e6, "o", color=color, ms=6,
+                    mec="k", label=None if len(curves) > 1 else
+                    f"peak {m['peak_deviatoric_stress'] / 1e6:.4g} MPa at {-100 * m['eps_y_at_peak']:.3g} %")
+        elif m["deviatoric_max"] is not None:
+            a1.plot(-100.0 * m["eps_y_at_deviatoric_max"], m["deviatoric_max"] / 1e6, "o", mfc="none", mec=color,
+                    ms=7, label=None if len(curves) > 1 else "largest q: no peak reached")
+        phi = friction_angle(moving_average(h["sigma_y_platen"], w), moving_average(h["sigma_x_applied"], w))
+        a2.plot(x, phi, lw=1.5, color=color)
+        if m["phi_peak_deg"] is not None:
+            a2.axhline(m["phi_peak_deg"], color=color, ls=":", lw=0.9,
+                       label=None if len(curves) > 1 else f"peak {m['phi_peak_deg']:.3g}°")
+        if len(curves) == 1 and m["phi_residual_deg"] is None and m["residual_reason"]:
+            a2.text(0.02, 0.97, "no residual: " + m["residual_reason"].split(":")[0], transform=a2.transAxes,
+                    fontsize=7, va="top")
+        if m["phi_residual_deg"] is not None:
+            lo = -100.0 * (h["eps_y"][-1] + RESIDUAL_FRACTION * (h["eps_y"][0] - h["eps_y"][-1]))
+            a2.plot([lo, x[-1]], [m["phi_residual_deg"]] * 2, "-", color=color, lw=4, alpha=0.4,
+                    label=None if len(curves) > 1 else f"residual {m['phi_residual_deg']:.3g}°")
+        a3.plot(x, 100.0 * h["eps_v"], lw=1.4, color=color, label=label)
     a1.set_ylabel("deviatoric stress q = σ_y − σ_x (MPa)")
     a1.set_title(title)
-    a2.set_ylabel("volumetric strain ε_v (%)  (+ dilation)")
-    a2.set_xlabel("axial strain −ε_y (%)")
-    a2.axhline(0.0, color="0.6", lw=0.8)
-    for a in (a1, a2):
+    a2.set_ylabel("mobilised friction angle φ (deg)\nasin((σ1 − σ3)/(σ1 + σ3))")
+    a3.set_ylabel("volumetric strain ε_v (%)\n(+ dilation, − compaction)")
+    a3.set_xlabel("axial strain −ε_y (%)")
+    a3.axhline(0.0, color="0.6", lw=0.8)
+    for a in (a1, a2, a3):
         a.grid(alpha=0.3)
-    if len(curves) > 1:
-        a1.legend(fontsize=8)
+    a1.legend(fontsize=7, loc="lower right")
+    if a2.get_legend_handles_labels()[0]:
+        a2.legend(fontsize=7, loc="lower right")
     return _save(fig, path)
 
 

@@ -178,7 +178,8 @@ def write_report(run_dir: Path, options: Options | None = None, compare: list | 
                 curves.append((Path(other).name, ck.read_history(run_file(other)).get("load", {})))
             except ck.CheckpointError:
                 continue
-        fig("stress_strain.png", "Deviatoric stress and volumetric strain against the axial strain"
+        fig("stress_strain.png", "Deviatoric stress (raw and smoothed, the summary's peak marked), mobilised "
+            "friction angle and volumetric strain against the axial strain"
             + (f" ({len(curves)} runs)" if len(curves) > 1 else ""), G.stress_strain, curves)
         target = summary.get("confining_stress_target")
         if target and "sigma_x_inertia" in hist:  # runs written since the force-balance series exist
