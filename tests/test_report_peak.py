@@ -106,3 +106,18 @@ def test_stress_strain_figure_marks_the_summary_peak(monkeypatch, tmp_path):
     assert "friction angle" in a2.get_ylabel() and "dilation" in a3.get_ylabel()
     phi = [ln for ln in a2.get_lines() if len(ln.get_xdata()) == h["eps_y"].size][0].get_ydata()
     assert np.nanmax(phi) == pytest.approx(m["phi_max_deg"])
+
+
+def test_inertial_number_mean_largest_and_the_quasi_static_flag():
+    h = history(-0.04, peak_then_soft)
+    h["inertial_number"] = np.linspace(1e-5, 3e-4, h["eps_y"].size)
+    m = S.macro(h, S3)
+    assert m["inertial_number_mean"] == pytest.approx(1.55e-4) and m["inertial_number_max"] == pytest.approx(3e-4)
+    assert m["quasi_static"] is True and m["quasi_static_note"] is None and m["inertial_number_limit"] == 1e-3
+    h["inertial_number"][-100:] = 2e-3  # a fast end of the test
+    m = S.macro(h, S3)
+    assert m["quasi_static"] is False and m["inertial_number_max"] == pytest.approx(2e-3)
+    assert "not quasi-static" in m["quasi_static_note"] and "0.001" in m["quasi_static_note"]
+    del h["inertial_number"]  # a history without the series
+    m = S.macro(h, S3)
+    assert m["quasi_static"] is None and m["inertial_number_mean"] is None and m["quasi_static_note"]

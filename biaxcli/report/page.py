@@ -297,10 +297,14 @@ def page(summary: dict, written: dict, a: Analysis) -> str:
           f"| dilatancy angle ψ (max) | {_fmt(s['dilatancy_angle_deg'], '.2f', 1, '°')} |",
           f"| E50 | {_fmt(s['E50'], '.4g', 1e-6, 'MPa')} |",
           f"| largest confining-stress error inside | {_fmt(s['confining_stress_error_max'], '.2f', 100, '%')} |",
-          f"| final vertical strain | {_fmt(s['eps_y_final'], '.3f', 100, '%')} |", ""]
+          f"| final vertical strain | {_fmt(s['eps_y_final'], '.3f', 100, '%')} |",
+          f"| inertial number I, mean / largest | {_fmt(s['inertial_number_mean'], '.2g')} / "
+          f"{_fmt(s['inertial_number_max'], '.2g')} (quasi-static below {s['inertial_number_limit']:g}) |", ""]
     notes = [f"**{r[0].upper() + r[1:]}**: the peak values are not given." for r in [s.get("peak_reason")] if r]
     if s.get("peak_reached") and s.get("residual_reason"):
         notes.append(f"**No residual**: {s['residual_reason']}.")
+    if s.get("quasi_static") is False:
+        notes.append(f"**Warning, {s['quasi_static_note']}.**")
     L += [n + "\n" for n in notes]
     sb = s["shear_band"]
     L += ["## Shear band", ""]

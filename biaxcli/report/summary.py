@@ -36,6 +36,9 @@ RESIDUAL_STRAIN_FACTOR = 2.0
 #: ... and the smoothed friction angle to have levelled off over the residual window: its
 #: least-squares change across the window below this, deg
 RESIDUAL_MAX_DRIFT_DEG = 1.0
+#: the inertial number I = |d eps / dt| d sqrt(rho / p) below which a test is quasi-static (GDR
+#: MiDi 2004, "On dense granular flows", Eur. Phys. J. E 14: the quasi-static regime I < 1e-3)
+INERTIAL_LIMIT = 1e-3
 #: the fraction of the history's rows in the centred moving average of the stresses before their
 #: peaks are taken
 PEAK_SMOOTHING = 0.02
@@ -170,9 +173,11 @@ def macro(history: dict, confining_target: float | None) -> dict:
             "phi_max_deg", "peak_deviatoric_stress", "eps_y_at_peak", "eps_v_at_peak",
             "phi_peak_deg", "phi_residual_deg", "residual_reason", "dilatancy_angle_deg",
             "dilatancy_angle_at_peak_deg", "E50", "confining_stress_error_max", "confining_stress_error_mean",
-            "confining_stress_target")
+            "confining_stress_target", "inertial_number_mean", "inertial_number_max", "inertial_number_limit",
+            "quasi_static", "quasi_static_note")
     out: dict = dict.fromkeys(keys)
     out["confining_stress_target"] = _finite(confining_target)
+    out["inertial_number_limit"] = INERTIAL_LIMIT
     if not history or "deviatoric" not in history or history["deviatoric"].size == 0:
         out["load_rows"] = 0
         out["peak_reason"] = out["residual_reason"] = "no load history"
@@ -204,10 +209,34 @@ def macro(history: dict, confining_target: float | None) -> dict:
         if np.any(np.isfinite(psi)):
             out["dilatancy_angle_at_peak_deg"] = _finite(psi[k])
     out["E50"] = _finite(secant_modulus_50(ey, q, qs[k]))
+    out.update(quasi_static(h.get("inertial_number")))
     if confining_target:
         err = np.abs(h["sigma_x_measured"] - confining_target) / confining_target
         out["confining_stress_error_max"] = _finite(np.max(err))
         out["confining_stress_error_mean"] = _finite(np.mean(err))
+    return out
+
+
+def quasi_static(inertial) -> dict:
+    """``inertial_number_mean`` / ``_max`` over the load rows of the history's ``inertial_number``
+    series (``stages.load.inertial_number``: the platen strain rate, the mean diameter and the
+    platen stress), ``quasi_static`` (the largest below :data:`INERTIAL_LIMIT`) and
+    ``quasi_static_note`` (the rule, when it is broken); all None without the series."""
+    out = {"inertial_number_mean": None, "inertial_number_max": None, "quasi_static": None, "quasi_static_note": None}
+    if inertial is None:
+        out["quasi_static_note"] = "the load history has no inertial_number series"
+        return out
+    i = np.asarray(inertial, dtype=float)
+    i = i[np.isfinite(i)]
+    if i.size == 0:
+        return out
+    out["inertial_number_mean"], out["inertial_number_max"] = _finite(i.mean()), _finite(i.max())
+    out["quasi_static"] = bool(i.max() < INERTIAL_LIMIT)
+    if not out["quasi_static"]:
+        over = float(np.mean(i >= INERTIAL_LIMIT))
+        out["quasi_static_note"] = (f"not quasi-static: the inertial number reaches {i.max():.2g} (mean {i.mean():.2g}), "
+                                    f"at or above {INERTIAL_LIMIT:g} (GDR MiDi 2004) in {100 * over:.3g} % of the "
+                                    "rows; a slower platen may give a different peak")
     return out
 
 
