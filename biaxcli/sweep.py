@@ -861,13 +861,25 @@ def _number(v) -> float | None:
 
 def comparison_figures(plan: Plan, rows: list[dict], out_dir: Path) -> list[Path]:
     """``phi_peak-vs-<parameter>.png`` for each numeric varied parameter (one line per value of
-    the others) and ``stress_strain.png`` (the report's stress-strain figure with every finished
-    run's load history).  Returns the files written; none when no run has finished."""
+    the others; a run that reached no peak drawn as an open circle at its largest mobilised
+    friction angle, ``phi_max_deg``; the x axis labelled with the parameter's unit from the
+    config schema) and ``stress_strain.png`` (the report's stress-strain figure with every
+    finished run's load history).  Returns the files written; none when no run has finished."""
     done = [r for r in rows if r["status"] == "done"]
     if not done:
         return []
     from . import checkpoint as ck
     from .report import figures
+
+    def unit(key: str) -> str | None:
+        """The unit of a dotted config key from the schema's field metadata (None if unknown)."""
+        cls, f = C.Config, None
+        for part in key.split("."):
+            f = getattr(cls, "model_fields", {}).get(part)
+            if f is None:
+                return None
+            cls = f.annotation
+        return (f.json_schema_extra or {}).get("unit") if isinstance(f.json_schema_extra, dict) else None
 
     plt = figures.plt
     written = []
@@ -879,21 +891,30 @@ def comparison_figures(plan: Plan, rows: list[dict], out_dir: Path) -> list[Path
         others = [n for n in names if n != p.name]
         lines = defaultdict(list)
         for r, x in zip(done, xs):
-            y = _number(r.get(PEAK_FRICTION_KEY))
+            y, peak = _number(r.get(PEAK_FRICTION_KEY)), True
+            if y is None:  # no peak reached: its largest mobilised angle, marked as such
+                y, peak = _number(r.get("phi_max_deg")), False
             if y is not None:
-                lines[tuple(r[o] for o in others)].append((x, y))
+                lines[tuple(r[o] for o in others)].append((x, y, peak))
         if not lines:
             continue
-        fig, ax = plt.subplots(figsize=(5.5, 4))
+        fig, ax = plt.subplots(figsize=(5.5, 4), layout="constrained")
+        open_drawn = False
         for key, pts in lines.items():
             pts.sort()
             label = ", ".join(f"{o} = {v:g}" if isinstance(v, float) else f"{o} = {v}" for o, v in zip(others, key))
-            ax.plot([a for a, _ in pts], [b for _, b in pts], "o-", label=label or None)
-        ax.set_xlabel(p.name)
+            (ln,) = ax.plot([a for a, _, _ in pts], [b for _, b, _ in pts], "-", label=label or None)
+            for a, b, peak in pts:
+                ax.plot(a, b, "o", color=ln.get_color(), mfc=ln.get_color() if peak else "none")
+                open_drawn |= not peak
+        if open_drawn:
+            ax.plot([], [], "o", color="0.4", mfc="none", label="no peak reached: largest φ of the test")
+        u = {unit(k) for k in p.keys} - {"-"}   # "-": no unit (a seed, a name)
+        ax.set_xlabel(p.name + (f" ({u.pop()})" if len(u) == 1 and None not in u else ""))
         ax.set_ylabel("peak friction angle φ_peak (deg)")
         if all(x > 0 for x in xs) and max(xs) / min(xs) > 50:
             ax.set_xscale("log")
-        if others:
+        if others or open_drawn:
             ax.legend(fontsize=7)
         ax.grid(alpha=0.3)
         written.append(figures._save(fig, out_dir / f"phi_peak-vs-{p.name}.png"))

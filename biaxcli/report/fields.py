@@ -131,6 +131,25 @@ def cell_index(grid: Grid, positions: np.ndarray) -> np.ndarray:
     return np.where(ok, iy * grid.nx + ix, -1)
 
 
+def interior(mask: np.ndarray, margin: int) -> np.ndarray:
+    """[ny, nx] bool: the entries of ``mask`` at least ``margin`` entries from its edge and from
+    any False entry along x and along y (an erosion by a cross); an axis with no more than 2 ``margin`` entries is not
+    eroded (a grid too small to lose its edges keeps them)."""
+    m = np.asarray(mask, dtype=bool)
+    out = m.copy()
+    for axis in (0, 1):
+        if m.shape[axis] <= 2 * margin:
+            continue
+        for k in range(1, margin + 1):
+            for sgn in (-1, 1):
+                shifted = np.roll(m, sgn * k, axis=axis)
+                edge = [slice(None)] * 2
+                edge[axis] = slice(0, k) if sgn > 0 else slice(m.shape[axis] - k, None)
+                shifted[tuple(edge)] = False
+                out &= shifted
+    return out
+
+
 # -- per-particle and per-arm stress contributions -------------------------------------------------
 def external_arms(particles) -> tuple[np.ndarray, np.ndarray]:
     """The membrane's external force as a contact: applied at the particle's surface on the side

@@ -133,7 +133,8 @@ def confinement(h: dict, target: float, path: Path, bound: float = 0.02,
     +-``bound`` band and the boundary's part.  Bottom: the parts of that excess from the strip's
     horizontal force balance (``sigma_x_boundary`` - target, ``sigma_x_damping``,
     ``sigma_x_inertia``; they sum to the measured line), each as a moving average over 2 % of the
-    rows, with the standard deviation of its raw rows in the legend; against -eps_y."""
+    test (labelled by the strain it spans), with the standard deviation of its raw rows in the
+    legend; against -eps_y."""
     from .summary import moving_average
 
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(6.4, 6.4), sharex=True, layout="constrained")
@@ -155,7 +156,8 @@ def confinement(h: dict, target: float, path: Path, bound: float = 0.02,
     for name, v, color in parts:
         a2.plot(x, moving_average(v, window), lw=1.2, color=color, label=f"{name} (raw std {np.std(v):.2f} %)")
     a2.plot(x, moving_average(measured, window), lw=1.2, color="k", label="measured − target")
-    a2.set_ylabel(f"parts, moving average over {window} rows (%)")
+    span = abs(float(x[-1] - x[0])) * window / max(x.size, 1)
+    a2.set_ylabel(f"parts, moving average over Δε_y ≈ {span:.2g} % (%)")
     a2.set_xlabel("axial strain −ε_y (%)")
     a2.legend(fontsize=7, loc="best")
     return _save(fig, path)
@@ -219,47 +221,71 @@ def _cell_image(ax, grid: F.Grid, values, cmap, vmin=None, vmax=None):
                      interpolation="nearest")
 
 
-def _robust(values, mask, lo=1, hi=99):
+#: colour scales span these percentiles of the interior values (a few outliers, e.g. a corner,
+#: would otherwise set the scale)
+ROBUST_PERCENTILES = (2.0, 98.0)
+
+
+def _robust(values, mask, lo=ROBUST_PERCENTILES[0], hi=ROBUST_PERCENTILES[1]):
     v = values[mask & np.isfinite(values)]
     if v.size == 0:
         return None, None
     return float(np.percentile(v, lo)), float(np.percentile(v, hi))
 
 
-def field_maps(grid: F.Grid, maps: list, inside, bounds, path: Path, title: str, band: dict | None = None) -> Path:
+def _colorbar(fig, im, ax, label, clipped: bool):
+    """A colour bar; with ``clipped`` its ends are arrows (values beyond the scale exist)."""
+    return fig.colorbar(im, ax=ax, shrink=0.7, label=label, extend="both" if clipped else "neither")
+
+
+def field_maps(grid: F.Grid, maps: list, inside, bounds, path: Path, title: str, band: dict | None = None,
+               margin: int = 0, note: str | None = None) -> Path:
     """Coarse-grained fields side by side: ``maps`` = [(values [ny, nx], label, cmap, symmetric)],
-    masked outside ``inside``; colour range the 1st-99th percentiles (symmetric about 0 where
-    asked); the detected bands drawn over each."""
+    masked outside ``inside``; colour range the :data:`ROBUST_PERCENTILES` of the nodes at least
+    ``margin`` nodes inside the specimen's edge (:func:`fields.interior`; symmetric about 0 where
+    asked), values beyond it drawn in the end colours; the detected bands drawn over each;
+    ``note`` written under the title."""
     fig, axes = _panels(len(maps), title)
+    core = F.interior(inside, margin)
     for ax, (values, label, cmap, symmetric) in zip(axes, maps):
-        lo, hi = _robust(values, inside)
+        lo, hi = _robust(values, core if np.any(core) else inside)
         if symmetric and lo is not None:
             m = max(abs(lo), abs(hi))
             lo, hi = -m, m
         im = _node_image(ax, grid, values, inside, cmap, lo, hi)
-        fig.colorbar(im, ax=ax, shrink=0.7, label=label)
+        v = values[inside & np.isfinite(values)]
+        _colorbar(fig, im, ax, label, lo is not None and v.size > 0 and (v.min() < lo or v.max() > hi))
         _band_lines(ax, band)
         _specimen_axes(ax, bounds)
+    if note:
+        fig.supxlabel(note, fontsize=7)
     return _save(fig, path)
 
 
-def cell_maps(grid: F.Grid, cells: dict, bounds, path: Path, title: str = "Measurement cells (end of load)") -> Path:
+def cell_maps(grid: F.Grid, cells: dict, bounds, path: Path, title: str = "Measurement cells (end of load)",
+              shear_label: str = "max shear strain (%)") -> Path:
     """The measurement cells: max shear strain (%), void ratio, coordination, q = sigma_1 -
-    sigma_3 (MPa), one value per cell."""
+    sigma_3 (MPa), one value per cell; colour range the :data:`ROBUST_PERCENTILES` of the
+    interior cells (the outer ring, which takes in void beyond the specimen's edge, left out of
+    the scale; values beyond it in the end colours)."""
     s1, s3 = F.principal(cells["stress"])
-    maps = [(100.0 * cells["shear"], "max shear strain (%)", "magma"), (cells["void_ratio"], "void ratio", "cividis"),
+    maps = [(100.0 * cells["shear"], shear_label, "magma"), (cells["void_ratio"], "void ratio", "cividis"),
             (cells["coordination"], "coordination", "viridis"), ((s1 - s3) / 1e6, "σ1 − σ3 (MPa)", "inferno")]
     fig, axes = _panels(len(maps), title)
+    core = F.interior(np.ones((grid.ny, grid.nx), dtype=bool), 1)
     for ax, (values, label, cmap) in zip(axes, maps):
-        lo, hi = _robust(values, np.isfinite(values), 0, 100)
+        lo, hi = _robust(values, core)
         im = _cell_image(ax, grid, values, cmap, lo, hi)
-        fig.colorbar(im, ax=ax, shrink=0.7, label=label)
+        v = values[np.isfinite(values)]
+        _colorbar(fig, im, ax, label, lo is not None and v.size > 0 and (v.min() < lo or v.max() > hi))
         _specimen_axes(ax, bounds)
+    fig.supxlabel(f"colour scales: percentiles {ROBUST_PERCENTILES[0]:g} to {ROBUST_PERCENTILES[1]:g} of the "
+                  "interior cells (the outer ring left out); beyond them the end colours", fontsize=7)
     return _save(fig, path)
 
 
 def band_figure(positions, radius, shear_at_particles, band: dict, profile_data, bounds, path: Path,
-                title: str = "Shear band") -> Path:
+                title: str = "Shear band", scale_mask=None, shear_label: str = "max shear strain (%)") -> Path:
     """Disks coloured by the local shear strain at their centre (%), with the detected bands
     (centre dashed, edges dotted); beside it the shear-strain profile across the strongest band
     (``profile_data`` = (s [b] m, mean [b]) or None)."""
@@ -271,11 +297,11 @@ def band_figure(positions, radius, shear_at_particles, band: dict, profile_data,
         fig.suptitle(title)
     ax = axes[0]
     v = 100.0 * shear_at_particles
-    lo, hi = _robust(v, np.ones(v.shape, dtype=bool))
+    lo, hi = _robust(v, np.ones(v.shape, dtype=bool) if scale_mask is None else np.asarray(scale_mask, dtype=bool))
     from matplotlib.colors import Normalize
 
     pc = _disks(ax, positions, radius, v, cmap="magma", norm=Normalize(lo or 0.0, hi or 1.0), edge="none")
-    fig.colorbar(pc, ax=ax, shrink=0.7, label="max shear strain (%)")
+    _colorbar(fig, pc, ax, shear_label, lo is not None and (np.nanmin(v) < lo or np.nanmax(v) > hi))
     _band_lines(ax, band, color="c")
     _specimen_axes(ax, bounds)
     if band.get("detected"):
@@ -304,7 +330,7 @@ def cell_history(eps_y, inside: dict, outside: dict, macro: tuple | None, path: 
     q) of the whole specimen for reference."""
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(6.4, 7.0), sharex=True, layout="constrained")
     x = -100.0 * np.asarray(eps_y)
-    outside_label = "outside the band" if inside is not None else "all cells (no band)"
+    outside_label = "outside the band" if inside is not None else "all interior cells (no band)"
     for d, label, style in ((inside, "inside the band", "-o"), (outside, outside_label, "-s")):
         if d is None:
             continue
@@ -318,5 +344,5 @@ def cell_history(eps_y, inside: dict, outside: dict, macro: tuple | None, path: 
     a2.set_xlabel("axial strain −ε_y (%)")
     for a in (a1, a2):
         a.grid(alpha=0.3)
-        a.legend(fontsize=8)
+        a.legend(fontsize=8, title="cells: the outer ring left out", title_fontsize=7)
     return _save(fig, path)

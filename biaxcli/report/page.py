@@ -21,6 +21,10 @@ from .data import frame_from_checkpoint, load_frames
 from .summary import dilatancy_angles, friction_angle, summarize, DILATANCY_MIN_ROWS, DILATANCY_WINDOW
 
 REPORT_DIR = "report"
+#: the colour scales of the coarse-grained maps are set by the nodes more than this many kernel
+#: widths inside the specimen's edge: nearer, the kernel takes in the void outside (solid fraction
+#: low, void ratio high) and a corner's few nodes would set the scale
+SCALE_MARGIN_WIDTHS = 2.0
 #: every file the report writes; those left from an earlier report are removed first, so the
 #: directory holds only what this report found
 REPORT_FILES = ("summary.json", "report.md", "history_load.csv", "cells_end.csv", "cell_history.csv", "fields.npz",
@@ -125,9 +129,7 @@ def _inside_outside(a: Analysis):
         return None
     res = {"eps_y": [], "in": {"q": [], "void_ratio": []}, "out": {"q": [], "void_ratio": []}}
     # the outer ring of cells takes in void beyond the specimen's rough boundary: left out
-    ny, nx = a.in_band.shape
-    interior = np.zeros((ny, nx), dtype=bool)
-    interior[1 if ny > 2 else 0: ny - 1 if ny > 2 else ny, 1 if nx > 2 else 0: nx - 1 if nx > 2 else nx] = True
+    interior = F.interior(np.ones(a.in_band.shape, dtype=bool), 1)
     for h in a.history:
         c = h["cells"]
         s1, s3 = F.principal(c["stress"])
@@ -210,25 +212,31 @@ def write_report(run_dir: Path, options: Options | None = None, compare: list | 
         cg, grid, inside = a.cg, a.cg_grid, a.cg["inside"]
         fig("displacement.png", "Particle displacements over the load", G.displacement, pos, rad, disp, a.bounds)
         fig("rotations.png", "Particle rotations over the load", G.rotations, pos, rad, rot, a.bounds)
-        fig("shear_strain.png", "Coarse-grained max shear strain, volumetric strain and rotation over the load, "
-            "detected bands dashed", G.field_maps, grid,
+        margin = int(round(SCALE_MARGIN_WIDTHS * F.CG_NODES_PER_WIDTH))
+        scale = (f"colour scales: percentiles {G.ROBUST_PERCENTILES[0]:g} to {G.ROBUST_PERCENTILES[1]:g} of the "
+                 f"nodes more than {SCALE_MARGIN_WIDTHS:g} w inside the specimen's edge; beyond them the end colours")
+        fig("shear_strain.png", "Coarse-grained max shear strain, volumetric strain (+ dilation) and rotation over "
+            f"the load, detected bands dashed; {scale}", G.field_maps, grid,
             [(100 * cg["shear"], "max shear strain (%)", "magma", False),
-             (100 * cg["volumetric"], "volumetric strain (%)", "RdBu_r", True),
-             (np.degrees(cg["rotation"]), "rotation (deg)", "RdBu_r", True)], inside, a.bounds,
-            title=f"Local strain ({opt.kernel}, w = {opt.cg_width:g} d)", band=a.band)
-        fig("void_ratio.png", "Coarse-grained local void ratio at the end of load", G.field_maps, grid,
+             (100 * cg["volumetric"], "volumetric strain (%)  + dilation, − compaction", "RdBu_r", True),
+             (np.degrees(cg["rotation"]), "rotation (deg, ccw +)", "RdBu_r", True)], inside, a.bounds,
+            title=f"Local strain ({opt.kernel}, w = {opt.cg_width:g} d)", band=a.band, margin=margin, note=scale)
+        fig("void_ratio.png", f"Coarse-grained local void ratio at the end of load; {scale} (the edge nodes take "
+            "in the void outside the specimen)", G.field_maps, grid,
             [(cg["void_ratio"], "void ratio", "cividis", False)], inside, a.bounds, title="Local void ratio",
-            band=a.band)
+            band=a.band, margin=margin, note=f"scale: percentiles {G.ROBUST_PERCENTILES[0]:g} to "
+            f"{G.ROBUST_PERCENTILES[1]:g} of the nodes\nmore than {SCALE_MARGIN_WIDTHS:g} w inside the edge")
         s = cg["stress"]
         s1, s3 = F.principal(s)
-        fig("stress_fields.png", "Coarse-grained stress at the end of load (compression positive)", G.field_maps,
-            grid, [(s[..., 0, 0] / 1e6, "σ_xx (MPa)", "viridis", False),
-                   (s[..., 1, 1] / 1e6, "σ_yy (MPa)", "viridis", False),
-                   (s[..., 0, 1] / 1e6, "σ_xy (MPa)", "RdBu_r", True),
-                   ((s1 - s3) / 1e6, "σ1 − σ3 (MPa)", "inferno", False)], inside, a.bounds,
-            title="Local stress", band=a.band)
+        fig("stress_fields.png", f"Coarse-grained stress at the end of load (compression positive); {scale}",
+            G.field_maps, grid, [(s[..., 0, 0] / 1e6, "σ_xx (MPa)", "viridis", False),
+                                 (s[..., 1, 1] / 1e6, "σ_yy (MPa)", "viridis", False),
+                                 (s[..., 0, 1] / 1e6, "σ_xy (MPa)", "RdBu_r", True),
+                                 ((s1 - s3) / 1e6, "σ1 − σ3 (MPa)", "inferno", False)], inside, a.bounds,
+            title="Local stress", band=a.band, margin=margin, note=scale)
         fig("cells.png", f"Measurement cells of {opt.cell_size:g} d: shear strain, void ratio, coordination, "
-            "σ1 − σ3", G.cell_maps, a.cell_grid, a.cells, a.bounds)
+            f"σ1 − σ3; colour scales: percentiles {G.ROBUST_PERCENTILES[0]:g} to {G.ROBUST_PERCENTILES[1]:g} of "
+            "the interior cells (the outer ring left out)", G.cell_maps, a.cell_grid, a.cells, a.bounds)
         # shear strain at each particle: the nearest node
         ix = np.clip(np.rint((pos[:, 0] - grid.x0) / grid.dx).astype(int), 0, grid.nx - 1)
         iy = np.clip(np.rint((pos[:, 1] - grid.y0) / grid.dy).astype(int), 0, grid.ny - 1)
@@ -242,8 +250,9 @@ def write_report(run_dir: Path, options: Options | None = None, compare: list | 
             centre = -np.sin(np.radians(b0["direction_deg"])) * 0.5 * (xs[0] + xs[-1]) + \
                 np.cos(np.radians(b0["direction_deg"])) * 0.5 * (ys[0] + ys[-1])
             prof = (sb[valid] - centre, mean[valid])
-        fig("band.png", "The detected shear band over the specimen, and the shear-strain profile across it",
-            G.band_figure, pos, rad, cg["shear"][iy, ix], a.band, prof, a.bounds)
+        fig("band.png", "The detected shear band over the specimen, and the shear-strain profile across it; "
+            + scale.replace("nodes", "particles at nodes"), G.band_figure, pos, rad, cg["shear"][iy, ix], a.band,
+            prof, a.bounds, scale_mask=F.interior(inside, margin)[iy, ix])
         written["cells_end.csv"] = "measurement cells at the end of load"
         _write_csv(out / "cells_end.csv", CELL_HEADER, _cell_rows(a.cell_grid, a.cells, a.in_band))
         xs, ys = grid.nodes()
@@ -263,8 +272,9 @@ def write_report(run_dir: Path, options: Options | None = None, compare: list | 
         written["cell_history.csv"] = f"measurement cells at each of the {len(a.history)} load snapshots"
         if io is not None:
             macro = (hist["eps_y"], hist["deviatoric"]) if has_hist else None
-            what = "inside and outside the band" if io["in"] is not None else "(no band: all cells)"
-            fig("cell_history.png", f"Mean σ1 − σ3 and void ratio of the measurement cells {what} over the load",
+            what = "inside and outside the band" if io["in"] is not None else "(no band: all interior cells)"
+            fig("cell_history.png", f"Mean σ1 − σ3 and void ratio of the measurement cells {what} over the load "
+                "(the outer ring of cells left out: it takes in void beyond the specimen's edge)",
                 G.cell_history, io["eps_y"], io["in"], io["out"], macro, title=f"Measurement cells {what}")
 
     (out / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n")
