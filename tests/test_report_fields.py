@@ -13,6 +13,7 @@ import pytest
 from biaxcli.engine import Particles, Simulation, Walls
 from biaxcli.report import band as B
 from biaxcli.report import fields as F
+from biaxcli.report import fields as F_  # F is a deformation gradient in the finite-strain tests
 from biaxcli.report import summary as S
 from biaxcli.report.data import touching_contacts
 
@@ -59,15 +60,63 @@ def test_affine_displacement_gives_the_uniform_strain(kind):
     inside = cg["inside"]
     assert inside.mean() > 0.8
     assert np.max(np.abs(cg["gradient"][inside] - G)) < 1e-9
-    e = 0.5 * (G + G.T)
-    gamma = 2.0 * math.hypot(0.5 * (e[0, 0] - e[1, 1]), e[0, 1])
-    assert np.allclose(cg["shear"][inside], gamma, rtol=1e-7)
-    assert np.allclose(cg["volumetric"][inside], e[0, 0] + e[1, 1], rtol=1e-7)
+    Fd = np.eye(2) + G
+    lam = np.linalg.svd(Fd, compute_uv=False)  # principal stretches
+    assert np.allclose(cg["shear"][inside], lam[0] - lam[1], rtol=1e-7)
+    assert np.allclose(cg["volumetric"][inside], np.linalg.det(Fd) - 1.0, rtol=1e-7)
     cells = F.cell_fields(F.cell_grid(F.specimen_bounds(q.positions, q.radius), 4 * D), q, w, c, 1.0,
                           reference=p.positions)
     ok = cells["count"] >= 3
     assert ok.all()
     assert np.max(np.abs(cells["gradient"][ok] - G)) < 1e-9
+
+
+# -- finite strain: known answers ------------------------------------------------------------------
+def rotation(deg):
+    a = math.radians(deg)
+    return np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]])
+
+
+@pytest.mark.parametrize("F, volumetric, shear, angle", [
+    (np.array([[1.0, 1.0], [0.0, 1.0]]), 0.0, 1.0, None),                 # simple shear, gamma = 1
+    (rotation(60.0), 0.0, 0.0, 60.0),                                     # a rigid rotation by 60 deg
+    (math.sqrt(1.05) * np.eye(2), 0.05, 0.0, 0.0),                        # uniform dilation by 5 % (area)
+    (rotation(60.0) @ np.array([[1.0, 1.0], [0.0, 1.0]]), 0.0, 1.0, None),  # simple shear, then rotated
+])
+def test_finite_strain_known_answers(F, volumetric, shear, angle):
+    """det F - 1 and the Biot shear lambda_1 - lambda_2: simple shear gamma = 1 gives volumetric 0
+    and shear 1; a rigid rotation gives every strain 0 (and its angle); a uniform dilation of the
+    area by 5 % gives det F - 1 = 0.05; a rotation after a strain does not change the strain."""
+    m = F_.strain_measures(F - np.eye(2))
+    assert m["volumetric"] == pytest.approx(volumetric, abs=1e-12)
+    assert m["shear"] == pytest.approx(shear, abs=1e-12)
+    lam = np.linalg.svd(F, compute_uv=False)
+    assert np.linalg.eigvalsh(m["strain"]) == pytest.approx(np.sort(lam) - 1.0, abs=1e-12)
+    if angle is not None:
+        assert math.degrees(m["rotation_angle"]) == pytest.approx(angle, abs=1e-9)
+    if shear == 0.0:
+        assert np.max(np.abs(m["strain"] - (lam[0] - 1.0) * np.eye(2))) < 1e-12
+
+
+@pytest.mark.parametrize("F, volumetric, shear", [(np.array([[1.0, 1.0], [0.0, 1.0]]), 0.0, 1.0),
+                                                  (rotation(60.0), 0.0, 0.0),
+                                                  (math.sqrt(1.05) * np.eye(2), 0.05, 0.0)])
+def test_finite_strain_fields_of_a_large_affine_deformation(F, volumetric, shear):
+    """The same answers from the coarse-grained fields and the cells of an assembly deformed by F
+    (the small-strain trace tr sym G would read -1 for the 60 deg rotation and 0.0494 for the
+    dilation)."""
+    p, c, w = random_assembly(nx=20, ny=20)
+    X = p.positions - p.positions.mean(axis=0)
+    q = displaced(p, X @ (F - np.eye(2)).T)
+    grid, cg = strain_field(p, q, c, w)
+    inside = cg["inside"]
+    assert np.allclose(cg["volumetric"][inside], volumetric, atol=1e-9)
+    assert np.allclose(cg["shear"][inside], shear, atol=1e-9)
+    cells = F_.cell_fields(F_.cell_grid(F_.specimen_bounds(q.positions, q.radius), 4 * D), q, w, c, 1.0,
+                           reference=p.positions)
+    ok = cells["count"] >= 3
+    assert np.allclose(cells["volumetric"][ok], volumetric, atol=1e-9)
+    assert np.allclose(cells["shear"][ok], shear, atol=1e-9)
 
 
 def test_noisy_uniform_strain_is_uniform_within_tolerance_and_has_no_band():

@@ -78,7 +78,8 @@ def _load_fields(fr: RunFrames, start: Frame, end: Frame, opt: Options, a: Analy
                        reference=start.particles.positions, reference_theta=start.particles.theta,
                        kind=opt.kernel, width=width)
     a.band = B.detect(a.cg_grid, a.cg["shear"], a.cg["inside"], d, width)
-    a.band["field"] = f"coarse-grained max shear strain over the load ({opt.kernel}, w = {opt.cg_width:g} d)"
+    a.band["field"] = (f"coarse-grained max shear strain (Biot, lambda_1 - lambda_2) over the load ({opt.kernel}, "
+                       f"w = {opt.cg_width:g} d)")
 
 
 def band_membership(grid: F.Grid, band: dict) -> np.ndarray:

@@ -14,9 +14,11 @@ left out, their contacts with the specimen counting like wall contacts):
   particle-to-contact arm, onto a fine grid of nodes (:func:`cg_fields`).
 
 Conventions: positions, displacements in m; stresses Pa, compression positive (as
-:mod:`biaxcli.engine.measure`); strains from the displacement gradient, compression negative;
-the maximum shear strain is the engineering one, gamma = eps_1 - eps_2 = 2 sqrt(((e_xx - e_yy) /
-2)^2 + e_xy^2).
+:mod:`biaxcli.engine.measure`); strains from the deformation gradient F = I + G of the
+best-fit displacement gradient G, compression negative, finite (:func:`strain_measures`): the
+volumetric strain is the area change det F - 1, the maximum shear strain the Biot shear
+lambda_1 - lambda_2 of the principal stretches (the engineering gamma = eps_1 - eps_2 at small
+strain, exactly gamma in simple shear).
 
 The best-fit strain (cells and coarse-grained alike) is the least-squares displacement gradient
 G minimising sum_p w_p |u_p - u_0 - G (X_p - X_0)|^2 over the particles of the cell (w_p = 1,
@@ -243,13 +245,41 @@ def fit_gradient(m: np.ndarray, min_weight: float = 0.0) -> np.ndarray:
 
 
 def strain_measures(g: np.ndarray) -> dict:
-    """From displacement gradients [..., 2, 2]: ``strain`` (small-strain tensor, sym G),
-    ``volumetric`` e_xx + e_yy, ``shear`` (max engineering shear strain e_1 - e_2) and
-    ``vorticity`` (G_yx - G_xy) / 2, rad, counter-clockwise positive."""
-    e = 0.5 * (g + np.swapaxes(g, -1, -2))
-    return {"strain": e, "volumetric": e[..., 0, 0] + e[..., 1, 1],
-            "shear": 2.0 * np.sqrt((0.5 * (e[..., 0, 0] - e[..., 1, 1])) ** 2 + e[..., 0, 1] ** 2),
-            "vorticity": 0.5 * (g[..., 1, 0] - g[..., 0, 1])}
+    """Finite-strain measures of displacement gradients G [..., 2, 2] (G = du/dX, so the
+    deformation gradient is F = I + G), exact at any strain and blind to rigid rotation:
+
+    * ``volumetric``: the area change det F - 1 (dilation positive);
+    * ``shear``: the maximum engineering shear of the Biot strain U - I (U the right stretch
+      tensor, F = R U), lambda_1 - lambda_2 with lambda the principal stretches (the singular
+      values of F); in closed form sqrt((F_xx - F_yy)^2 + (F_xy + F_yx)^2).  Simple shear by
+      gamma gives exactly gamma; as G -> 0 it is the small-strain gamma = 2 sqrt(((e_xx -
+      e_yy)/2)^2 + e_xy^2);
+    * ``strain`` [..., 2, 2]: the spatial Biot strain V - I (V = F R^T the left stretch tensor,
+      principal values lambda - 1 along the current principal directions; sym G as G -> 0);
+    * ``rotation_angle``: the angle of the polar rotation R, rad, counter-clockwise positive,
+      atan2(F_yx - F_xy, F_xx + F_yy) (the small-strain vorticity (G_yx - G_xy)/2 as G -> 0).
+
+    Where det F <= 0 (a fit through crossed particles) every measure is NaN.  (The small-strain
+    trace tr sym G reads 2 (cos theta - 1) under a rigid rotation by theta, -1 at 60 deg, and
+    the strain of simple shear gamma as lambda - 1 ~ gamma/2 only while gamma is small: the
+    material rotation inside a shear band then reads as compaction; these measures do not.)"""
+    a, b = 1.0 + g[..., 0, 0], g[..., 0, 1]
+    c, d = g[..., 1, 0], 1.0 + g[..., 1, 1]
+    det = a * d - b * c
+    ok = det > 0
+    with np.errstate(invalid="ignore"):
+        theta = np.where(ok, np.arctan2(c - b, a + d), np.nan)
+        shear = np.where(ok, np.hypot(a - d, b + c), np.nan)
+    cos, sin = np.cos(theta), np.sin(theta)
+    # V = F R^T, R = [[cos, -sin], [sin, cos]]
+    v = np.empty(g.shape)
+    v[..., 0, 0] = a * cos - b * sin
+    v[..., 0, 1] = a * sin + b * cos
+    v[..., 1, 0] = c * cos - d * sin
+    v[..., 1, 1] = c * sin + d * cos
+    strain = 0.5 * (v + np.swapaxes(v, -1, -2)) - np.eye(2)
+    return {"strain": strain, "volumetric": np.where(ok, det - 1.0, np.nan), "shear": shear,
+            "rotation_angle": theta}
 
 
 def principal(s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

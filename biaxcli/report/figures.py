@@ -221,6 +221,10 @@ def _cell_image(ax, grid: F.Grid, values, cmap, vmin=None, vmax=None):
                      interpolation="nearest")
 
 
+#: the strain measures as the figures name them (:func:`fields.strain_measures`)
+SHEAR_LABEL = "max shear strain λ1 − λ2 (Biot, %)"
+VOLUMETRIC_LABEL = "volumetric strain det F − 1 (%)\n+ dilation, − compaction"
+
 #: colour scales span these percentiles of the interior values (a few outliers, e.g. a corner,
 #: would otherwise set the scale)
 ROBUST_PERCENTILES = (2.0, 98.0)
@@ -263,7 +267,7 @@ def field_maps(grid: F.Grid, maps: list, inside, bounds, path: Path, title: str,
 
 
 def cell_maps(grid: F.Grid, cells: dict, bounds, path: Path, title: str = "Measurement cells (end of load)",
-              shear_label: str = "max shear strain (%)") -> Path:
+              shear_label: str = SHEAR_LABEL) -> Path:
     """The measurement cells: max shear strain (%), void ratio, coordination, q = sigma_1 -
     sigma_3 (MPa), one value per cell; colour range the :data:`ROBUST_PERCENTILES` of the
     interior cells (the outer ring, which takes in void beyond the specimen's edge, left out of
@@ -285,7 +289,7 @@ def cell_maps(grid: F.Grid, cells: dict, bounds, path: Path, title: str = "Measu
 
 
 def band_figure(positions, radius, shear_at_particles, band: dict, profile_data, bounds, path: Path,
-                title: str = "Shear band", scale_mask=None, shear_label: str = "max shear strain (%)") -> Path:
+                title: str = "Shear band", scale_mask=None, shear_label: str = SHEAR_LABEL) -> Path:
     """Disks coloured by the local shear strain at their centre (%), with the detected bands
     (centre dashed, edges dotted); beside it the shear-strain profile across the strongest band
     (``profile_data`` = (s [b] m, mean [b]) or None)."""
@@ -318,7 +322,7 @@ def band_figure(positions, radius, shear_at_particles, band: dict, profile_data,
         off = b["offset_m"]
         ax2.axvspan((off - 0.5 * b["thickness_m"]) * MM, (off + 0.5 * b["thickness_m"]) * MM, color="c", alpha=0.3)
         ax2.set_xlabel("distance across the band (mm)")
-        ax2.set_ylabel("line-mean max shear strain (%)")
+        ax2.set_ylabel("line-mean max shear strain λ1 − λ2 (%)")
         ax2.grid(alpha=0.3)
     return _save(fig, path)
 

@@ -215,10 +215,11 @@ def write_report(run_dir: Path, options: Options | None = None, compare: list | 
         margin = int(round(SCALE_MARGIN_WIDTHS * F.CG_NODES_PER_WIDTH))
         scale = (f"colour scales: percentiles {G.ROBUST_PERCENTILES[0]:g} to {G.ROBUST_PERCENTILES[1]:g} of the "
                  f"nodes more than {SCALE_MARGIN_WIDTHS:g} w inside the specimen's edge; beyond them the end colours")
-        fig("shear_strain.png", "Coarse-grained max shear strain, volumetric strain (+ dilation) and rotation over "
-            f"the load, detected bands dashed; {scale}", G.field_maps, grid,
-            [(100 * cg["shear"], "max shear strain (%)", "magma", False),
-             (100 * cg["volumetric"], "volumetric strain (%)  + dilation, − compaction", "RdBu_r", True),
+        fig("shear_strain.png", "Coarse-grained finite strain over the load: max shear strain (Biot, λ1 − λ2 of "
+            "the principal stretches), volumetric strain (area change det F − 1, + dilation) and particle rotation, "
+            f"detected bands dashed; {scale}", G.field_maps, grid,
+            [(100 * cg["shear"], G.SHEAR_LABEL, "magma", False),
+             (100 * cg["volumetric"], G.VOLUMETRIC_LABEL, "RdBu_r", True),
              (np.degrees(cg["rotation"]), "rotation (deg, ccw +)", "RdBu_r", True)], inside, a.bounds,
             title=f"Local strain ({opt.kernel}, w = {opt.cg_width:g} d)", band=a.band, margin=margin, note=scale)
         fig("void_ratio.png", f"Coarse-grained local void ratio at the end of load; {scale} (the edge nodes take "
@@ -258,7 +259,7 @@ def write_report(run_dir: Path, options: Options | None = None, compare: list | 
         xs, ys = grid.nodes()
         np.savez_compressed(out / "fields.npz", x=xs, y=ys, inside=inside, solid_fraction=cg["solid_fraction"],
                             void_ratio=cg["void_ratio"], stress=cg["stress"], displacement=cg["displacement"],
-                            strain=cg["strain"], shear=cg["shear"], volumetric=cg["volumetric"],
+                            gradient=cg["gradient"], strain=cg["strain"], shear=cg["shear"], volumetric=cg["volumetric"],
                             rotation=cg["rotation"], width=cg["width"])
         written["fields.npz"] = "coarse-grained fields on the node grid (x [nx], y [ny], fields [ny, nx, ...])"
 
