@@ -21,8 +21,15 @@ gamma is larger than around it, so (a discrete Radon transform):
    deviations (1.4826 MAD) of the profile, and is at least :data:`MIN_THICKNESS_WIDTHS` kernel
    widths thick; else none is detected, a valid answer;
 5. the nodes of the band (|s - s_centre| < thickness) are removed and steps 1-4 repeated, for a
-   conjugate band, up to :data:`MAX_BANDS`; a further band must also reach
-   :data:`SECONDARY_CONTRAST` of the first one's contrast.
+   conjugate band, up to :data:`MAX_BANDS`; the bands found are ranked by contrast (peak over
+   median, minus 1), the **primary band is the one of largest contrast** (not the first found:
+   the sharpest profile can be a wide, weaker band), and a further band must reach
+   :data:`SECONDARY_CONTRAST` of the primary's contrast;
+6. two bands form a pattern (:func:`pattern`): ``conjugate`` when they lean to opposite sides
+   of the vertical; they ``cross`` when their centre lines meet inside the specimen and each
+   band's strain continues past that point on both sides (an X), they ``meet`` (a V or Y) when
+   the lines meet inside but at least one band stops there, and are ``parallel`` when the lines
+   do not meet inside the specimen.
 
 The thickness is resolved for bands wider than about three kernel widths; a thinner band reads
 as about 2.4 kernel widths (the FWHM of the kernel itself).  The inclination is reported from
@@ -49,6 +56,13 @@ MIN_THICKNESS_WIDTHS = 2.0
 SECONDARY_CONTRAST = 0.2
 #: passes of the centre-line fit that refines the direction (:func:`_refine`)
 REFINE_PASSES = 2
+#: an arm of a band past the intersection of two bands: the nodes within half a thickness of the
+#: centre line, from one thickness past the intersection (clear of the other band) to the edge;
+#: it is there when the mean strain along it reaches this fraction of the band's half-height
+#: level above the background (the FWHM level, med + excess / 2) and it is at least
+#: ARM_MIN_THICKNESSES thicknesses long
+ARM_LEVEL = 1.0
+ARM_MIN_THICKNESSES = 1.0
 
 
 def profile(x: np.ndarray, y: np.ndarray, g: np.ndarray, alpha_deg: float, h: float):
@@ -173,14 +187,17 @@ def detect(grid, shear: np.ndarray, inside: np.ndarray, mean_diameter: float, wi
     :class:`fields.Grid`), over the nodes where ``inside`` [ny, nx] is True; ``width`` (m) is
     the coarse-graining width of the field, ``mean_diameter`` (m) the thickness unit.
 
-    Returns ``detected`` (bool), ``count``, and for the strongest band (None when none):
+    Returns ``detected`` (bool), ``count``, and for the primary band (the largest contrast; None
+    when none):
     ``inclination_deg`` (from the horizontal, the minor principal stress direction, [0, 90]),
     ``direction_deg`` (the line's direction, [0, 180) counter-clockwise from +x: below 90 it
     rises to the right), ``thickness_m``, ``thickness_d`` (in mean diameters), ``position``
     {"x", "y"} (m, the point of the centre line nearest the grid's centre), ``offset_m`` (that
     point's signed distance from the grid centre along the band normal), ``contrast`` (peak over
-    median of the profile, minus 1), ``line`` (the centre line's end points in the grid), and
-    ``bands``: the same for each band found (strongest first).
+    median of the profile, minus 1), ``line`` (the centre line's end points in the grid),
+    ``bands``: the same for each band found (largest contrast first), and the :func:`pattern` of
+    the first two (``pattern``, ``conjugate``, ``cross``, ``intersection``,
+    ``angle_between_deg``).
     """
     xs, ys = grid.nodes()
     X, Y = np.meshgrid(xs, ys)
@@ -210,11 +227,10 @@ def detect(grid, shear: np.ndarray, inside: np.ndarray, mean_diameter: float, wi
             break
         if thickness < MIN_THICKNESS_WIDTHS * width:
             break
-        contrast = excess / med if med > 0 else math.inf
-        if bands and contrast < SECONDARY_CONTRAST * first_contrast:
-            break
-        if not bands:
-            first_contrast = contrast
+        if bands:  # a further band's contrast on the whole field, as the first one's (comparable)
+            contrast = _full_contrast(x, y, g, alpha, sk, thickness, h)
+        else:
+            contrast = excess / med if med > 0 else math.inf
         a = math.radians(alpha)
         direction, normal = (math.cos(a), math.sin(a)), (-math.sin(a), math.cos(a))
         off = sk - (normal[0] * cx + normal[1] * cy)
@@ -223,13 +239,97 @@ def detect(grid, shear: np.ndarray, inside: np.ndarray, mean_diameter: float, wi
                       "thickness_m": thickness, "thickness_d": thickness / mean_diameter,
                       "position": {"x": float(point[0]), "y": float(point[1])}, "offset_m": float(off),
                       "contrast": float(contrast) if math.isfinite(contrast) else None,
-                      "line": clip_line(point, direction, bounds)})
+                      "line": clip_line(point, direction, bounds), "_level": med + 0.5 * excess,
+                      "_contrast": contrast})
         sb = -math.sin(a) * x + math.cos(a) * y
         keep &= np.abs(sb - sk) > max(thickness, h)
+    # the primary band is the one of largest contrast; the others must reach a fraction of it
+    bands.sort(key=lambda b: -b["_contrast"])
+    bands = [b for b in bands if b["_contrast"] >= SECONDARY_CONTRAST * bands[0]["_contrast"]] if bands else []
+    pat = pattern(bands, x, y, g, bounds)
+    for b in bands:
+        del b["_level"], b["_contrast"]
     out = {"detected": bool(bands), "count": len(bands)}
     first = bands[0] if bands else {}
     for key in ("inclination_deg", "direction_deg", "thickness_m", "thickness_d", "position", "offset_m",
                 "contrast", "line"):
         out[key] = first.get(key)
     out["bands"] = bands
+    out.update(pat)
+    return out
+
+
+def _full_contrast(x, y, g, alpha, s_centre, thickness, h) -> float:
+    """The contrast of the band of direction ``alpha`` (deg) centred at ``s_centre`` in the
+    profile over all nodes: the largest bin within half a thickness of the centre over the
+    profile's median, minus 1 (a band found after another's nodes were removed is measured on
+    the same nodes as the first, so their contrasts compare)."""
+    s, mean, valid = profile(x, y, g, alpha, h)
+    med = float(np.median(mean[valid]))
+    near = valid & (np.abs(s - s_centre) <= max(0.5 * thickness, h))
+    if not np.any(near) or not med > 0:
+        return math.inf if med <= 0 else 0.0
+    return float(np.max(mean[near])) / med - 1.0
+
+
+def _intersection(b1: dict, b2: dict):
+    """(x, y) where the centre lines of two bands meet, None when they are parallel."""
+    p1 = np.array([b1["position"]["x"], b1["position"]["y"]])
+    p2 = np.array([b2["position"]["x"], b2["position"]["y"]])
+    a1, a2 = math.radians(b1["direction_deg"]), math.radians(b2["direction_deg"])
+    d1, d2 = np.array([math.cos(a1), math.sin(a1)]), np.array([math.cos(a2), math.sin(a2)])
+    m = np.column_stack([d1, -d2])
+    if abs(np.linalg.det(m)) < 1e-9:
+        return None
+    t = np.linalg.solve(m, p2 - p1)
+    return p1 + t[0] * d1
+
+
+def _arms(b: dict, x, y, g, at, clear: float) -> int:
+    """How many arms (0-2) of band ``b`` continue past the point ``at`` on its centre line: the
+    nodes within half a thickness of the line, from ``clear`` (m, clear of the other band) past
+    ``at`` on each side, whose mean strain reaches :data:`ARM_LEVEL` of the band's half-height
+    level, along at least :data:`ARM_MIN_THICKNESSES` thicknesses."""
+    a = math.radians(b["direction_deg"])
+    t = math.cos(a) * (x - at[0]) + math.sin(a) * (y - at[1])
+    s = -math.sin(a) * (x - at[0]) + math.cos(a) * (y - at[1])
+    w = b["thickness_m"]
+    near = np.abs(s) <= 0.5 * w
+    count = 0
+    for side in (t > clear, t < -clear):
+        sel = near & side
+        if np.count_nonzero(sel) and np.ptp(t[sel]) >= ARM_MIN_THICKNESSES * w and \
+                float(np.mean(g[sel])) >= ARM_LEVEL * b["_level"]:
+            count += 1
+    return count
+
+
+def pattern(bands: list, x, y, g, bounds) -> dict:
+    """The pattern of the (up to two) strongest bands: ``pattern`` ("single", "X": two bands
+    crossing, each continuing past the intersection; "V": two bands meeting, at least one
+    stopping there; "parallel": centre lines that do not meet inside the specimen; None with no
+    band), ``conjugate`` (two bands leaning to opposite sides of the vertical, one rising to the
+    right and one to the left), ``cross`` (the X), ``intersection`` {"x", "y"} (m, inside the
+    specimen, else None) and ``angle_between_deg`` (the acute angle between the two lines)."""
+    out = {"pattern": None, "conjugate": None, "cross": None, "intersection": None, "angle_between_deg": None}
+    if not bands:
+        return out
+    if len(bands) == 1:
+        out.update(pattern="single", conjugate=False, cross=False)
+        return out
+    b1, b2 = bands[0], bands[1]
+    d = abs(b1["direction_deg"] - b2["direction_deg"]) % 180.0
+    out["angle_between_deg"] = float(min(d, 180.0 - d))
+    out["conjugate"] = bool((b1["direction_deg"] - 90.0) * (b2["direction_deg"] - 90.0) < 0)
+    at = _intersection(b1, b2)
+    x0, x1, y0, y1 = bounds
+    if at is None or not (x0 <= at[0] <= x1 and y0 <= at[1] <= y1):
+        out.update(pattern="parallel", cross=False)
+        return out
+    out["intersection"] = {"x": float(at[0]), "y": float(at[1])}
+    # along one band, the other covers |t| < (its thickness / sin + this thickness / tan) / 2
+    sin = max(math.sin(math.radians(out["angle_between_deg"])), 0.3)
+    clear = (b1["thickness_m"] + b2["thickness_m"]) / sin
+    crosses = _arms(b1, x, y, g, at, clear) == 2 and _arms(b2, x, y, g, at, clear) == 2
+    out.update(pattern="X" if crosses else "V", cross=bool(crosses))
     return out

@@ -320,11 +320,22 @@ def page(summary: dict, written: dict, a: Analysis) -> str:
     sb = s["shear_band"]
     L += ["## Shear band", ""]
     if sb.get("detected"):
-        L += [f"{sb['count']} band(s) detected in the {sb.get('field', 'local shear strain')}.", "",
+        shape = {"single": "one band", "X": "two bands crossing (an X)", "V": "two bands meeting (a V)",
+                 "parallel": "two bands that do not meet"}.get(sb.get("pattern"), f"{sb['count']} band(s)")
+        L += [f"{shape[0].upper() + shape[1:]}{', conjugate' if sb.get('conjugate') else ''}, detected in the "
+              f"{sb.get('field', 'local shear strain')}; the primary band is the one of largest contrast.", "",
               "| quantity | value |", "|---|---|",
               f"| inclination from σ3 (horizontal) | {_fmt(sb['inclination_deg'], '.1f', 1, '°')} |",
               f"| thickness | {_fmt(sb['thickness_d'], '.1f', 1, 'mean diameters')} ({_fmt(sb['thickness_m'], '.3g', 1e3, 'mm')}) |",
               f"| centre point (x, y) | ({_fmt(sb['position']['x'], '.2f', 1e3)}, {_fmt(sb['position']['y'], '.2f', 1e3)}) mm |"]
+        for k, b in enumerate(sb["bands"][1:], start=2):
+            L.append(f"| band {k}: inclination, direction, thickness, contrast | {_fmt(b['inclination_deg'], '.1f', 1, '°')}"
+                     f", {_fmt(b['direction_deg'], '.1f', 1, '°')}, {_fmt(b['thickness_d'], '.1f', 1, 'd')}, "
+                     f"{_fmt(b['contrast'], '.3g')} (primary {_fmt(sb['contrast'], '.3g')}) |")
+        if sb.get("intersection"):
+            L.append(f"| bands meet at (x, y), angle between | ({sb['intersection']['x'] * 1e3:.2f}, "
+                     f"{sb['intersection']['y'] * 1e3:.2f}) mm, {_fmt(sb['angle_between_deg'], '.1f', 1, '°')}; "
+                     f"{'they cross' if sb['cross'] else 'they do not cross'} |")
     elif sb.get("detected") is False:
         L += [f"No band detected in the {sb.get('field', 'local shear strain')}.", "", "| quantity | value |",
               "|---|---|"]
