@@ -180,17 +180,6 @@ def test_branch_family_on_one_plot(runs):
     assert "(2 runs)" in (cut / "report" / "report.md").read_text()
 
 
-def _vtk_counts(path: Path) -> dict:
-    out = {}
-    for line in path.read_text().splitlines():
-        head = line.split()
-        if head and head[0] in ("POINTS", "VERTICES", "LINES", "POINT_DATA", "CELL_DATA"):
-            out[head[0]] = int(head[1])
-        if head and head[0] in ("SCALARS", "VECTORS"):
-            out.setdefault("arrays", []).append(head[1])
-    return out
-
-
 def test_export_vtk_and_csv(runs, tmp_path):
     full = runs[0]
     sim, _, _, _ = ck.load_checkpoint(pipeline.run_file(full), stage="load")
@@ -198,12 +187,38 @@ def test_export_vtk_and_csv(runs, tmp_path):
     res = runner.invoke(app, ["export", str(full), "--stage", "load", "--format", "vtk", "-o", str(tmp_path / "v"),
                               "--snapshots"])
     assert res.exit_code == 0, res.output
-    p = _vtk_counts(tmp_path / "v" / "load_particles.vtk")
-    assert p["POINTS"] == p["VERTICES"] == p["POINT_DATA"] == n
-    assert {"radius", "velocity", "rotation", "force", "omega"} <= set(p["arrays"])
-    c = _vtk_counts(tmp_path / "v" / "load_contacts.vtk")
-    assert c["LINES"] == c["CELL_DATA"] == m and {"fn", "force"} <= set(c["arrays"])
-    assert len(list((tmp_path / "v").glob("load_particles_*.vtk"))) == 4
+    # VTK XML read back by meshio (a reader that is not ours)
+    meshio = pytest.importorskip("meshio")
+    v = tmp_path / "v"
+    p = meshio.read(v / "load_particles.vtu")
+    assert len(p.points) == n and len(p.cells_dict["vertex"]) == n
+    assert {"radius", "velocity", "rotation", "force", "omega", "displacement"} <= set(p.point_data)
+    assert np.allclose(p.points[:, :2], sim.particles.positions, rtol=0, atol=0)
+    start, _, _, _ = ck.load_checkpoint(pipeline.run_file(full), stage="homogenize")
+    assert np.array_equal(p.point_data["displacement"][:, :2], sim.particles.positions - start.particles.positions)
+    c = meshio.read(v / "load_contacts.vtu")
+    assert len(c.cells_dict["line"]) == m and {"fn", "fs", "force"} <= set(c.cell_data)
+    assert np.all(c.cell_data["fn"][0] > 0)
+    b = meshio.read(v / "load_boundary.vtu")
+    kind, part = b.cell_data["kind"][0], b.cell_data["part"][0]
+    w = sim.walls
+    assert np.count_nonzero(kind == 0) == int(np.count_nonzero(w.active))   # the platens (stress mode)
+    for name in ("bottom", "top"):  # each platen's segment lies on its wall
+        seg = b.points[b.cells_dict["line"][(kind == 0) & (part == w.index(name))][0], :2]
+        assert np.allclose((seg - w.point[w.index(name)]) @ w.normal[w.index(name)], 0.0, atol=1e-12)
+    assert set(part[kind == 1]) == {0, 1}  # both membranes
+    # the snapshots as a time series: four of each, listed in the .pvd collections, in time order
+    import xml.etree.ElementTree as ET
+    snaps = ck.read_snapshots(pipeline.run_file(full), "load")
+    for kind_name in ("particles", "contacts", "boundary"):
+        entries = ET.parse(v / f"load_{kind_name}.pvd").getroot().findall("./Collection/DataSet")
+        assert [e.get("file") for e in entries] == [f"load_{k:03d}_{kind_name}.vtu" for k in range(4)]
+        assert [float(e.get("timestep")) for e in entries] == [float(s["time"]) for s in snaps]
+        for e in entries:
+            assert len(meshio.read(v / e.get("file")).points) > 0
+    last = meshio.read(v / "load_003_particles.vtu")
+    assert np.allclose(last.point_data["displacement"][:, :2],
+                       np.asarray(snaps[-1]["positions"]) - start.particles.positions)
     res = runner.invoke(app, ["export", str(full), "--stage", "seat", "--format", "csv", "-o", str(tmp_path / "c")])
     assert res.exit_code == 0, res.output
     seat, _, _, _ = ck.load_checkpoint(pipeline.run_file(full), stage="seat")

@@ -1,21 +1,27 @@
-"""``biax export``: particles and contacts of a stage's state as VTK (legacy ASCII PolyData, which
-ParaView opens directly) or CSV.
+"""``biax export``: particles, contacts and the boundary of a stage's state as VTK XML (.vtu
+UnstructuredGrid, ASCII, which ParaView, pyvista and meshio read) or CSV.
 
 Files written into the output directory, for a stage ``<stage>``:
 
-* ``<stage>_particles.vtk``: one vertex per particle at its centre (z = 0) with point data
+* ``<stage>_particles.vtu``: one vertex per particle at its centre (z = 0) with point data
   ``radius`` (m; ParaView: Glyph filter, sphere, scale by radius), ``velocity`` (m/s, z = 0),
   ``omega`` (rad/s), ``rotation`` (theta, rad), ``force`` (N, z = 0), ``moment`` (N m),
-  ``external_force`` (N), ``specimen`` (1, 0 for the boundary balls of the velocity mode);
-* ``<stage>_contacts.vtk``: one line per touching ball-ball contact between the two centres,
+  ``external_force`` (N), ``specimen`` (1, 0 for the boundary balls of the velocity mode) and,
+  for the load stage, ``displacement`` (m, from the start of loading: the end checkpoint of the
+  stage before load);
+* ``<stage>_contacts.vtu``: one line per touching ball-ball contact between the two centres,
   cell data ``fn`` (normal force, N), ``fs`` (shear force, N), ``force`` (force on j, N);
+* ``<stage>_boundary.vtu``: the walls / platens that take part in contact detection and the
+  membranes, as line segments (:func:`boundary_geometry`), cell data ``kind`` (0 wall, 1
+  membrane) and ``part`` (the wall's index; the membrane's side, 0 left, 1 right);
 * the same as ``<stage>_particles.csv`` (id, x, y, radius, vx, vy, omega, theta, fx, fy, moment,
   ext_fx, ext_fy, specimen) and ``<stage>_contacts.csv`` (i, j, fn, fs, fx, fy, xc, yc: the
   contact point of Eq. 3, m).
 
 With ``snapshots`` (stage ``load``) the load's snapshots are written too, as
-``load_particles_<k>.vtk`` / ``load_contacts_<k>.vtk`` (k = 000, 001, ...; ParaView reads the
-numbered files as one time series) or the CSV equivalents.
+``load_<k>_particles.vtu`` / ``_contacts.vtu`` / ``_boundary.vtu`` (k = 000, 001, ...) with
+the collections ``load_particles.pvd``, ``load_contacts.pvd``, ``load_boundary.pvd`` (ParaView
+opens each as one time series; the time is the simulation time, s), or the CSV equivalents.
 """
 
 from __future__ import annotations
@@ -51,35 +57,117 @@ def _vec3(a: np.ndarray) -> np.ndarray:
     return np.column_stack([a, np.zeros(a.shape[0])])
 
 
-def _vtk_array(lines: list, name: str, a: np.ndarray) -> None:
-    if a.ndim == 2:
-        lines.append(f"VECTORS {name} double")
-        lines.extend(" ".join(f"{v:.17g}" for v in row) for row in _vec3(a))
-    else:
-        kind = "int" if a.dtype.kind in "iub" else "double"
-        lines.append(f"SCALARS {name} {kind} 1")
-        lines.append("LOOKUP_TABLE default")
-        lines.extend((f"{int(v)}" if kind == "int" else f"{v:.17g}") for v in a)
+#: VTK cell types (VTK's vtkCellType.h): a vertex, a line
+VTK_VERTEX, VTK_LINE = 1, 3
 
 
-def write_vtk(frame: Frame, specimen: np.ndarray, particles_path: Path, contacts_path: Path, title: str) -> None:
-    """The particles as vertices and the touching contacts as lines (module docstring)."""
+def _data_array(name: str | None, a: np.ndarray, indent: str = "        ") -> str:
+    """One ``<DataArray>`` in ASCII: Float64 / Int64 / UInt8 by the array's kind; [k, 2] arrays
+    as 3-component vectors (z = 0)."""
+    a = np.asarray(a)
+    if a.ndim == 2 and a.shape[1] == 2:
+        a = _vec3(a)
+    kind = {"f": "Float64", "i": "Int64", "u": "UInt8" if a.dtype.itemsize == 1 else "Int64", "b": "UInt8"}[a.dtype.kind]
+    comps = f' NumberOfComponents="{a.shape[1]}"' if a.ndim == 2 else ""
+    nm = f' Name="{name}"' if name else ""
+    flat = a.ravel()
+    text = " ".join(f"{v:.17g}" for v in flat) if kind == "Float64" else " ".join(str(int(v)) for v in flat)
+    return f'{indent}<DataArray type="{kind}"{nm}{comps} format="ascii">{text}</DataArray>\n'
+
+
+def write_vtu(path: Path, points: np.ndarray, cells: list, cell_type: int, point_data: dict | None = None,
+              cell_data: dict | None = None) -> Path:
+    """A VTK XML UnstructuredGrid (.vtu, ASCII) of ``points`` [n, 2] (m, z = 0) and ``cells``
+    (a list of index lists, all of ``cell_type``), with ``point_data`` / ``cell_data`` arrays by
+    name ([n] or [n, 2]).  ParaView, pyvista and meshio read it."""
+    pts = _vec3(np.asarray(points, dtype=float).reshape(-1, 2))
+    conn = np.array([i for c in cells for i in c], dtype=np.int64)
+    offsets = np.cumsum([len(c) for c in cells]).astype(np.int64)
+    L = ['<?xml version="1.0"?>\n',
+         '<VTKFile type="UnstructuredGrid" version="1.0" byte_order="LittleEndian" header_type="UInt64">\n',
+         "  <UnstructuredGrid>\n", f'    <Piece NumberOfPoints="{len(pts)}" NumberOfCells="{len(cells)}">\n']
+    for tag, data in (("PointData", point_data), ("CellData", cell_data)):
+        if data:
+            L.append(f"      <{tag}>\n")
+            L.extend(_data_array(k, v) for k, v in data.items())
+            L.append(f"      </{tag}>\n")
+    L += ["      <Points>\n", _data_array(None, pts), "      </Points>\n", "      <Cells>\n",
+          _data_array("connectivity", conn), _data_array("offsets", offsets),
+          _data_array("types", np.full(len(cells), cell_type, dtype=np.uint8)), "      </Cells>\n",
+          "    </Piece>\n", "  </UnstructuredGrid>\n", "</VTKFile>\n"]
+    Path(path).write_text("".join(L))
+    return Path(path)
+
+
+def write_pvd(path: Path, entries: list) -> Path:
+    """A ParaView collection (.pvd): ``entries`` = [(time s, file name relative to ``path``)],
+    one time series."""
+    rows = "".join(f'    <DataSet timestep="{t:.17g}" group="" part="0" file="{f}"/>\n' for t, f in entries)
+    Path(path).write_text('<?xml version="1.0"?>\n<VTKFile type="Collection" version="0.1" byte_order="LittleEndian">\n'
+                          f"  <Collection>\n{rows}  </Collection>\n</VTKFile>\n")
+    return Path(path)
+
+
+def boundary_geometry(frame: Frame, specimen: np.ndarray):
+    """The specimen's boundary as line segments: (points [k, 2] m, segments [s, 2] int, kind [s]
+    int, part [s] int).  ``kind`` 0: a wall or platen taking part in contact detection (``part``
+    its wall index), drawn along the wall across the particles' extent; 1: a membrane (``part``
+    0 left, 1 right), the polyline from bottom to top through the points where its pressure acts
+    (stress mode: x_p - r f / |f| of the particles with an external force,
+    :func:`fields.external_arms`) or through the centres of the boundary balls (velocity mode:
+    the particles outside the specimen)."""
+    from .fields import external_arms
+
+    p, w = frame.particles, frame.walls
+    centre = 0.5 * ((p.positions - p.radius[:, None]).min(axis=0) + (p.positions + p.radius[:, None]).max(axis=0))
+    pts, segs, kind, part = [], [], [], []
+    for k in range(w.count):
+        if w.active.size and not w.active[k]:
+            continue
+        t = np.array([-w.normal[k, 1], w.normal[k, 0]])
+        along = (p.positions - w.point[k]) @ t  # the particles' extent along the wall
+        pts += [w.point[k] + float(np.min(along - p.radius)) * t, w.point[k] + float(np.max(along + p.radius)) * t]
+        segs.append((len(pts) - 2, len(pts) - 1))
+        kind.append(0)
+        part.append(k)
+    arm, f = external_arms(p)
+    loaded = np.any(f != 0.0, axis=1) & specimen
+    if np.any(~specimen):   # velocity mode: the boundary balls
+        chains = [(~specimen) & (p.positions[:, 0] < centre[0]), (~specimen) & (p.positions[:, 0] >= centre[0])]
+        at = p.positions
+    else:                   # stress mode: the membrane's pressure points (left pushed to +x)
+        chains = [loaded & (f[:, 0] > 0), loaded & (f[:, 0] < 0)]
+        at = p.positions + arm
+    for side, sel in enumerate(chains):
+        idx = np.flatnonzero(sel)
+        if idx.size < 2:
+            continue
+        idx = idx[np.argsort(at[idx, 1], kind="stable")]
+        base = len(pts)
+        pts += list(at[idx])
+        segs += [(base + i, base + i + 1) for i in range(idx.size - 1)]
+        kind += [1] * (idx.size - 1)
+        part += [side] * (idx.size - 1)
+    return (np.array(pts, dtype=float).reshape(-1, 2), np.array(segs, dtype=np.int64).reshape(-1, 2),
+            np.array(kind, dtype=np.int64), np.array(part, dtype=np.int64))
+
+
+def write_vtk(frame: Frame, specimen: np.ndarray, particles_path: Path, contacts_path: Path,
+              boundary_path: Path, displacement: np.ndarray | None = None) -> list[Path]:
+    """The particles as vertices (with ``displacement`` [n, 2] m as a point field when given),
+    the touching contacts as lines, the walls / platens and membranes as lines (module
+    docstring), each a .vtu file."""
     p = frame.particles
-    n = p.n
-    pts = [f"{x:.17g} {y:.17g} 0" for x, y in p.positions]
-    head = ["# vtk DataFile Version 3.0", title[:250], "ASCII", "DATASET POLYDATA", f"POINTS {n} double", *pts]
-    lines = head + [f"VERTICES {n} {2 * n}", *(f"1 {i}" for i in range(n)), f"POINT_DATA {n}"]
-    for name, a in _particle_columns(frame, specimen).items():
-        _vtk_array(lines, name, np.asarray(a))
-    particles_path.write_text("\n".join(lines) + "\n")
+    data = {k: np.asarray(v) for k, v in _particle_columns(frame, specimen).items()}
+    if displacement is not None:
+        data["displacement"] = displacement
+    write_vtu(particles_path, p.positions, [[i] for i in range(p.n)], VTK_VERTEX, point_data=data)
     on, c = _touching(frame)
-    i, j = c.pair_i[on], c.pair_j[on]
-    m = int(i.size)
-    lines = head + [f"LINES {m} {3 * m}", *(f"2 {a} {b}" for a, b in zip(i, j)), f"CELL_DATA {m}"]
-    _vtk_array(lines, "fn", c.pair_fn[on])
-    _vtk_array(lines, "fs", c.fs[on])
-    _vtk_array(lines, "force", c.pair_out[on, :2])
-    contacts_path.write_text("\n".join(lines) + "\n")
+    write_vtu(contacts_path, p.positions, [[int(a), int(b)] for a, b in zip(c.pair_i[on], c.pair_j[on])], VTK_LINE,
+              cell_data={"fn": c.pair_fn[on], "fs": c.fs[on], "force": c.pair_out[on, :2]})
+    pts, segs, kind, part = boundary_geometry(frame, specimen)
+    write_vtu(boundary_path, pts, segs.tolist(), VTK_LINE, cell_data={"kind": kind, "part": part})
+    return [particles_path, contacts_path, boundary_path]
 
 
 def write_csv(frame: Frame, specimen: np.ndarray, particles_path: Path, contacts_path: Path) -> None:
@@ -100,12 +188,12 @@ def write_csv(frame: Frame, specimen: np.ndarray, particles_path: Path, contacts
                fmt=["%d", "%d"] + ["%.17g"] * 6)
 
 
-def _write(frame: Frame, specimen, out: Path, stem_p: str, stem_c: str, fmt: str, title: str) -> list[Path]:
-    pp, cp = out / f"{stem_p}.{fmt}", out / f"{stem_c}.{fmt}"
+def _write(frame: Frame, specimen, out: Path, stem: str, fmt: str, displacement=None) -> list[Path]:
     if fmt == "vtk":
-        write_vtk(frame, specimen, pp, cp, title)
-    else:
-        write_csv(frame, specimen, pp, cp)
+        return write_vtk(frame, specimen, out / f"{stem}_particles.vtu", out / f"{stem}_contacts.vtu",
+                         out / f"{stem}_boundary.vtu", displacement)
+    pp, cp = out / f"{stem}_particles.csv", out / f"{stem}_contacts.csv"
+    write_csv(frame, specimen, pp, cp)
     return [pp, cp]
 
 
@@ -131,11 +219,24 @@ def export(run_dir: Path, stage: str, fmt: str, out: Path, snapshots: bool = Fal
     count = specimen_count(ck.read_stages(path))
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    title = f"biax stage {stage} ({chosen['label']}) step {chosen['step_count']}"
-    files = _write(frame, specimen_mask(frame.particles.n, count), out, f"{stage}_particles", f"{stage}_contacts",
-                   fmt, title)
+    frames = load_frames(run_dir, snapshots=snapshots) if stage == "load" else None
+    start = frames.start if frames is not None else None
+
+    def since_loading(f: Frame):
+        """Displacement from the start of loading [n, 2] m (load states only)."""
+        if start is None or f.particles.n != start.particles.n:
+            return None
+        return f.particles.positions - start.particles.positions
+
+    files = _write(frame, specimen_mask(frame.particles.n, count), out, stage, fmt, since_loading(frame))
     if snapshots:
-        for k, s in enumerate(load_frames(run_dir).snapshots):
-            files += _write(s, specimen_mask(s.particles.n, count), out, f"load_particles_{k:03d}",
-                            f"load_contacts_{k:03d}", fmt, f"biax load snapshot {k} step {s.step_count}")
+        series = {kind: [] for kind in ("particles", "contacts", "boundary")}
+        for k, s in enumerate(frames.snapshots):
+            written = _write(s, specimen_mask(s.particles.n, count), out, f"load_{k:03d}", fmt, since_loading(s))
+            files += written
+            if fmt == "vtk":
+                for kind, f in zip(series, written):
+                    series[kind].append((s.time, f.name))
+        if fmt == "vtk":
+            files += [write_pvd(out / f"load_{kind}.pvd", entries) for kind, entries in series.items()]
     return files
