@@ -17,8 +17,8 @@ Conventions: positions, displacements in m; stresses Pa, compression positive (a
 :mod:`biaxcli.engine.measure`); strains from the deformation gradient F = I + G of the
 best-fit displacement gradient G, compression negative, finite (:func:`strain_measures`): the
 volumetric strain is the area change det F - 1, the maximum shear strain the Biot shear
-lambda_1 - lambda_2 of the principal stretches (the engineering gamma = eps_1 - eps_2 at small
-strain, exactly gamma in simple shear).
+lambda_1 - lambda_2 of the principal stretches (exactly gamma in simple shear, and the same
+number as the small-strain engineering gamma = 2 sqrt(((e_xx - e_yy)/2)^2 + e_xy^2) of sym G).
 
 The best-fit strain (cells and coarse-grained alike) is the least-squares displacement gradient
 G minimising sum_p w_p |u_p - u_0 - G (X_p - X_0)|^2 over the particles of the cell (w_p = 1,
@@ -252,8 +252,10 @@ def strain_measures(g: np.ndarray) -> dict:
     * ``shear``: the maximum engineering shear of the Biot strain U - I (U the right stretch
       tensor, F = R U), lambda_1 - lambda_2 with lambda the principal stretches (the singular
       values of F); in closed form sqrt((F_xx - F_yy)^2 + (F_xy + F_yx)^2).  Simple shear by
-      gamma gives exactly gamma; as G -> 0 it is the small-strain gamma = 2 sqrt(((e_xx -
-      e_yy)/2)^2 + e_xy^2);
+      gamma gives exactly gamma, a rigid rotation 0.  It is, at any strain, the same number as
+      the small-strain formula 2 sqrt(((e_xx - e_yy)/2)^2 + e_xy^2) of e = sym G (F_xx - F_yy =
+      G_xx - G_yy, F_xy + F_yx = 2 e_xy): the max shear was never rotation-sensitive, the trace
+      was;
     * ``strain`` [..., 2, 2]: the spatial Biot strain V - I (V = F R^T the left stretch tensor,
       principal values lambda - 1 along the current principal directions; sym G as G -> 0);
     * ``rotation_angle``: the angle of the polar rotation R, rad, counter-clockwise positive,
