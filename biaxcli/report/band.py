@@ -63,6 +63,14 @@ REFINE_PASSES = 2
 #: ARM_MIN_THICKNESSES thicknesses long
 ARM_LEVEL = 1.0
 ARM_MIN_THICKNESSES = 1.0
+#: a band crosses the specimen: the length of its strip inside the specimen (its nodes within
+#: half a thickness of the centre line, times the node area, over the thickness) is at least this
+#: many specimen widths (the inside nodes' x extent).  A shorter strip is a corner (where a platen
+#: meets the membrane the strain concentrates over a few diameters, and the short lines there
+#: have a high mean): it is skipped and the search goes on
+MIN_LENGTH_WIDTHS = 1.0
+#: candidates examined (bands and skipped corner strips)
+MAX_CANDIDATES = 4
 
 
 def profile(x: np.ndarray, y: np.ndarray, g: np.ndarray, alpha_deg: float, h: float):
@@ -208,8 +216,9 @@ def detect(grid, shear: np.ndarray, inside: np.ndarray, mean_diameter: float, wi
     bounds = (xs[0], xs[-1], ys[0], ys[-1])
     bands = []
     keep = np.ones(x.size, dtype=bool)
-    for _ in range(MAX_BANDS):
-        if np.count_nonzero(keep) < 25:
+    span = float(x.max() - x.min()) if x.size else 0.0
+    for _ in range(MAX_CANDIDATES):
+        if len(bands) == MAX_BANDS or np.count_nonzero(keep) < 25:
             break
         xk, yk, gk = x[keep], y[keep], g[keep]
         alpha, _ = _best_direction(xk, yk, gk, h)
@@ -227,11 +236,14 @@ def detect(grid, shear: np.ndarray, inside: np.ndarray, mean_diameter: float, wi
             break
         if thickness < MIN_THICKNESS_WIDTHS * width:
             break
-        if bands:  # a further band's contrast on the whole field, as the first one's (comparable)
-            contrast = _full_contrast(x, y, g, alpha, sk, thickness, h)
-        else:
-            contrast = excess / med if med > 0 else math.inf
         a = math.radians(alpha)
+        sb = -math.sin(a) * x + math.cos(a) * y
+        length = np.count_nonzero(np.abs(sb - sk) <= 0.5 * thickness) * h * h / thickness
+        if length < MIN_LENGTH_WIDTHS * span:  # a corner strip, not a band: skip it, search on
+            keep &= np.abs(sb - sk) > max(thickness, h)
+            continue
+        # every band's contrast on the profile of all nodes, so that the bands' contrasts compare
+        contrast = _full_contrast(x, y, g, alpha, sk, thickness, h)
         direction, normal = (math.cos(a), math.sin(a)), (-math.sin(a), math.cos(a))
         off = sk - (normal[0] * cx + normal[1] * cy)
         point = (cx + off * normal[0], cy + off * normal[1])
@@ -240,8 +252,7 @@ def detect(grid, shear: np.ndarray, inside: np.ndarray, mean_diameter: float, wi
                       "position": {"x": float(point[0]), "y": float(point[1])}, "offset_m": float(off),
                       "contrast": float(contrast) if math.isfinite(contrast) else None,
                       "line": clip_line(point, direction, bounds), "_level": med + 0.5 * excess,
-                      "_contrast": contrast})
-        sb = -math.sin(a) * x + math.cos(a) * y
+                      "_contrast": contrast, "length_m": float(length)})
         keep &= np.abs(sb - sk) > max(thickness, h)
     # the primary band is the one of largest contrast; the others must reach a fraction of it
     bands.sort(key=lambda b: -b["_contrast"])
