@@ -110,13 +110,13 @@ def test_parallel_bands_do_not_meet():
 def test_a_corner_strip_is_not_a_band():
     """A strong strip across the lower-left corner only (shorter than the specimen's width) and a
     weaker band across the specimen: the corner is skipped, the band is the one found."""
-    corner = (4 * D, 4 * D)
-    g = field([(135.0, 4 * D, 0.3, corner, None), (60.0, 6 * D, 0.12, CENTRE, None)], seed=8)
+    corner = (8 * D, 8 * D)
+    g = field([(135.0, 8 * D, 0.5, corner, None), (60.0, 6 * D, 0.12, CENTRE, None)], seed=8)
     xs, ys = grid().nodes()
     X, Y = np.meshgrid(xs, ys)
     a = math.radians(135.0)
     s = -math.sin(a) * (X - corner[0]) + math.cos(a) * (Y - corner[1])
-    assert np.count_nonzero(np.abs(s) <= 2 * D) * H * H / (4 * D) < 40 * D  # the strip is short
+    assert np.count_nonzero(np.abs(s) <= 4 * D) * H * H / (8 * D) < 40 * D  # the strip is short
     found = detect(g)
     assert found["count"] == 1 and found["direction_deg"] == pytest.approx(60.0, abs=1.5)
     assert found["bands"][0]["length_m"] >= 40 * D
