@@ -436,7 +436,7 @@ def curve_quantities(history: dict, strain_limit: float) -> dict:
     if n == 0:
         return {"peak_deviatoric": math.nan, "eps_v_limit": math.nan, "confining": math.nan,
                 "confining_low": math.nan, "confining_high": math.nan}
-    q = summary.macro(history, None)["peak_deviatoric_stress"]
+    q = summary.macro(history, None)["deviatoric_max"]  # the largest smoothed q, a peak or not
     ey, ev = history["eps_y"], history["eps_v"]
     past = np.flatnonzero(ey <= strain_limit)
     eps_v = math.nan
