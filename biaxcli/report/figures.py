@@ -106,8 +106,8 @@ def stress_strain(curves: list, path: Path, title: str = "Macro response") -> Pa
             a2.axhline(m["phi_peak_deg"], color=color, ls=":", lw=0.9,
                        label=None if len(curves) > 1 else f"peak {m['phi_peak_deg']:.3g}°")
         if len(curves) == 1 and m["phi_residual_deg"] is None and m["residual_reason"]:
-            a2.text(0.02, 0.97, "no residual: " + m["residual_reason"].split(":")[0], transform=a2.transAxes,
-                    fontsize=7, va="top")
+            a2.text(0.3, 0.04, "no residual: " + m["residual_reason"].split(":")[0], transform=a2.transAxes,
+                    fontsize=7, va="bottom")
         if m["phi_residual_deg"] is not None:
             lo = -100.0 * (h["eps_y"][-1] + RESIDUAL_FRACTION * (h["eps_y"][0] - h["eps_y"][-1]))
             a2.plot([lo, x[-1]], [m["phi_residual_deg"]] * 2, "-", color=color, lw=4, alpha=0.4,

@@ -323,7 +323,8 @@ def page(summary: dict, written: dict, a: Analysis) -> str:
         shape = {"single": "one band", "X": "two bands crossing (an X)", "V": "two bands meeting (a V)",
                  "parallel": "two bands that do not meet"}.get(sb.get("pattern"), f"{sb['count']} band(s)")
         L += [f"{shape[0].upper() + shape[1:]}{', conjugate' if sb.get('conjugate') else ''}, detected in the "
-              f"{sb.get('field', 'local shear strain')}; the primary band is the one of largest contrast.", "",
+              f"{sb.get('field', 'local shear strain')}"
+              f"{'; the primary band (below) is the one of largest contrast' if sb['count'] > 1 else ''}.", "",
               "| quantity | value |", "|---|---|",
               f"| inclination from σ3 (horizontal) | {_fmt(sb['inclination_deg'], '.1f', 1, '°')} |",
               f"| thickness | {_fmt(sb['thickness_d'], '.1f', 1, 'mean diameters')} ({_fmt(sb['thickness_m'], '.3g', 1e3, 'mm')}) |",
