@@ -60,7 +60,8 @@ def no_band(reason: str) -> dict:
     """The ``shear_band`` of a run that has no load to look at: detected None, with the reason."""
     return {"detected": None, "count": None, "inclination_deg": None, "direction_deg": None,
             "thickness_m": None, "thickness_d": None, "position": None, "offset_m": None, "contrast": None,
-            "line": None, "bands": [], "reason": reason}
+            "line": None, "bands": [], "pattern": None, "conjugate": None, "cross": None, "intersection": None,
+            "angle_between_deg": None, "reason": reason}
 
 
 def _load_fields(fr: RunFrames, start: Frame, end: Frame, opt: Options, a: Analysis) -> None:
@@ -78,7 +79,8 @@ def _load_fields(fr: RunFrames, start: Frame, end: Frame, opt: Options, a: Analy
                        reference=start.particles.positions, reference_theta=start.particles.theta,
                        kind=opt.kernel, width=width)
     a.band = B.detect(a.cg_grid, a.cg["shear"], a.cg["inside"], d, width)
-    a.band["field"] = f"coarse-grained max shear strain over the load ({opt.kernel}, w = {opt.cg_width:g} d)"
+    a.band["field"] = (f"coarse-grained max shear strain (Biot, lambda_1 - lambda_2) over the load ({opt.kernel}, "
+                       f"w = {opt.cg_width:g} d)")
 
 
 def band_membership(grid: F.Grid, band: dict) -> np.ndarray:

@@ -71,26 +71,59 @@ def _band_lines(ax, band: dict | None, color="k"):
 
 
 def stress_strain(curves: list, path: Path, title: str = "Macro response") -> Path:
-    """Deviatoric stress q = sigma_y - sigma_x and volumetric strain eps_v against the vertical
-    strain, one line per ``(label, history)`` in ``curves`` (history: the load series)."""
-    fig, (a1, a2) = plt.subplots(2, 1, figsize=(6.4, 7.0), sharex=True, layout="constrained")
+    """Against the vertical strain, one colour per ``(label, history)`` in ``curves`` (history:
+    the load series): the deviatoric stress q = sigma_y - sigma_x raw (thin, faint) under its
+    moving average (the summary's smoothing, :func:`summary.smoothing_window`), with the
+    summary's peak marked (a filled dot; an open one at the largest q when no peak is reached);
+    the mobilised friction angle from the smoothed stresses, with the residual's window and
+    value when the summary gives one; the volumetric strain (dilation positive)."""
+    from .summary import RESIDUAL_FRACTION, friction_angle, macro, moving_average, smoothing_window
+
+    fig, (a1, a2, a3) = plt.subplots(3, 1, figsize=(6.4, 9.0), sharex=True, layout="constrained")
     for label, h in curves:
         if not h or "eps_y" not in h or h["eps_y"].size == 0:
             continue
         x = -100.0 * h["eps_y"]
-        (line,) = a1.plot(x, h["deviatoric"] / 1e6, lw=1.4, label=label)
-        k = int(np.argmax(h["deviatoric"]))
-        a1.plot(x[k], h["deviatoric"][k] / 1e6, "o", color=line.get_color(), ms=5)
-        a2.plot(x, 100.0 * h["eps_v"], lw=1.4, color=line.get_color(), label=label)
+        w = smoothing_window(h["eps_y"].size)
+        (line,) = a1.plot(x, moving_average(h["deviatoric"], w) / 1e6, lw=1.5,
+                          label=label if len(curves) > 1 else
+                          f"moving average over {w} rows" if w > 1 else "rows (too few to smooth)")
+        color = line.get_color()
+        if w > 1:
+            a1.plot(x, h["deviatoric"] / 1e6, lw=0.5, color=color, alpha=0.35, zorder=line.get_zorder() - 1,
+                    label=None if len(curves) > 1 else "raw rows")
+        m = macro(h, None)
+        if m["peak_reached"]:
+            a1.plot(-100.0 * m["eps_y_at_peak"], m["peak_deviatoric_stress"] / 1e6, "o", color=color, ms=6,
+                    mec="k", label=None if len(curves) > 1 else
+                    f"peak {m['peak_deviatoric_stress'] / 1e6:.4g} MPa at {-100 * m['eps_y_at_peak']:.3g} %")
+        elif m["deviatoric_max"] is not None:
+            a1.plot(-100.0 * m["eps_y_at_deviatoric_max"], m["deviatoric_max"] / 1e6, "o", mfc="none", mec=color,
+                    ms=7, label=None if len(curves) > 1 else "largest q: no peak reached")
+        phi = friction_angle(moving_average(h["sigma_y_platen"], w), moving_average(h["sigma_x_applied"], w))
+        a2.plot(x, phi, lw=1.5, color=color)
+        if m["phi_peak_deg"] is not None:
+            a2.axhline(m["phi_peak_deg"], color=color, ls=":", lw=0.9,
+                       label=None if len(curves) > 1 else f"peak {m['phi_peak_deg']:.3g}°")
+        if len(curves) == 1 and m["phi_residual_deg"] is None and m["residual_reason"]:
+            a2.text(0.3, 0.04, "no residual: " + m["residual_reason"].split(":")[0], transform=a2.transAxes,
+                    fontsize=7, va="bottom")
+        if m["phi_residual_deg"] is not None:
+            lo = -100.0 * (h["eps_y"][-1] + RESIDUAL_FRACTION * (h["eps_y"][0] - h["eps_y"][-1]))
+            a2.plot([lo, x[-1]], [m["phi_residual_deg"]] * 2, "-", color=color, lw=4, alpha=0.4,
+                    label=None if len(curves) > 1 else f"residual {m['phi_residual_deg']:.3g}°")
+        a3.plot(x, 100.0 * h["eps_v"], lw=1.4, color=color, label=label)
     a1.set_ylabel("deviatoric stress q = σ_y − σ_x (MPa)")
     a1.set_title(title)
-    a2.set_ylabel("volumetric strain ε_v (%)  (+ dilation)")
-    a2.set_xlabel("axial strain −ε_y (%)")
-    a2.axhline(0.0, color="0.6", lw=0.8)
-    for a in (a1, a2):
+    a2.set_ylabel("mobilised friction angle φ (deg)\nasin((σ1 − σ3)/(σ1 + σ3))")
+    a3.set_ylabel("volumetric strain ε_v (%)\n(+ dilation, − compaction)")
+    a3.set_xlabel("axial strain −ε_y (%)")
+    a3.axhline(0.0, color="0.6", lw=0.8)
+    for a in (a1, a2, a3):
         a.grid(alpha=0.3)
-    if len(curves) > 1:
-        a1.legend(fontsize=8)
+    a1.legend(fontsize=7, loc="lower right")
+    if a2.get_legend_handles_labels()[0]:
+        a2.legend(fontsize=7, loc="lower right")
     return _save(fig, path)
 
 
@@ -100,7 +133,8 @@ def confinement(h: dict, target: float, path: Path, bound: float = 0.02,
     +-``bound`` band and the boundary's part.  Bottom: the parts of that excess from the strip's
     horizontal force balance (``sigma_x_boundary`` - target, ``sigma_x_damping``,
     ``sigma_x_inertia``; they sum to the measured line), each as a moving average over 2 % of the
-    rows, with the standard deviation of its raw rows in the legend; against -eps_y."""
+    test (labelled by the strain it spans), with the standard deviation of its raw rows in the
+    legend; against -eps_y."""
     from .summary import moving_average
 
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(6.4, 6.4), sharex=True, layout="constrained")
@@ -122,7 +156,8 @@ def confinement(h: dict, target: float, path: Path, bound: float = 0.02,
     for name, v, color in parts:
         a2.plot(x, moving_average(v, window), lw=1.2, color=color, label=f"{name} (raw std {np.std(v):.2f} %)")
     a2.plot(x, moving_average(measured, window), lw=1.2, color="k", label="measured − target")
-    a2.set_ylabel(f"parts, moving average over {window} rows (%)")
+    span = abs(float(x[-1] - x[0])) * window / max(x.size, 1)
+    a2.set_ylabel(f"parts, moving average over Δε_y ≈ {span:.2g} % (%)")
     a2.set_xlabel("axial strain −ε_y (%)")
     a2.legend(fontsize=7, loc="best")
     return _save(fig, path)
@@ -186,47 +221,75 @@ def _cell_image(ax, grid: F.Grid, values, cmap, vmin=None, vmax=None):
                      interpolation="nearest")
 
 
-def _robust(values, mask, lo=1, hi=99):
+#: the strain measures as the figures name them (:func:`fields.strain_measures`)
+SHEAR_LABEL = "max shear strain λ1 − λ2 (Biot, %)"
+VOLUMETRIC_LABEL = "volumetric strain det F − 1 (%)\n+ dilation, − compaction"
+
+#: colour scales span these percentiles of the interior values (a few outliers, e.g. a corner,
+#: would otherwise set the scale)
+ROBUST_PERCENTILES = (2.0, 98.0)
+
+
+def _robust(values, mask, lo=ROBUST_PERCENTILES[0], hi=ROBUST_PERCENTILES[1]):
     v = values[mask & np.isfinite(values)]
     if v.size == 0:
         return None, None
     return float(np.percentile(v, lo)), float(np.percentile(v, hi))
 
 
-def field_maps(grid: F.Grid, maps: list, inside, bounds, path: Path, title: str, band: dict | None = None) -> Path:
+def _colorbar(fig, im, ax, label, clipped: bool):
+    """A colour bar; with ``clipped`` its ends are arrows (values beyond the scale exist)."""
+    return fig.colorbar(im, ax=ax, shrink=0.7, label=label, extend="both" if clipped else "neither")
+
+
+def field_maps(grid: F.Grid, maps: list, inside, bounds, path: Path, title: str, band: dict | None = None,
+               margin: int = 0, note: str | None = None) -> Path:
     """Coarse-grained fields side by side: ``maps`` = [(values [ny, nx], label, cmap, symmetric)],
-    masked outside ``inside``; colour range the 1st-99th percentiles (symmetric about 0 where
-    asked); the detected bands drawn over each."""
+    masked outside ``inside``; colour range the :data:`ROBUST_PERCENTILES` of the nodes at least
+    ``margin`` nodes inside the specimen's edge (:func:`fields.interior`; symmetric about 0 where
+    asked), values beyond it drawn in the end colours; the detected bands drawn over each;
+    ``note`` written under the title."""
     fig, axes = _panels(len(maps), title)
+    core = F.interior(inside, margin)
     for ax, (values, label, cmap, symmetric) in zip(axes, maps):
-        lo, hi = _robust(values, inside)
+        lo, hi = _robust(values, core if np.any(core) else inside)
         if symmetric and lo is not None:
             m = max(abs(lo), abs(hi))
             lo, hi = -m, m
         im = _node_image(ax, grid, values, inside, cmap, lo, hi)
-        fig.colorbar(im, ax=ax, shrink=0.7, label=label)
+        v = values[inside & np.isfinite(values)]
+        _colorbar(fig, im, ax, label, lo is not None and v.size > 0 and (v.min() < lo or v.max() > hi))
         _band_lines(ax, band)
         _specimen_axes(ax, bounds)
+    if note:
+        fig.supxlabel(note, fontsize=7)
     return _save(fig, path)
 
 
-def cell_maps(grid: F.Grid, cells: dict, bounds, path: Path, title: str = "Measurement cells (end of load)") -> Path:
+def cell_maps(grid: F.Grid, cells: dict, bounds, path: Path, title: str = "Measurement cells (end of load)",
+              shear_label: str = SHEAR_LABEL) -> Path:
     """The measurement cells: max shear strain (%), void ratio, coordination, q = sigma_1 -
-    sigma_3 (MPa), one value per cell."""
+    sigma_3 (MPa), one value per cell; colour range the :data:`ROBUST_PERCENTILES` of the
+    interior cells (the outer ring, which takes in void beyond the specimen's edge, left out of
+    the scale; values beyond it in the end colours)."""
     s1, s3 = F.principal(cells["stress"])
-    maps = [(100.0 * cells["shear"], "max shear strain (%)", "magma"), (cells["void_ratio"], "void ratio", "cividis"),
+    maps = [(100.0 * cells["shear"], shear_label, "magma"), (cells["void_ratio"], "void ratio", "cividis"),
             (cells["coordination"], "coordination", "viridis"), ((s1 - s3) / 1e6, "σ1 − σ3 (MPa)", "inferno")]
     fig, axes = _panels(len(maps), title)
+    core = F.interior(np.ones((grid.ny, grid.nx), dtype=bool), 1)
     for ax, (values, label, cmap) in zip(axes, maps):
-        lo, hi = _robust(values, np.isfinite(values), 0, 100)
+        lo, hi = _robust(values, core)
         im = _cell_image(ax, grid, values, cmap, lo, hi)
-        fig.colorbar(im, ax=ax, shrink=0.7, label=label)
+        v = values[np.isfinite(values)]
+        _colorbar(fig, im, ax, label, lo is not None and v.size > 0 and (v.min() < lo or v.max() > hi))
         _specimen_axes(ax, bounds)
+    fig.supxlabel(f"colour scales: percentiles {ROBUST_PERCENTILES[0]:g} to {ROBUST_PERCENTILES[1]:g} of the "
+                  "interior cells (the outer ring left out); beyond them the end colours", fontsize=7)
     return _save(fig, path)
 
 
 def band_figure(positions, radius, shear_at_particles, band: dict, profile_data, bounds, path: Path,
-                title: str = "Shear band") -> Path:
+                title: str = "Shear band", scale_mask=None, shear_label: str = SHEAR_LABEL) -> Path:
     """Disks coloured by the local shear strain at their centre (%), with the detected bands
     (centre dashed, edges dotted); beside it the shear-strain profile across the strongest band
     (``profile_data`` = (s [b] m, mean [b]) or None)."""
@@ -238,11 +301,11 @@ def band_figure(positions, radius, shear_at_particles, band: dict, profile_data,
         fig.suptitle(title)
     ax = axes[0]
     v = 100.0 * shear_at_particles
-    lo, hi = _robust(v, np.ones(v.shape, dtype=bool))
+    lo, hi = _robust(v, np.ones(v.shape, dtype=bool) if scale_mask is None else np.asarray(scale_mask, dtype=bool))
     from matplotlib.colors import Normalize
 
     pc = _disks(ax, positions, radius, v, cmap="magma", norm=Normalize(lo or 0.0, hi or 1.0), edge="none")
-    fig.colorbar(pc, ax=ax, shrink=0.7, label="max shear strain (%)")
+    _colorbar(fig, pc, ax, shear_label, lo is not None and (np.nanmin(v) < lo or np.nanmax(v) > hi))
     _band_lines(ax, band, color="c")
     _specimen_axes(ax, bounds)
     if band.get("detected"):
@@ -259,7 +322,7 @@ def band_figure(positions, radius, shear_at_particles, band: dict, profile_data,
         off = b["offset_m"]
         ax2.axvspan((off - 0.5 * b["thickness_m"]) * MM, (off + 0.5 * b["thickness_m"]) * MM, color="c", alpha=0.3)
         ax2.set_xlabel("distance across the band (mm)")
-        ax2.set_ylabel("line-mean max shear strain (%)")
+        ax2.set_ylabel("line-mean max shear strain λ1 − λ2 (%)")
         ax2.grid(alpha=0.3)
     return _save(fig, path)
 
@@ -271,7 +334,7 @@ def cell_history(eps_y, inside: dict, outside: dict, macro: tuple | None, path: 
     q) of the whole specimen for reference."""
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(6.4, 7.0), sharex=True, layout="constrained")
     x = -100.0 * np.asarray(eps_y)
-    outside_label = "outside the band" if inside is not None else "all cells (no band)"
+    outside_label = "outside the band" if inside is not None else "all interior cells (no band)"
     for d, label, style in ((inside, "inside the band", "-o"), (outside, outside_label, "-s")):
         if d is None:
             continue
@@ -285,5 +348,5 @@ def cell_history(eps_y, inside: dict, outside: dict, macro: tuple | None, path: 
     a2.set_xlabel("axial strain −ε_y (%)")
     for a in (a1, a2):
         a.grid(alpha=0.3)
-        a.legend(fontsize=8)
+        a.legend(fontsize=8, title="cells: the outer ring left out", title_fontsize=7)
     return _save(fig, path)
