@@ -55,6 +55,8 @@ from typing import Any, Iterator
 import h5py
 import numpy as np
 
+from .errors import CheckpointError  # noqa: F401  (defined in errors, importable here)
+
 SCHEMA_VERSION = 1
 FORMAT = "biax-run"
 
@@ -67,10 +69,6 @@ SIM_PARAMETERS = ("local_damping", "viscous_damping", "gravity", "timestep_facto
                   "skin", "thickness", "rolling_friction", "rolling_stiffness")
 
 _NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
-
-
-class CheckpointError(Exception):
-    """A run file that cannot be read or written as asked; the message is one line."""
 
 
 # -- helpers ------------------------------------------------------------------------------------

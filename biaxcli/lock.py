@@ -30,14 +30,12 @@ import socket
 import sys
 from pathlib import Path
 
+from .errors import LockError  # noqa: F401  (defined in errors, importable here)
+
 LOCK_FILE = "run.lock"
 
 #: held locks of this process: resolved directory -> [fd, depth]
 _HELD: dict[str, list] = {}
-
-
-class LockError(RuntimeError):
-    """The run directory is locked by another live process (or cannot be locked)."""
 
 
 def lock_path(run_dir) -> Path:

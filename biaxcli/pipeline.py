@@ -27,6 +27,7 @@ import numpy as np
 from . import checkpoint as ck
 from . import config as C
 from . import guard, lock
+from .errors import Interrupted, RunError, RunFailure  # noqa: F401  (defined in errors, importable here)
 from .stages import base, generate, homogenize, load, membrane_init, seat
 
 #: stage name -> module with start(sim, cfg, rng) and advance(sim, cfg, state, cycles)
@@ -69,24 +70,6 @@ PACE_GUESS = 2e-7
 RUN_FILE = "run.h5"
 #: signals that stop a run with a checkpoint of the current step (SIGHUP: the terminal closed)
 STOP_SIGNALS = tuple(getattr(signal, name) for name in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, name))
-
-
-class RunError(RuntimeError):
-    """A run cannot start or continue (bad directory, unknown stage, refused branch...)."""
-
-
-class RunFailure(RunError):
-    """A stage blew up (:mod:`biaxcli.guard`) or failed with an internal error; the message names
-    the stage, the step, what went wrong, the last good checkpoint and the diagnostic one."""
-
-
-class Interrupted(RunError):
-    """The run stopped on a signal after checkpointing the current step; ``signum`` is the
-    signal, ``checkpoint`` the checkpoint written (None at a stage boundary)."""
-
-    def __init__(self, message: str, signum: int, checkpoint: str | None = None):
-        super().__init__(message)
-        self.signum, self.checkpoint = signum, checkpoint
 
 
 def run_file(run_dir: Path) -> Path:

@@ -56,8 +56,11 @@ from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationEr
 
 from . import config as C
 from . import lock, pipeline
+from .config.fields import as_tuple
+from .config.messages import dotted, error_text, show, unique
+from .errors import SweepError
 
-SPEC_TEXT_LIMIT = 10**9          # C._show's limit when a value becomes TOML override text
+SPEC_TEXT_LIMIT = 10**9          # show()'s limit when a value becomes TOML override text
 TABLE_FILE = "results.csv"
 SWEEP_FILE = "sweep.json"
 FAILED_FILE = "failed.json"
@@ -69,23 +72,13 @@ TABLE_EXCLUDED = ("run_dir", "wall_time_s")
 PEAK_FRICTION_KEY = "phi_peak_deg"
 
 
-class SweepError(Exception):
-    """A sweep spec that cannot be used; ``problems`` holds one message per problem."""
-
-    def __init__(self, problems, source: str | None = None):
-        self.problems = list(problems)
-        head = f"{source}: " if source else ""
-        self.problems = [p if p.startswith(head) else head + p for p in self.problems]
-        super().__init__("; ".join(self.problems))
-
-
 # --------------------------------------------------------------------------------------------------
 # the spec
 
 _SPEC = ConfigDict(extra="forbid", frozen=True, strict=True, allow_inf_nan=False, populate_by_name=True)
 T = TypeVar("T")
 Number = int | float
-Array = Annotated[tuple[T, ...], BeforeValidator(C._as_tuple)]   # a TOML array, kept as a tuple
+Array = Annotated[tuple[T, ...], BeforeValidator(as_tuple)]   # a TOML array, kept as a tuple
 
 
 class Parameter(BaseModel):
@@ -197,27 +190,24 @@ class SweepSpec(BaseModel):
 
 def _spec_problems(exc: ValidationError) -> list[str]:
     """One plain message per pydantic error, ``<where> = <value>: <what is allowed>``."""
-    out = []
-    models = {(): SweepSpec}
-    for err in exc.errors(include_url=False):
-        loc = tuple(err["loc"])
-        where = C._dotted(loc) or "<top level>"
-        typ = err["type"]
-        if typ == "missing":
-            msg = f"{where}: required key is missing"
-        elif typ == "extra_forbidden":
-            model = Parameter if loc and loc[0] == "vary" else models[()]
-            allowed = [f.alias or n for n, f in model.model_fields.items()]
-            msg = f"{where}: unknown key (allowed: {', '.join(allowed)})"
-        elif typ == "value_error" and isinstance(err.get("input"), dict):
-            msg = f"{where}: {err['ctx']['error'] if 'ctx' in err else err['msg']}"
-        else:
-            text = str(err["ctx"]["error"]) if typ == "value_error" and "ctx" in err else err["msg"]
-            text = C._TYPE_TEXT.get(typ, text[0].lower() + text[1:])
-            msg = f"{where} = {C._show(err.get('input'))}: {text}"
-        if msg not in out:
-            out.append(msg)
-    return out
+    return unique(_spec_message(err) for err in exc.errors(include_url=False))
+
+
+def _spec_message(err: dict) -> str:
+    """The message of one pydantic error of a sweep spec (worded as the config's,
+    :mod:`biaxcli.config.messages`)."""
+    loc = tuple(err["loc"])
+    at = dotted(loc) or "<top level>"
+    typ = err["type"]
+    if typ == "missing":
+        return f"{at}: required key is missing"
+    if typ == "extra_forbidden":
+        model = Parameter if loc and loc[0] == "vary" else SweepSpec
+        allowed = [f.alias or n for n, f in model.model_fields.items()]
+        return f"{at}: unknown key (allowed: {', '.join(allowed)})"
+    if typ == "value_error" and isinstance(err.get("input"), dict):
+        return f"{at}: {error_text(err)}"
+    return f"{at} = {show(err.get('input'))}: {error_text(err)}"
 
 
 def load_spec(path: str | Path) -> SweepSpec:
@@ -296,7 +286,7 @@ class Plan:
 
 
 def _toml_value(v) -> str:
-    return C._show(v, SPEC_TEXT_LIMIT)
+    return show(v, SPEC_TEXT_LIMIT)
 
 
 def _slug_value(v) -> str:

@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..engine import Simulation, Walls
+from ..errors import StageError  # noqa: F401  (defined in errors, importable here)
 
 #: cycles between two servo / control updates (the engine runs this many steps per call)
 CONTROL_INTERVAL = 10
@@ -39,10 +40,6 @@ class StepReport:
     history: dict = field(default_factory=dict)
     summary: dict = field(default_factory=dict)
     snapshots: list = field(default_factory=list)
-
-
-class StageError(RuntimeError):
-    """A stage cannot go on (no equilibrium within the cycle cap, an unreachable target...)."""
 
 
 def box_walls(width: float, height: float, kn_lateral: float, kn_vertical: float, ks_lateral: float,

@@ -62,9 +62,10 @@ import math
 
 import numpy as np
 
+from ..config import ball_stiffness
 from ..engine import FIX_ROT, FIX_VX, FIX_VY, Simulation, add_particles
 from ..engine.membrane import probe_stops
-from . import base, materials
+from . import base
 
 from .base import SIDES, platens
 
@@ -88,7 +89,7 @@ def build(sim: Simulation, cfg) -> dict:
     # the heights exactly as the probe search takes its slice centres (engine.membrane)
     y = (y0 + rb - 0.5 * spacing) + (np.arange(n_col) + 0.5) * spacing
     p, w = sim.particles, sim.walls
-    kn, ks = materials.ball_stiffness(cfg)
+    kn, ks = ball_stiffness(cfg)
     out = {"balls_per_column": n_col, "column_spacing": float(y[1] - y[0])}
     placed = {}
     for name, side in SIDES:

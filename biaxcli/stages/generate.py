@@ -49,9 +49,9 @@ import numpy as np
 from numba import njit
 
 from .. import config as C
+from ..config import ball_stiffness, engine_options, wall_stiffness
 from ..engine import Particles, Simulation
 from . import base
-from .materials import ball_stiffness, engine_options, wall_stiffness
 
 #: porosity below which disks cannot be packed without overlaps everywhere: the hexagonal
 #: packing's 1 - pi / (2 sqrt 3) = 0.0931

@@ -1,0 +1,56 @@
+"""Configuration of a biax run: one frozen pydantic model tree read from TOML, and what follows
+from it.
+
+The package in its parts:
+
+* :mod:`.schema`: the models (``[specimen]``, ``[particles]``, ...; :class:`Config`), built from
+  :mod:`.fields` (constrained numbers, fields with unit and symbol) and :mod:`.stage_list` (the
+  stages a config may name);
+* :mod:`.messages`: pydantic's errors as one plain message per problem,
+  ``<dotted.key> = <value as given>: <what is allowed>``, collected in a :class:`ConfigError`;
+* :mod:`.loader`: TOML file or text to a validated Config, and back;
+* :mod:`.overrides`: ``section.key=value`` items applied to a Config;
+* :mod:`.derived`: the physics derived from a Config (stiffnesses, radii, counts, engine options);
+* :mod:`.checks`: the plausibility checks the schema runs (box size, particle count, stiffness,
+  gravity);
+* :mod:`.resources`: whether a run's particles fit the machine's memory.
+
+Public API (all importable from ``biaxcli.config``)::
+
+    load_config(path) -> Config
+    config_from_dict(data, source=None) -> Config
+    config_from_toml_text(text, source=None) -> Config
+    config_to_toml(cfg) -> str
+    config_with_overrides(cfg, ["section.key=value", ...]) -> Config
+    ball_kn(cfg), ball_ks(cfg), contact_kn(cfg), wall_kn(cfg, which), wall_ks(cfg, which)
+    ball_stiffness(cfg), wall_stiffness(cfg), engine_options(cfg, radius)
+    r_max(cfg), mean_r2(cfg), estimated_particle_count(cfg), fishtank_particle_count(cfg)
+    estimated_memory(cfg), machine_memory(), check_resources(cfg)
+"""
+
+from __future__ import annotations
+
+from ..errors import ConfigError
+from .checks import (FORCE_CHAIN_FACTOR, MAX_OVERLAP_FRACTION, MAX_PARTICLES, MIN_PARTICLES, MIN_RMAX_ACROSS,
+                     OUTSIDE_FRACTION, specimen_problems, stiffness_problems)
+from .derived import (ball_kn, ball_ks, ball_stiffness, contact_kn, engine_options, estimated_particle_count,
+                      fishtank_count, fishtank_particle_count, mean_r2, r_max, wall_kn, wall_ks, wall_stiffness)
+from .loader import config_from_dict, config_from_toml_text, config_to_toml, load_config
+from .overrides import config_with_overrides, parse_value
+from .resources import BASE_MEMORY, BYTES_PER_PARTICLE, check_resources, estimated_memory, machine_memory
+from .schema import (SECTIONS, BoundaryConfig, Config, EngineConfig, GenerateConfig, LoadingConfig,
+                     ParticlesConfig, ServoConfig, SpecimenConfig, WallsConfig)
+from .stage_list import DEFAULT_STAGES, MODE_STAGES, STAGES, StageName, default_stages
+
+__all__ = [
+    "STAGES", "MODE_STAGES", "DEFAULT_STAGES", "StageName", "default_stages",
+    "ConfigError", "Config", "SpecimenConfig", "ParticlesConfig", "WallsConfig", "ServoConfig",
+    "LoadingConfig", "BoundaryConfig", "EngineConfig", "GenerateConfig", "SECTIONS",
+    "load_config", "config_from_dict", "config_from_toml_text", "config_to_toml", "config_with_overrides",
+    "parse_value",
+    "ball_kn", "ball_ks", "contact_kn", "wall_kn", "wall_ks", "ball_stiffness", "wall_stiffness",
+    "engine_options", "r_max", "mean_r2", "estimated_particle_count", "fishtank_particle_count", "fishtank_count",
+    "MIN_RMAX_ACROSS", "MAX_OVERLAP_FRACTION", "FORCE_CHAIN_FACTOR", "OUTSIDE_FRACTION", "MAX_PARTICLES",
+    "MIN_PARTICLES", "specimen_problems", "stiffness_problems",
+    "BYTES_PER_PARTICLE", "BASE_MEMORY", "estimated_memory", "machine_memory", "check_resources",
+]

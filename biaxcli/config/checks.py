@@ -1,0 +1,138 @@
+"""Plausibility checks of a config, beyond each value's own range: a box that holds its
+particles, a particle count biax can index, stiffnesses that carry the target stresses with small
+overlaps, a gravity the servo can hold.  The schema's model validators call these; the limits are
+shared with the blow-up check (:mod:`biaxcli.guard`), so that the config refuses up front what
+would only blow up later."""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING
+
+from .derived import ball_kn, contact_kn, fishtank_count, r_max, wall_kn
+from .messages import show
+
+if TYPE_CHECKING:  # hints only: the schema imports this module
+    from .schema import Config
+
+__all__ = ["MIN_RMAX_ACROSS", "MAX_OVERLAP_FRACTION", "FORCE_CHAIN_FACTOR", "OUTSIDE_FRACTION", "MAX_PARTICLES",
+           "MIN_PARTICLES", "specimen_problems", "stiffness_problems"]
+
+#: Specimen must be at least this many largest radii wide (and high): 4 largest particles across.
+MIN_RMAX_ACROSS = 8.0
+
+#: A ball-ball overlap beyond this fraction of the smaller radius is a blow-up (guard); the
+#: config refuses contact moduli whose mean contact overlap at the largest target stress exceeds
+#: 1/FORCE_CHAIN_FACTOR of it: the strong force chains of a 2-D granular packing carry up to about
+#: 5-6 times the mean normal force (Radjai et al. 1996, Phys. Rev. Lett. 77, 274: the force
+#: distribution's exponential tail).
+MAX_OVERLAP_FRACTION = 0.5
+FORCE_CHAIN_FACTOR = 5.0
+#: A particle centre beyond the box of the four walls by more than this fraction of the box size is
+#: outside the specimen (guard); the config refuses walls so soft that the largest disk, pressed at
+#: the wall's target stress over its diameter, would sink that far into them.
+OUTSIDE_FRACTION = 0.25
+#: At most this many particles: the contact arrays index particles with int32 (engine.neighbors).
+MAX_PARTICLES = 2**31 - 1
+#: At least this many: 4 x 4 disks, what the smallest box MIN_RMAX_ACROSS allows holds when dense.
+#: Fewer cannot form a specimen (2 disks: the seat servo closed the lateral walls past each other).
+MIN_PARTICLES = 16
+
+
+def _over(a: float, b: float) -> float:
+    """a / b, inf where b underflowed to 0 (tiny stiffnesses must be refused, not divide by 0)."""
+    return a / b if b > 0.0 else math.inf
+
+
+def stiffness_problems(cfg: Config) -> list[str]:
+    """Stiffnesses that cannot carry the target stresses with small overlaps, and a gravity whose
+    weight the servo cannot hold (one message per problem; ``Config._stiff_enough``).
+
+    * Ball contacts: a contact carrying the mean force of a stress sigma over a disk's diameter,
+      F = 2 r sigma t, overlaps U = F / K^n, i.e. U / r = 2 sigma t / K^n with K^n = E_c t
+      (Eq. 12).  With sigma the largest target (servo stresses, seating stress), U / r must stay
+      below MAX_OVERLAP_FRACTION / FORCE_CHAIN_FACTOR.
+    * Walls: the largest disk against a wall at its target stress sinks U = 2 R_max sigma t / K_w
+      into it (K_w the ball-wall series stiffness); U must stay below OUTSIDE_FRACTION of the
+      specimen's width (lateral walls, sigma_x^t) or height (platens, sigma_y^t).
+    * Gravity: the platens' servo holds each platen at sigma_y^t within servo.tolerance, but the
+      bottom one also carries the weight, rho (1 - n) |g_y| H per unit area; that must stay
+      below tolerance x sigma_y^t (likewise g_x with the lateral walls and sigma_x^t).
+    """
+    sp, pa, sv = cfg.specimen, cfg.particles, cfg.servo
+    out = []
+    sigma0 = cfg.generate.seating_stress
+    stresses = {"servo.confining_stress": sv.confining_stress, "servo.vertical_stress": sv.vertical_stress}
+    if sigma0 is not None:
+        stresses["generate.seating_stress"] = sigma0
+    key, sigma = max(stresses.items(), key=lambda kv: kv[1])
+    rel = _over(2.0 * sigma * sp.thickness, contact_kn(cfg))
+    allowed = MAX_OVERLAP_FRACTION / FORCE_CHAIN_FACTOR
+    if not rel <= allowed:
+        out.append(f"particles.contact_modulus = {pa.contact_modulus!r}: too soft for {key} = {sigma!r} Pa: a contact "
+                   f"carrying the mean force would overlap {rel:.3g} of a radius (2 sigma t / K^n, K^n = E_c t with "
+                   f"specimen.thickness = {sp.thickness!r}), and the strong "
+                   f"force chains about {FORCE_CHAIN_FACTOR:g} times that; need at most {allowed:g}, i.e. "
+                   f"particles.contact_modulus >= {2.0 * sigma / allowed:.3g} Pa")
+    rmax = r_max(cfg)
+    kn_ball = ball_kn(cfg)
+    for which, factor_key, stress_key, stress, size_key, size in (
+            ("lateral", "walls.lateral_stiffness_factor", "servo.confining_stress", sv.confining_stress,
+             "specimen.width", sp.width),
+            ("vertical", "walls.vertical_stiffness_factor", "servo.vertical_stress", sv.vertical_stress,
+             "specimen.height", sp.height)):
+        kw = wall_kn(cfg, which)
+        k_contact = _over(kn_ball * kw, kn_ball + kw)
+        sink = _over(2.0 * rmax * stress * sp.thickness, k_contact)
+        if not sink <= OUTSIDE_FRACTION * size:
+            factor = getattr(cfg.walls, factor_key.split(".")[1])
+            out.append(f"{factor_key} = {factor!r}: the {'lateral walls' if which == 'lateral' else 'platens'} are "
+                       f"too soft for {stress_key} = {stress!r} Pa: the largest disk (R_max = {rmax:.3g} m) would "
+                       f"sink {sink:.3g} m into them (2 R_max sigma t / K_w, K_w = {k_contact:.3g} N/m with "
+                       f"specimen.thickness = {sp.thickness!r}), more than "
+                       f"{OUTSIDE_FRACTION:g} of {size_key} = {size!r} m; raise the factor or "
+                       f"particles.contact_modulus")
+    gx, gy = cfg.engine.gravity
+    rho = pa.density * (1.0 - pa.porosity)
+    for g, across, size_key, stress_key, stress in ((gy, sp.height, "specimen.height", "servo.vertical_stress",
+                                                     sv.vertical_stress),
+                                                    (gx, sp.width, "specimen.width", "servo.confining_stress",
+                                                     sv.confining_stress)):
+        weight = rho * abs(g) * across
+        if not weight <= sv.tolerance * stress:
+            out.append(f"engine.gravity = {show(list(cfg.engine.gravity))}: the specimen's weight, "
+                       f"rho (1 - n) |g| {size_key.split('.')[1]} = {weight:.4g} Pa, exceeds servo.tolerance x "
+                       f"{stress_key} = {sv.tolerance * stress:.4g} Pa, so the servo cannot hold the opposite walls "
+                       f"at one target stress; lower the gravity or raise the stress")
+    return out
+
+
+def specimen_problems(cfg: Config) -> list[str]:
+    """A box too small for its largest particles (one message per side), or else a particle count
+    out of [MIN_PARTICLES, MAX_PARTICLES] (``Config._fits_particles``)."""
+    rmax = r_max(cfg)
+    need = MIN_RMAX_ACROSS * rmax
+    problems = []
+    for key in ("width", "height"):
+        size = getattr(cfg.specimen, key)
+        if size < need:
+            problems.append(
+                f"specimen.{key} = {size!r}: too small for the particles (particles.r_min = "
+                f"{cfg.particles.r_min!r}, particles.r_ratio = {cfg.particles.r_ratio!r}, so "
+                f"R_max = {rmax:g} m); need specimen.{key} >= 8 R_max = {need:g} m "
+                f"(at least 4 of the largest particles across)")
+    if problems:
+        return problems
+    count = fishtank_count(cfg)
+    if count < MIN_PARTICLES:
+        return [
+            f"particles.porosity = {cfg.particles.porosity!r}, specimen.height = {cfg.specimen.height!r}, "
+            f"specimen.width = {cfg.specimen.width!r} with particles.r_min = {cfg.particles.r_min!r}: "
+            f"{count:.0f} disks; a biaxial specimen needs at least {MIN_PARTICLES} (4 across, 4 high); "
+            f"use a larger specimen, smaller particles or a lower porosity"]
+    if not count <= MAX_PARTICLES:
+        return [
+            f"specimen.height = {cfg.specimen.height!r}, specimen.width = {cfg.specimen.width!r} with "
+            f"particles.r_min = {cfg.particles.r_min!r}: about {count:.3g} disks, more than biax can index "
+            f"({MAX_PARTICLES}); use a smaller specimen or larger particles"]
+    return []

@@ -1,0 +1,117 @@
+"""Physics derived from a validated config: the stiffnesses of balls, contacts and walls
+(Table 1, Eq. 12), the radii's moments, the particle counts and the engine's options.  The one
+home of these quantities: the stages, the checks and the report all read them here."""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:  # hints only: Config (the schema imports the checks, which import this) and numpy
+    import numpy as np
+
+    from .schema import Config
+
+__all__ = ["ball_kn", "ball_ks", "contact_kn", "wall_kn", "wall_ks", "ball_stiffness", "wall_stiffness",
+           "r_max", "mean_r2", "estimated_particle_count", "fishtank_particle_count", "fishtank_count",
+           "engine_options"]
+
+
+def ball_kn(cfg: Config) -> float:
+    """Normal stiffness kn of every ball, N/m: PFC-2D's mapping of the contact modulus for disks of
+    thickness t, ``kn = 2 t E_c``.  Two equal disks in series (Eq. 12) then give the contact
+    stiffness ``K^n = kn kn / (kn + kn) = E_c t`` (see :func:`contact_kn`).  In 2-D it does not
+    depend on the radius, so it is also the mean ball kn."""
+    return 2.0 * cfg.particles.contact_modulus * cfg.specimen.thickness
+
+
+def ball_ks(cfg: Config) -> float:
+    """Shear stiffness ks of every ball, N/m: ``ball_kn / (kn/ks)`` (Table 1's stiffness ratio)."""
+    return ball_kn(cfg) / cfg.particles.stiffness_ratio
+
+
+def contact_kn(cfg: Config) -> float:
+    """Ball-ball contact normal stiffness K^n of Eq. (12), N/m: ``E_c t`` for two equal balls."""
+    kn = ball_kn(cfg)
+    return kn * kn / (kn + kn)
+
+
+def _beta(cfg: Config, which: str) -> float:
+    if which in ("lateral", "x"):
+        return cfg.walls.lateral_stiffness_factor
+    if which in ("vertical", "y"):
+        return cfg.walls.vertical_stiffness_factor
+    raise ValueError(f"which must be 'lateral' (or 'x') or 'vertical' (or 'y'), got {which!r}")
+
+
+def wall_kn(cfg: Config, which: str) -> float:
+    """Normal stiffness of a wall, N/m: the stiffness-reduction factor times the mean ball normal
+    stiffness (Table 1: beta_x for the lateral walls, beta_y for the platens).  ``which`` is
+    'lateral' / 'x' or 'vertical' / 'y'."""
+    return _beta(cfg, which) * ball_kn(cfg)
+
+
+def wall_ks(cfg: Config, which: str) -> float:
+    """Shear stiffness of a wall, N/m.  The paper only defines the factor for kn; biax applies the same
+    factor to the mean ball shear stiffness, so walls keep the balls' kn/ks ratio.  With the default
+    frictionless walls (walls.friction = 0) the wall shear force is zero whatever this value."""
+    return _beta(cfg, which) * ball_ks(cfg)
+
+
+def r_max(cfg: Config) -> float:
+    """Largest radius R_max = R_min x (R_max/R_min), m."""
+    return cfg.particles.r_min * cfg.particles.r_ratio
+
+
+def mean_r2(cfg: Config) -> float:
+    """E[r^2] of radii uniform in [a, b] = [R_min, R_max]: (a^2 + a b + b^2) / 3, m^2."""
+    a, b = cfg.particles.r_min, r_max(cfg)
+    return (a * a + a * b + b * b) / 3.0
+
+
+def estimated_particle_count(cfg: Config) -> float:
+    """Expected number of disks that fill the box at the target porosity with radii uniform in
+    [R_min, R_max]: ``H w (1 - n) / (pi E[r^2])``."""
+    s = cfg.specimen
+    return s.height * s.width * (1.0 - cfg.particles.porosity) / (math.pi * mean_r2(cfg))
+
+
+def fishtank_particle_count(cfg: Config) -> int:
+    """The count PFC's fishtank generator uses, from the mean radius r = (R_min + R_max)/2:
+    ``int(H w (1 - n) / (pi r^2))``.  For Table 2 it gives 563, the paper's "number of assembly
+    balls"; the E[r^2] estimate of :func:`estimated_particle_count` gives about 552."""
+    return int(fishtank_count(cfg))
+
+
+def fishtank_count(cfg) -> float:
+    """The fishtank count of :func:`fishtank_particle_count` as a float: inf where it overflows
+    (validation refuses those)."""
+    s = cfg.specimen
+    rbar = 0.5 * (cfg.particles.r_min + cfg.particles.r_min * cfg.particles.r_ratio)
+    denom = math.pi * rbar * rbar
+    area = s.height * s.width * (1.0 - cfg.particles.porosity)
+    return math.floor(area / denom) if denom > 0.0 and math.isfinite(area / denom) else math.inf
+
+
+def ball_stiffness(cfg: Config) -> tuple[float, float]:
+    """(kn, ks) of every ball, N/m: :func:`ball_kn`, :func:`ball_ks`."""
+    return ball_kn(cfg), ball_ks(cfg)
+
+
+def wall_stiffness(cfg: Config) -> tuple[float, float, float, float]:
+    """(kn lateral, kn vertical, ks lateral, ks vertical) of the walls, N/m: :func:`wall_kn` and
+    :func:`wall_ks` of the lateral walls (beta_x) and the platens (beta_y)."""
+    return wall_kn(cfg, "x"), wall_kn(cfg, "y"), wall_ks(cfg, "x"), wall_ks(cfg, "y")
+
+
+def engine_options(cfg: Config, radius: np.ndarray) -> dict:
+    """Keyword arguments of :class:`biaxcli.engine.Simulation` from ``[engine]`` and ``[specimen]``;
+    ``radius`` (n,), m: the disks, whose mean radius scales the Verlet skin."""
+    import numpy as np  # here, not at the top: `biax validate` and `config show` need no numpy
+
+    e = cfg.engine
+    return {"local_damping": e.local_damping, "viscous_damping": e.viscous_damping,
+            "gravity": tuple(e.gravity), "timestep_factor": e.timestep_factor, "timestep": e.timestep,
+            "skin": e.skin_factor * float(np.mean(radius)), "thickness": cfg.specimen.thickness,
+            # rolling resistance starts off: generate assigns it with friction (assign_friction)
+            "rolling_friction": 0.0, "rolling_stiffness": cfg.particles.rolling_stiffness}

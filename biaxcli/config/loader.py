@@ -1,0 +1,66 @@
+"""Reading and writing a config: a TOML file or text, or a parsed document, to a validated
+:class:`~biaxcli.config.schema.Config` (every problem collected in one :class:`ConfigError`), and
+a Config back to TOML."""
+
+from __future__ import annotations
+
+import tomllib
+from pathlib import Path
+from typing import Any
+
+import tomli_w
+from pydantic import ValidationError
+
+from ..errors import ConfigError
+from .messages import problems, show
+from .schema import Config
+
+__all__ = ["config_from_dict", "config_from_toml_text", "load_config", "config_to_toml"]
+
+
+def config_from_dict(data: Any, source: str | None = None) -> Config:
+    """Validate a parsed TOML document; raise :class:`ConfigError` listing every problem."""
+    if not isinstance(data, dict):
+        raise ConfigError([f"the configuration must be a table, got {show(data)}"], source)
+    try:
+        return Config.model_validate(data)
+    except ValidationError as exc:
+        raise ConfigError(problems(exc, Config), source) from None
+
+
+def config_from_toml_text(text: str, source: str | None = None) -> Config:
+    """Parse and validate TOML text (e.g. a config stored in a checkpoint); raise
+    :class:`ConfigError` for a TOML syntax error (line and column named) or invalid values."""
+    label = source or "<config>"
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError([f"{label}: TOML syntax error: {exc}"], source) from None
+    return config_from_dict(data, source)
+
+
+def load_config(path: str | Path) -> Config:
+    """Read and validate a TOML configuration file.
+
+    Raises :class:`ConfigError` for a missing or unreadable file, a TOML syntax error (the message
+    names line and column) or any invalid value (one message per problem)."""
+    p = Path(path)
+    src = str(path)
+    try:
+        raw = p.read_bytes()
+    except FileNotFoundError:
+        raise ConfigError([f"{src}: no such file"], src) from None
+    except IsADirectoryError:
+        raise ConfigError([f"{src}: is a directory, not a TOML file"], src) from None
+    except OSError as exc:
+        raise ConfigError([f"{src}: cannot read: {exc.strerror or exc}"], src) from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ConfigError([f"{src}: not UTF-8 text (byte {exc.start})"], src) from None
+    return config_from_toml_text(text, src)
+
+
+def config_to_toml(cfg: Config) -> str:
+    """The resolved configuration (defaults included, unset optional keys left out) as TOML."""
+    return tomli_w.dumps(cfg.model_dump(mode="python", exclude_none=True))

@@ -1,0 +1,268 @@
+"""The schema of a biax run config: one frozen pydantic model tree read from TOML.
+
+The parameters follow Gómez & Lizcano's Table 1 (the PFC-2D "fishtank" biaxial test) and the values
+of their Table 2; see ``configs/table2.toml`` and ``docs/config.md``.  Units are SI throughout.
+Sign conventions: stresses are compression positive (the paper's targets sigma_x^t = 1e6 Pa),
+strains are compression negative (PFC's convention, the paper's (eps_y)_lim = -1.5e-2).
+
+Every model forbids unknown keys, refuses NaN and infinities (TOML allows ``nan`` and ``inf``) and
+is strict about types (a string is not a number, 400.0 is not an integer; an integer is accepted
+where a float is expected) (:mod:`.fields`).  The cross-field checks are in :mod:`.checks`.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal, Optional
+
+from pydantic import AfterValidator, BaseModel, BeforeValidator, Field, model_validator
+
+from .checks import specimen_problems, stiffness_problems
+from .fields import MODEL_CONFIG, NonNegFloat, PosFloat, PosInt, Section, UnitOpen, as_tuple, bounded, param
+from .stage_list import DEFAULT_STAGES, StageName, check_stages, stages_of_the_mode
+
+__all__ = ["Config", "SpecimenConfig", "ParticlesConfig", "WallsConfig", "ServoConfig", "LoadingConfig",
+           "BoundaryConfig", "EngineConfig", "GenerateConfig", "SECTIONS"]
+
+
+class SpecimenConfig(Section):
+    """``[specimen]``: the box the assembly is generated in (Table 1)."""
+
+    height: PosFloat = param(desc="Specimen height (Table 2: 64.01e-3)", unit="m", symbol="H")
+    width: PosFloat = param(desc="Specimen width (Table 2: 32e-3)", unit="m", symbol="w")
+    thickness: PosFloat = param(1.0, desc="Out-of-plane thickness of the disks; PFC-2D's unit thickness",
+                                unit="m", symbol="t")
+
+
+class ParticlesConfig(Section):
+    """``[particles]``: the disks and their linear contact model (Table 1)."""
+
+    # Table 2 prints the density as "2630 Kg/cm3": a typo for kg/m^3 (2630 kg/m^3 is quartz;
+    # 2630 kg/cm^3 would be a thousand times denser than osmium).
+    density: PosFloat = param(desc="Ball (grain) density; Table 2's '2630 Kg/cm3' is a typo for kg/m^3",
+                              unit="kg/m^3", symbol="rho")
+    porosity: UnitOpen = param(desc="Gross areal porosity of the generated assembly, in (0, 1)",
+                               unit="1 (area fraction)", symbol="n")
+    r_min: PosFloat = param(desc="Minimum ball radius (Table 2: 7.5e-4)", unit="m", symbol="R_min")
+    r_ratio: bounded(float, 1.0, lo_closed=True, note="it is R_max/R_min") = param(
+        desc="Ratio of maximum to minimum radius, radii uniform in [R_min, R_max]",
+        unit="1", symbol="R_max/R_min")
+    contact_modulus: PosFloat = param(desc="Ball-ball contact modulus; ball kn = 2 t E_c", unit="Pa",
+                                      symbol="E_c")
+    stiffness_ratio: PosFloat = param(desc="Ball stiffness ratio; ball ks = kn / ratio", unit="1",
+                                      symbol="k_n/k_s")
+    friction: NonNegFloat = param(desc="Ball friction coefficient", unit="1", symbol="mu")
+    # not in the paper: Iwashita & Oda (1998) rolling resistance, the usual way to get realistic
+    # shear bands from disks (kernels.ball_ball_rolling)
+    rolling_friction: NonNegFloat = param(
+        0.0, desc="Rolling resistance coefficient: limit moment mu_r R_r Fn with R_r = r_i r_j/(r_i + r_j); "
+                  "0 = no rolling resistance (the paper's model)", unit="1", symbol="mu_r")
+    rolling_stiffness: PosFloat = param(
+        1.0, desc="Rolling stiffness factor: k_r = factor x ks x R_r^2 (Iwashita & Oda 1998)", unit="1",
+        symbol="beta_r")
+
+
+class WallsConfig(Section):
+    """``[walls]``: the four walls (platens top/bottom, lateral walls left/right)."""
+
+    lateral_stiffness_factor: PosFloat = param(
+        desc="Lateral wall stiffness-reduction factor: wall kn = factor x mean ball kn", unit="1",
+        symbol="beta_x")
+    vertical_stiffness_factor: PosFloat = param(
+        desc="Vertical wall (platen) stiffness-reduction factor: wall kn = factor x mean ball kn",
+        unit="1", symbol="beta_y")
+    friction: NonNegFloat = param(0.0, desc="Wall friction coefficient (frictionless walls by default)",
+                                  unit="1", symbol="mu_w")
+
+
+class ServoConfig(Section):
+    """``[servo]``: the wall servo-mechanism that applies and holds the target stresses."""
+
+    confining_stress: PosFloat = param(desc="Target confining (lateral) stress, compression positive",
+                                       unit="Pa", symbol="sigma_x^t")
+    vertical_stress: PosFloat = param(desc="Target vertical stress during seating, compression positive",
+                                      unit="Pa", symbol="sigma_y^t")
+    tolerance: UnitOpen = param(desc="Wall-servo tolerance: a wall is on target when "
+                                     "|(sigma - sigma^t) / sigma^t| <= tolerance", unit="1", symbol="epsilon")
+    gain: bounded(float, 0.0, 1.0, hi_closed=True) = param(
+        0.5, desc="Servo gain: the fraction of a wall's stress error its speed would remove in one "
+                  "control interval (10 cycles) against fixed particles, v = gain (sigma^t - sigma) A / "
+                  "(k_w N_c dt 10) (PFC's G = alpha A / (k_n N_c dt) held for the interval)",
+        unit="1", symbol="alpha_servo")
+    max_velocity: PosFloat = param(1.0, desc="Cap on the servo wall speed", unit="m/s", symbol="v_max")
+    sustain_cycles: PosInt = param(200, desc="Cycles all servo walls must stay within tolerance, with the "
+                                             "assembly in equilibrium, before seating ends", unit="cycles")
+    equilibrium_ratio: UnitOpen = param(
+        1e-3, desc="Equilibrium when mean unbalanced force / mean contact force is below this",
+        unit="1")
+
+
+class LoadingConfig(Section):
+    """``[loading]``: the strain-controlled axial load phase."""
+
+    platen_velocity: PosFloat = param(desc="Final platen velocity (each platen moves towards the other at it)",
+                                      unit="m/s", symbol="v_p")
+    acceleration_cycles: PosInt = param(desc="Total cycles of platen acceleration", unit="cycles",
+                                        symbol="N_p")
+    acceleration_stages: PosInt = param(desc="Accelerate the platens in this many equal stages, "
+                                             "<= acceleration_cycles", unit="1", symbol="S_p")
+    strain_limit: bounded(float, -1.0, 0.0, note="it must be negative: compression is negative "
+                                                 "(PFC sign convention), e.g. -1.5e-2") = param(
+        desc="Limiting vertical strain: the test ends when eps_y < limit (compression negative)",
+        unit="1", symbol="(eps_y)_lim")
+    history_interval: PosInt = param(100, desc="Cycles between time-series samples", unit="cycles",
+                                     symbol="K")
+    affine_damping: bool = param(
+        True, desc="Measure local damping against the imposed vertical strain-rate field while loading "
+                   "(false: PFC's plain local damping, which also resists the imposed motion)", unit="-")
+    local_damping: bounded(float, 0.0, 1.0, lo_closed=True) = param(
+        0.3, desc="PFC local damping coefficient while loading (the stages before use engine.local_damping). "
+                  "Local damping resists every non-affine motion, a sliding shear band included, and so adds "
+                  "to the confinement the specimen feels; 0.3 is closer to the quasi-static response than "
+                  "PFC's 0.7 at the same loading rate (docs/config.md, [loading]; docs/speed-vs-error.md)",
+        unit="1", symbol="alpha_load")
+    weak_zone_friction: bounded(float, 0.0, 1.0, lo_closed=True, hi_closed=True) = param(
+        1.0, desc="An imperfection to start a shear band: the friction of the particles whose centres lie "
+                  "within weak_zone_radius of the zone's centre is multiplied by this factor when loading "
+                  "starts (1: no imperfection)", unit="1")
+    weak_zone_x: bounded(float, 0.0, 1.0, lo_closed=True, hi_closed=True) = param(
+        0.0, desc="Centre of the weak zone across the specimen, as a fraction of its width from the left "
+                  "edge", unit="1")
+    weak_zone_y: bounded(float, 0.0, 1.0, lo_closed=True, hi_closed=True) = param(
+        0.25, desc="Centre of the weak zone up the specimen, as a fraction of the height between the "
+                   "platens from the bottom one", unit="1")
+    weak_zone_radius: PosFloat = param(
+        5.0, desc="Radius of the weak zone in mean particle diameters", unit="d")
+    snapshots: bounded(int, 0, lo_closed=True, note="0 records none") = param(
+        20, desc="Particle snapshots recorded over the load for the report's local-field history, the "
+                 "k-th when eps_y passes k/N of the strain limit", unit="1", symbol="N_snap")
+
+    @model_validator(mode="after")
+    def _stages_fit(self):
+        if self.acceleration_stages > self.acceleration_cycles:
+            raise ValueError(
+                f"loading.acceleration_stages = {self.acceleration_stages}: must be <= "
+                f"loading.acceleration_cycles = {self.acceleration_cycles} (S_p stages over N_p cycles)")
+        return self
+
+
+class BoundaryConfig(Section):
+    """``[boundary]``: how the lateral confinement is applied during loading."""
+
+    mode: Literal["rigid", "velocity", "stress"] = param(
+        "stress", desc="Lateral boundary during loading: 'rigid' servo walls, 'velocity'-controlled "
+                       "boundary-ball columns, or 'stress'-controlled boundary particles (membranes)",
+        unit="-")
+    boundary_radius: PosFloat = param(2.5e-4, desc="Radius of the boundary balls of the 'velocity' mode's "
+                                                   "columns (Table 2: 2.5e-4)",
+                                      unit="m", symbol="R_b")
+    probe_radius_factor: PosFloat = param(
+        1.0, desc="Radius of the membrane's probe disk as a fraction of the mean particle radius: gaps "
+                  "narrower than twice it are bridged by the membrane ('stress' mode)", unit="1", symbol="r_p")
+    slice_factor: bounded(float, 0.0, 1.0, hi_closed=True) = param(
+        0.0625, desc="Height of the membrane's slices as a fraction of the smallest radius: a particle's "
+                     "tributary height is the slices it wins, so its force changes in steps of sigma t dy "
+                     "as the boundary moves ('stress' mode)", unit="1", symbol="dy/r_min")
+    redetect_fraction: NonNegFloat = param(
+        0.25, desc="The membranes are detected again only after some particle or a platen has moved "
+                   "more than this fraction of a slice height since the last detection (0: at every "
+                   "control interval); in between the particles keep their membrane forces ('stress' mode)",
+        unit="1")
+    homogenize_iterations: PosInt = param(
+        100, desc="Control intervals (10 cycles each) over which homogenize moves the boundary forces from "
+                  "the wall-force shares to the relative-height shares ('stress' mode)", unit="1")
+    settle_cycles: PosInt = param(
+        50_000, desc="Most cycles homogenize may take to reach equilibrium under the membrane pressure "
+                     "once the boundary particles are released ('stress' mode); most cycles membrane-init "
+                     "lets the boundary-ball columns settle at the confining stress ('velocity' mode)",
+        unit="cycles")
+
+
+class EngineConfig(Section):
+    """``[engine]``: integration settings of the DEM engine."""
+
+    local_damping: bounded(float, 0.0, 1.0, lo_closed=True) = param(
+        0.7, desc="PFC local damping coefficient", unit="1", symbol="alpha")
+    viscous_damping: bounded(float, 0.0, 1.0, lo_closed=True, hi_closed=True) = param(
+        0.0, desc="Contact dashpots as a fraction of critical damping", unit="1", symbol="beta_v")
+    timestep_factor: bounded(float, 0.0, 1.0, hi_closed=True) = param(
+        0.3, desc="Safety factor on the critical time step of Eq. (9)", unit="1", symbol="f_dt")
+    timestep: Optional[PosFloat] = param(None, desc="Fixed time step; overrides timestep_factor when set",
+                                         unit="s", symbol="dt")
+    skin_factor: PosFloat = param(0.2, desc="Verlet skin as a fraction of the mean radius", unit="1")
+    gravity: Annotated[tuple[float, float], BeforeValidator(as_tuple)] = param(
+        (0.0, 0.0), desc="Gravitational acceleration (x, y)", unit="m/s^2", symbol="g_i")
+
+
+class GenerateConfig(Section):
+    """``[generate]``: the radius-expansion generation of the assembly (Eq. 14, Fig. 1)."""
+
+    seed: bounded(int, 0, lo_closed=True) = param(1, desc="Random seed of the particle placement", unit="-")
+    # at least 0.1: placed at f of their size and expanded by ~1/f, disks overlap by up to ~2 (1 - f)
+    # of a radius, nearly on top of each other for small f; below ~1e-8 Eq. 14's measured
+    # porosity rounds to 1 and the expansion factor is a division by zero
+    initial_size_factor: bounded(float, 0.1, 1.0, lo_closed=True, hi_closed=True,
+                                 note="smaller sizes pile the expanded disks on top of each other") = param(
+        0.5, desc="Radii are generated at this fraction of their final size (Fig. 1: half)", unit="1")
+    seating_stress: Optional[PosFloat] = param(
+        None, desc="Isotropic stress installed at the end of generation, before friction is assigned; "
+                   "unset: the mean of servo.confining_stress and servo.vertical_stress", unit="Pa",
+        symbol="sigma_0")
+    max_expansions: PosInt = param(50, desc="Most radius multiplications (Eq. 14's, then those installing the "
+                                            "isotropic seating stress) before giving up", unit="1")
+    equilibrium_ratio: UnitOpen = param(
+        1e-3, desc="Equilibrium when mean unbalanced force / mean contact force is below this", unit="1")
+    max_cycles: PosInt = param(200_000, desc="Safety cap on the cycles of one equilibration", unit="cycles")
+
+
+def _nonempty(v: str) -> str:
+    if not v.strip():
+        raise ValueError("must not be empty")
+    return v
+
+
+class Config(BaseModel):
+    """A whole biax run."""
+
+    model_config = MODEL_CONFIG
+
+    name: Annotated[str, AfterValidator(_nonempty)] = param(
+        "biax", desc="Name of the run (used for output file names)", unit="-")
+    stages: Annotated[tuple[StageName, ...], BeforeValidator(as_tuple), AfterValidator(check_stages)] = param(
+        DEFAULT_STAGES, desc="Stages to run, a subset of the pipeline in its order; unset: the whole "
+                             "pipeline of boundary.mode (generate, seat, its membrane stages, load)", unit="-")
+    specimen: SpecimenConfig
+    particles: ParticlesConfig
+    walls: WallsConfig
+    servo: ServoConfig
+    loading: LoadingConfig
+    boundary: BoundaryConfig = Field(default_factory=BoundaryConfig, description="[boundary] table")
+    engine: EngineConfig = Field(default_factory=EngineConfig, description="[engine] table")
+    generate: GenerateConfig = Field(default_factory=GenerateConfig, description="[generate] table")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _stages_of_the_mode(cls, data):
+        return stages_of_the_mode(data)
+
+    @model_validator(mode="after")
+    def _fits_particles(self):
+        """Refuse a box too small for its largest particles, and too few or too many particles."""
+        return _refuse(specimen_problems(self), self)
+
+    @model_validator(mode="after")
+    def _stiff_enough(self):
+        """Refuse stiffnesses that cannot carry the target stresses with small overlaps, and a
+        gravity whose weight the platen servo cannot hold within its tolerance."""
+        return _refuse(stiffness_problems(self), self)
+
+
+def _refuse(problems: list[str], cfg):
+    """A model validator's end: ``cfg``, or one ValueError whose text joins the problems with
+    `` | `` (split again into one message each by :func:`~biaxcli.config.messages.problems`)."""
+    if problems:
+        raise ValueError(" | ".join(problems))
+    return cfg
+
+
+SECTIONS: tuple[str, ...] = ("specimen", "particles", "walls", "servo", "loading", "boundary", "engine",
+                             "generate")
