@@ -6,6 +6,8 @@ from typing import Annotated, Optional
 
 import typer
 
+from .app import fail
+
 
 def register(app: typer.Typer) -> None:
     @app.command()
@@ -34,8 +36,7 @@ def register(app: typer.Typer) -> None:
             _study(fast, config, doc, workdir, 1 if threads is None else threads)
             return
         if fast:
-            typer.echo("error: --fast: only with --study", err=True)
-            raise typer.Exit(2)
+            fail("--fast: only with --study")
         from .. import bench as b
 
         if write_packing:
@@ -45,32 +46,26 @@ def register(app: typer.Typer) -> None:
             out = b.main_json(particles=particles, packing=packing, steps=steps, repeats=repeats, kn=kn, ks=ks,
                               mu=mu, density=density, dt=dt, damping=damping, threads=threads)
         except (ValueError, OSError) as exc:
-            typer.echo(f"error: {exc}", err=True)
-            raise typer.Exit(2)
+            fail(str(exc))
         typer.echo(out)
 
 
 def _study(fast: bool, config: str, doc: str, workdir: str | None, threads: int) -> None:
     """``biax bench --study``: run :func:`biaxcli.study.run_study`, write the page, print the tables."""
     from .. import study as st
-    from ..pipeline import RunError
-    from ..stages.base import StageError
-    from .config_cmd import _load
+    from .config_cmd import load
 
     import numba
 
     if not 1 <= threads <= numba.config.NUMBA_NUM_THREADS:
-        typer.echo(f"error: --threads = {threads}: must be in [1, {numba.config.NUMBA_NUM_THREADS}] "
-                   f"(NUMBA_NUM_THREADS)", err=True)
-        raise typer.Exit(2)
-    _load(config, None)  # exit 2 with the problems of a bad config, before anything runs
+        fail(f"--threads = {threads}: must be in [1, {numba.config.NUMBA_NUM_THREADS}] (NUMBA_NUM_THREADS)")
+    load(config, None)  # exit 2 with the problems of a bad config, before anything runs
     try:
         res = st.run_study(config, st.FAST if fast else st.FULL, workdir=workdir, threads=threads,
                            log=lambda line: typer.echo(line, err=True))
         page = st.write_doc(res, doc)
-    except (RunError, StageError, OSError) as exc:
-        typer.echo(f"error: {exc}", err=True)
-        raise typer.Exit(1)
+    except OSError as exc:
+        fail(str(exc), 1)
     typer.echo("\n".join(st.verdicts(res) + [""] + st.load_table(res) + [""] + st.engine_table(res) + [""]
                          + st.size_table(res)))
     typer.echo(f"wrote {page} and {page.with_suffix('.png')}", err=True)

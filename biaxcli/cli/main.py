@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-import typer
+from .app import App
 
-app = typer.Typer(add_completion=False, no_args_is_help=True,
+app = App(add_completion=False, no_args_is_help=True,
                   help="biax: DEM biaxial compression test with flexible membranes.")
 
 from . import bench_cmd, run_cmd  # noqa: E402

@@ -8,14 +8,8 @@ from typing import Annotated, List, Optional
 
 import typer
 
-from .run_cmd import _fail
-
-
-def _run_dir(run_dir: Path) -> None:
-    from .. import pipeline
-
-    if not pipeline.run_file(run_dir).exists():
-        _fail(f"{run_dir}: no {pipeline.RUN_FILE} here; is this a biax run directory?")
+from .app import fail
+from .run_cmd import require_run
 
 
 def register(app: typer.Typer) -> None:
@@ -35,26 +29,22 @@ def register(app: typer.Typer) -> None:
                as_json: Annotated[bool, typer.Option("--json", help="print summary.json")] = False) -> None:
         """Write DIR/report/: summary.json, figures, data files and report.md (a partial run
         reports what exists)."""
-        from .. import checkpoint as ck
         from ..report import page
         from ..report.analysis import Options
 
-        _run_dir(run_dir)
+        require_run(run_dir)
         for other in with_ or []:
-            _run_dir(other)
+            require_run(other)
         given = {"cell_size": cell_size, "cg_width": cg_width, "kernel": kernel}
         opt = Options(**{k: v for k, v in given.items() if v is not None})
         try:
             opt.check()
         except ValueError as exc:
-            _fail(str(exc))
+            fail(str(exc))
         compare = list(with_ or [])
-        try:
-            if family:
-                compare += [d for d in page.family(run_dir)[1:] if d not in compare]
-            result = page.write_report(run_dir, opt, compare, figures=figures)
-        except ck.CheckpointError as exc:
-            _fail(str(exc), 1)
+        if family:
+            compare += [d for d in page.family(run_dir)[1:] if d not in compare]
+        result = page.write_report(run_dir, opt, compare, figures=figures)
         if as_json:
             typer.echo(json.dumps(result["summary"], indent=2))
         else:
@@ -68,14 +58,11 @@ def register(app: typer.Typer) -> None:
                snapshots: Annotated[bool, typer.Option(help="also the load snapshots (stage load)")] = False) -> None:
         """Write the particles (position, radius, velocity, rotation, force) and contacts of a
         stage for ParaView (VTK) or as CSV."""
-        from .. import checkpoint as ck
         from ..report.export import ExportError, export as write
 
-        _run_dir(run_dir)
+        require_run(run_dir)
         try:
             files = write(run_dir, stage, format_, output, snapshots=snapshots)
         except ExportError as exc:
-            _fail(str(exc))
-        except ck.CheckpointError as exc:
-            _fail(str(exc), 1)
+            fail(str(exc))
         typer.echo(f"wrote {len(files)} files to {output}")

@@ -8,14 +8,19 @@ from typing import Annotated, List, Optional
 
 import typer
 
+from .app import bad_input, fail
+
 Quiet = Annotated[bool, typer.Option("--quiet", "-q", help="no progress bar (batch use)")]
 MaxCycles = Annotated[Optional[int], typer.Option(help="stop after about this many cycles, with a checkpoint")]
 Sets = Annotated[Optional[List[str]], typer.Option("--set", help="override a config key: key=value (TOML value)")]
 
 
-def _fail(message: str, code: int = 2):
-    typer.echo(f"error: {message}", err=True)
-    raise typer.Exit(code)
+def require_run(run_dir: Path) -> None:
+    """Exit 2 unless ``run_dir`` holds a run file."""
+    from .. import pipeline
+
+    if not pipeline.run_file(run_dir).exists():
+        fail(f"{run_dir}: no {pipeline.RUN_FILE} here; is this a biax run directory?")
 
 
 class _Progress:
@@ -51,29 +56,18 @@ class _Progress:
 def _execute(run_dir: Path, quiet: bool, max_cycles: Optional[int]) -> None:
     """Run the stages; exit 0 (finished or paused), 1 (the run failed: blow-up, stage failure,
     unreadable or unwritable run file, locked directory), 2 (bad input), 128 + the signal's
-    number when stopped by SIGINT / SIGTERM / SIGHUP after a checkpoint (130, 143, 129)."""
-    from .. import checkpoint as ck
-    from .. import config as C
+    number when stopped by SIGINT / SIGTERM / SIGHUP after a checkpoint (130, 143, 129): the
+    codes of :mod:`biaxcli.errors`, applied by :func:`biaxcli.cli.app.exits`."""
     from .. import pipeline
-    from ..stages.base import StageError
 
     try:
         with _Progress(quiet) as progress:
             finished = pipeline.execute(run_dir, progress=progress, max_cycles=max_cycles)
-    except pipeline.Interrupted as exc:
-        typer.echo(str(exc), err=True)
-        raise typer.Exit(128 + int(exc.signum))
-    except C.ConfigError as exc:
-        for problem in exc.problems:
-            typer.echo(f"error: {problem}", err=True)
-        raise typer.Exit(2)
-    except (StageError, pipeline.RunError, ck.CheckpointError) as exc:
-        _fail(str(exc), 1)
     except KeyboardInterrupt:
-        _fail(f"interrupted again: stopped at once, without a checkpoint of the current step; the checkpoints "
-              f"in {pipeline.run_file(run_dir)} are intact (`biax resume {run_dir}` continues from the last)", 130)
+        fail(f"interrupted again: stopped at once, without a checkpoint of the current step; the checkpoints "
+             f"in {pipeline.run_file(run_dir)} are intact (`biax resume {run_dir}` continues from the last)", 130)
     except OSError as exc:
-        _fail(f"{run_dir}: {exc.strerror or exc}" + (f": {exc.filename}" if exc.filename else ""), 1)
+        fail(f"{run_dir}: {exc.strerror or exc}" + (f": {exc.filename}" if exc.filename else ""), 1)
     rows = pipeline.status(run_dir)
     if not quiet:
         _print_status(rows)
@@ -100,25 +94,16 @@ def register(app: typer.Typer) -> None:
         from .. import config as C
         from .. import pipeline
 
-        try:
-            cfg = C.config_with_overrides(C.load_config(config), set_ or [])
+        cfg = C.config_with_overrides(C.load_config(config), set_ or [])
+        with bad_input(pipeline.RunError):
             pipeline.create(output, cfg, overwrite=overwrite)
-        except C.ConfigError as exc:
-            for problem in exc.problems:
-                typer.echo(f"error: {problem}", err=True)
-            raise typer.Exit(2)
-        except pipeline.RunError as exc:
-            _fail(str(exc))
         _execute(output, quiet, max_cycles)
 
     @app.command()
     def resume(run_dir: Annotated[Path, typer.Argument(help="run directory")], quiet: Quiet = False,
                max_cycles: MaxCycles = None) -> None:
         """Continue a run from its last checkpoint (mid-stage included)."""
-        from .. import pipeline
-
-        if not pipeline.run_file(run_dir).exists():
-            _fail(f"{run_dir}: no {pipeline.RUN_FILE} here; is this a biax run directory?")
+        require_run(run_dir)
         _execute(run_dir, quiet, max_cycles)
 
     @app.command()
@@ -128,17 +113,10 @@ def register(app: typer.Typer) -> None:
                set_: Sets = None, quiet: Quiet = False, max_cycles: MaxCycles = None) -> None:
         """Start a new run from a stage's checkpoint with changed parameters for the later stages."""
         from .. import checkpoint as ck
-        from .. import config as C
         from .. import pipeline
 
-        try:
+        with bad_input(pipeline.RunError, ck.CheckpointError):
             pipeline.branch(run_dir, from_stage, set_ or [], output)
-        except C.ConfigError as exc:
-            for problem in exc.problems:
-                typer.echo(f"error: {problem}", err=True)
-            raise typer.Exit(2)
-        except (pipeline.RunError, ck.CheckpointError) as exc:
-            _fail(str(exc))
         _execute(output, quiet, max_cycles)
 
     @app.command()
@@ -146,13 +124,10 @@ def register(app: typer.Typer) -> None:
                as_json: Annotated[bool, typer.Option("--json", help="print JSON")] = False) -> None:
         """Each stage of a run: completed or not, steps and wall time."""
         from .. import checkpoint as ck
-        from .. import config as C
         from .. import pipeline
 
-        try:
+        with bad_input(ck.CheckpointError):
             rows = pipeline.status(run_dir)
-        except (ck.CheckpointError, C.ConfigError) as exc:
-            _fail(str(exc))
         if as_json:
             typer.echo(json.dumps(rows))
         else:

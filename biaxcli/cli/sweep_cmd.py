@@ -7,11 +7,7 @@ from typing import Annotated, Optional
 
 import typer
 
-
-def _fail(problems, code: int = 2):
-    for problem in problems:
-        typer.echo(f"error: {problem}", err=True)
-    raise typer.Exit(code)
+from .app import fail
 
 
 def register(app: typer.Typer) -> None:
@@ -36,7 +32,7 @@ def register(app: typer.Typer) -> None:
                 typer.echo(S.describe(S.plan_sweep(spec)))
                 return
             if output is None:
-                _fail(["-o/--output: the study directory is required (or pass --dry-run)"])
+                fail("-o/--output: the study directory is required (or pass --dry-run)")
             count = {"n": 0}
 
             def progress(name, res):
@@ -47,10 +43,8 @@ def register(app: typer.Typer) -> None:
 
             result = S.run_sweep(spec, output, scheduler=scheduler, workers=workers, threads=threads,
                                  retry_failed=retry_failed, on_result=progress)
-        except S.SweepError as exc:
-            _fail(exc.problems)
         except KeyboardInterrupt:
-            _fail([f"interrupted; the running runs checkpointed: rerun the same command to resume"], 130)
+            fail("interrupted; the running runs checkpointed: rerun the same command to resume", 130)
         done = sum(r["status"] == "done" for r in result.rows)
         typer.echo(f"{done} of {len(result.rows)} runs done; table: {result.out_dir / S.TABLE_FILE}")
         for r in result.failed:
