@@ -44,7 +44,6 @@ import os
 import shutil
 import threading
 import time
-import tomllib
 import traceback
 import uuid
 from collections import defaultdict
@@ -214,13 +213,9 @@ def load_spec(path: str | Path) -> SweepSpec:
     """Read and validate a sweep spec; :class:`SweepError` lists every problem."""
     src = str(path)
     try:
-        data = tomllib.loads(Path(path).read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise SweepError([f"{src}: no such file"]) from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise SweepError([f"{src}: cannot read: {exc}"]) from None
-    except tomllib.TOMLDecodeError as exc:
-        raise SweepError([f"{src}: TOML syntax error: {exc}"]) from None
+        data = C.read_toml(path)
+    except C.ConfigError as exc:   # the file cannot be read or parsed: the config's messages
+        raise SweepError(exc.problems) from None
     try:
         return SweepSpec.model_validate(data)
     except ValidationError as exc:

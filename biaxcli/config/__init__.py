@@ -35,7 +35,7 @@ from .checks import (FORCE_CHAIN_FACTOR, MAX_OVERLAP_FRACTION, MAX_PARTICLES, MI
                      OUTSIDE_FRACTION, specimen_problems, stiffness_problems)
 from .derived import (ball_kn, ball_ks, ball_stiffness, contact_kn, engine_options, estimated_particle_count,
                       fishtank_count, fishtank_particle_count, mean_r2, r_max, wall_kn, wall_ks, wall_stiffness)
-from .loader import config_from_dict, config_from_toml_text, config_to_toml, load_config
+from .loader import config_from_dict, config_from_toml_text, config_to_toml, load_config, parse_toml, read_toml
 from .overrides import config_with_overrides, parse_value
 from .resources import BASE_MEMORY, BYTES_PER_PARTICLE, check_resources, estimated_memory, machine_memory
 from .schema import (SECTIONS, BoundaryConfig, Config, EngineConfig, GenerateConfig, LoadingConfig,
@@ -47,7 +47,7 @@ __all__ = [
     "ConfigError", "Config", "SpecimenConfig", "ParticlesConfig", "WallsConfig", "ServoConfig",
     "LoadingConfig", "BoundaryConfig", "EngineConfig", "GenerateConfig", "SECTIONS",
     "load_config", "config_from_dict", "config_from_toml_text", "config_to_toml", "config_with_overrides",
-    "parse_value",
+    "parse_value", "parse_toml", "read_toml",
     "ball_kn", "ball_ks", "contact_kn", "wall_kn", "wall_ks", "ball_stiffness", "wall_stiffness",
     "engine_options", "r_max", "mean_r2", "estimated_particle_count", "fishtank_particle_count", "fishtank_count",
     "MIN_RMAX_ACROSS", "MAX_OVERLAP_FRACTION", "FORCE_CHAIN_FACTOR", "OUTSIDE_FRACTION", "MAX_PARTICLES",

@@ -15,7 +15,8 @@ from ..errors import ConfigError
 from .messages import problems, show
 from .schema import Config
 
-__all__ = ["config_from_dict", "config_from_toml_text", "load_config", "config_to_toml"]
+__all__ = ["parse_toml", "read_text", "read_toml", "config_from_dict", "config_from_toml_text", "load_config",
+           "config_to_toml"]
 
 
 def config_from_dict(data: Any, source: str | None = None) -> Config:
@@ -28,26 +29,22 @@ def config_from_dict(data: Any, source: str | None = None) -> Config:
         raise ConfigError(problems(exc, Config), source) from None
 
 
-def config_from_toml_text(text: str, source: str | None = None) -> Config:
-    """Parse and validate TOML text (e.g. a config stored in a checkpoint); raise
-    :class:`ConfigError` for a TOML syntax error (line and column named) or invalid values."""
+def parse_toml(text: str, source: str | None = None) -> dict:
+    """The TOML document in ``text``; :class:`ConfigError` for a syntax error (line and column
+    named), labelled with ``source``."""
     label = source or "<config>"
     try:
-        data = tomllib.loads(text)
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError([f"{label}: TOML syntax error: {exc}"], source) from None
-    return config_from_dict(data, source)
 
 
-def load_config(path: str | Path) -> Config:
-    """Read and validate a TOML configuration file.
-
-    Raises :class:`ConfigError` for a missing or unreadable file, a TOML syntax error (the message
-    names line and column) or any invalid value (one message per problem)."""
-    p = Path(path)
+def read_text(path: str | Path) -> str:
+    """The UTF-8 text of a file; :class:`ConfigError` for a missing, unreadable or non-UTF-8
+    file, or a directory (one message, the file named)."""
     src = str(path)
     try:
-        raw = p.read_bytes()
+        raw = Path(path).read_bytes()
     except FileNotFoundError:
         raise ConfigError([f"{src}: no such file"], src) from None
     except IsADirectoryError:
@@ -55,10 +52,29 @@ def load_config(path: str | Path) -> Config:
     except OSError as exc:
         raise ConfigError([f"{src}: cannot read: {exc.strerror or exc}"], src) from None
     try:
-        text = raw.decode("utf-8")
+        return raw.decode("utf-8")
     except UnicodeDecodeError as exc:
         raise ConfigError([f"{src}: not UTF-8 text (byte {exc.start})"], src) from None
-    return config_from_toml_text(text, src)
+
+
+def read_toml(path: str | Path) -> dict:
+    """The TOML document in a file (:func:`read_text`, :func:`parse_toml`), not validated; also
+    reads sweep specs."""
+    return parse_toml(read_text(path), str(path))
+
+
+def config_from_toml_text(text: str, source: str | None = None) -> Config:
+    """Parse and validate TOML text (e.g. a config stored in a checkpoint); raise
+    :class:`ConfigError` for a TOML syntax error (line and column named) or invalid values."""
+    return config_from_dict(parse_toml(text, source), source)
+
+
+def load_config(path: str | Path) -> Config:
+    """Read and validate a TOML configuration file.
+
+    Raises :class:`ConfigError` for a missing or unreadable file, a TOML syntax error (the message
+    names line and column) or any invalid value (one message per problem)."""
+    return config_from_dict(read_toml(path), str(path))
 
 
 def config_to_toml(cfg: Config) -> str:
