@@ -347,3 +347,83 @@ def test_from_toml_text():
     with pytest.raises(ConfigError) as info:
         C.config_from_toml_text("name = \n")
     assert "TOML syntax error" in info.value.problems[0] and "line 1" in info.value.problems[0]
+
+
+def test_errors_form_one_hierarchy_with_the_exit_codes_of_the_cli():
+    """Every biax error is a BiaxError carrying its exit status, and stays importable where it
+    was defined before (config, checkpoint, lock, stages.base, pipeline, sweep)."""
+    from biaxcli import checkpoint, errors, lock, pipeline, sweep
+    from biaxcli.stages import base
+
+    assert C.ConfigError is errors.ConfigError and sweep.SweepError is errors.SweepError
+    assert (checkpoint.CheckpointError, lock.LockError, base.StageError) == (
+        errors.CheckpointError, errors.LockError, errors.StageError)
+    assert (pipeline.RunError, pipeline.RunFailure, pipeline.Interrupted) == (
+        errors.RunError, errors.RunFailure, errors.Interrupted)
+    codes = {errors.ConfigError(["x"]): 2, errors.SweepError(["x"]): 2, errors.UsageError("x"): 2,
+             errors.CheckpointError("x"): 1, errors.LockError("x"): 1, errors.StageError("x"): 1,
+             errors.RunError("x"): 1, errors.RunFailure("x"): 1, errors.Interrupted("x", 15): 143,
+             errors.Interrupted("x", 2): 130, errors.UsageError("x", exit_code=130): 130}
+    for exc, code in codes.items():
+        assert isinstance(exc, errors.BiaxError) and exc.exit_code == code, (type(exc), exc.exit_code)
+    assert isinstance(errors.RunFailure("x"), errors.RunError) and isinstance(errors.Interrupted("x", 2), errors.RunError)
+    # the kinds the library caught as RuntimeError before stay so
+    assert all(issubclass(k, RuntimeError) for k in (errors.RunError, errors.StageError, errors.LockError))
+    assert errors.ConfigError(["a", "b"], "f.toml").lines() == ["a", "b"]
+    assert str(errors.ConfigError(["a", "b"], "f.toml")) == "f.toml: a; f.toml: b"
+    assert errors.SweepError(["a"], "s.toml").problems == ["s.toml: a"]
+
+
+def test_cli_turns_every_biax_error_into_its_message_and_exit_status():
+    """One place (cli.app.exits, applied by App to every command) prints the problems and exits
+    with the error's code; bad_input makes the named kinds exit 2."""
+    import typer
+
+    from biaxcli import errors
+    from biaxcli.cli.app import App, bad_input
+
+    demo = App()
+    raised = {"config": errors.ConfigError(["a = 1: bad", "b = 2: worse"], "f.toml"),
+              "run": errors.RunError("the run failed"), "stop": errors.Interrupted("stopped by SIGTERM", 15),
+              "plain": ValueError("a bug")}
+
+    @demo.command()
+    def go(what: str, refused: bool = False) -> None:
+        if refused:
+            with bad_input(errors.RunError):
+                raise raised[what]
+        raise raised[what]
+
+    @demo.command()
+    def other() -> None:
+        typer.echo("ok")
+
+    res = runner.invoke(demo, ["go", "config"])
+    assert res.exit_code == 2 and res.stderr.splitlines() == ["error: a = 1: bad", "error: b = 2: worse"]
+    res = runner.invoke(demo, ["go", "run"])
+    assert res.exit_code == 1 and res.stderr == "error: the run failed\n"
+    res = runner.invoke(demo, ["go", "run", "--refused"])
+    assert res.exit_code == 2 and res.stderr == "error: the run failed\n"
+    res = runner.invoke(demo, ["go", "stop"])
+    assert res.exit_code == 143 and res.stderr == "stopped by SIGTERM\n"
+    res = runner.invoke(demo, ["go", "plain"])     # not biax's: a bug, left to show its traceback
+    assert isinstance(res.exception, ValueError)
+
+
+def test_sweep_spec_messages_use_the_config_wording(tmp_path):
+    """The sweep spec's reader and messages are the config's: the same file messages, the same
+    value and type wording."""
+    from biaxcli import sweep
+
+    (tmp_path / "d").mkdir()
+    (tmp_path / "bad.toml").write_bytes(b"\xff")
+    (tmp_path / "s.toml").write_text('base = 3\n[[vary]]\nkey = "a"\nvalues = [1]\nnum = 1.5\n')
+    for name in ("d", "bad.toml", "nope.toml"):
+        with pytest.raises(sweep.SweepError) as spec_err:
+            sweep.load_spec(tmp_path / name)
+        with pytest.raises(ConfigError) as cfg_err:
+            load_config(tmp_path / name)
+        assert spec_err.value.problems == cfg_err.value.problems
+    with pytest.raises(sweep.SweepError) as info:
+        sweep.load_spec(tmp_path / "s.toml")
+    assert f"{tmp_path / 's.toml'}: base = 3: must be a string" in info.value.problems
