@@ -53,13 +53,13 @@ def register(app: typer.Typer) -> None:
 def _study(fast: bool, config: str, doc: str, workdir: str | None, threads: int) -> None:
     """``biax bench --study``: run :func:`biaxcli.study.run_study`, write the page, print the tables."""
     from .. import study as st
-    from .config_cmd import load
+    from .config_cmd import load_with_sets
 
     import numba
 
     if not 1 <= threads <= numba.config.NUMBA_NUM_THREADS:
         fail(f"--threads = {threads}: must be in [1, {numba.config.NUMBA_NUM_THREADS}] (NUMBA_NUM_THREADS)")
-    load(config, None)  # exit 2 with the problems of a bad config, before anything runs
+    load_with_sets(config, None)  # exit 2 with the problems of a bad config, before anything runs
     try:
         res = st.run_study(config, st.FAST if fast else st.FULL, workdir=workdir, threads=threads,
                            log=lambda line: typer.echo(line, err=True))

@@ -13,13 +13,13 @@ SetOption = Annotated[Optional[List[str]], typer.Option(
     help="override one key, e.g. --set loading.platen_velocity=0.1 (TOML value syntax; repeatable)")]
 
 
-def load(path: str, overrides: Optional[List[str]]):
-    """The validated configuration of ``path`` with the ``--set`` overrides; a ConfigError
-    (exit 2, each problem as `error: ...`) if it cannot be used."""
+def load_with_sets(path, overrides: Optional[List[str]]):
+    """The validated configuration of ``path`` with the ``--set`` overrides applied (none: it is
+    validated again as it stands); a ConfigError (exit 2, each problem as `error: ...`) if it
+    cannot be used."""
     from ..config import config_with_overrides, load_config
 
-    cfg = load_config(path)
-    return config_with_overrides(cfg, overrides) if overrides else cfg
+    return config_with_overrides(load_config(path), overrides or [])
 
 
 def register(app: typer.Typer) -> None:
@@ -31,7 +31,7 @@ def register(app: typer.Typer) -> None:
         """Check a configuration; print "ok" and the estimated particle count, or every problem."""
         from ..config import estimated_particle_count, fishtank_particle_count
 
-        cfg = load(config, set_)
+        cfg = load_with_sets(config, set_)
         typer.echo(f"ok: {config}")
         typer.echo(f"estimated particles: {estimated_particle_count(cfg):.0f} "
                    f"(H w (1 - n) / (pi E[r^2]), radii uniform in [r_min, r_max]; "
@@ -47,6 +47,6 @@ def register(app: typer.Typer) -> None:
         """Print the resolved configuration (defaults and --set overrides applied) as TOML."""
         from ..config import config_to_toml
 
-        typer.echo(config_to_toml(load(config, set_)), nl=False)
+        typer.echo(config_to_toml(load_with_sets(config, set_)), nl=False)
 
     app.add_typer(config_app, name="config")

@@ -91,10 +91,10 @@ def register(app: typer.Typer) -> None:
             set_: Sets = None, quiet: Quiet = False, max_cycles: MaxCycles = None,
             overwrite: Annotated[bool, typer.Option(help="replace a run already in the directory")] = False) -> None:
         """Run the stages of CONFIG into a new run directory."""
-        from .. import config as C
         from .. import pipeline
+        from .config_cmd import load_with_sets
 
-        cfg = C.config_with_overrides(C.load_config(config), set_ or [])
+        cfg = load_with_sets(config, set_)
         with bad_input(pipeline.RunError):
             pipeline.create(output, cfg, overwrite=overwrite)
         _execute(output, quiet, max_cycles)
