@@ -55,7 +55,7 @@ from typing import Any, Iterator
 import h5py
 import numpy as np
 
-from .errors import CheckpointError  # noqa: F401  (defined in errors, importable here)
+from .errors import CheckpointError  # defined in errors, importable here
 
 SCHEMA_VERSION = 1
 FORMAT = "biax-run"

@@ -30,7 +30,7 @@ import socket
 import sys
 from pathlib import Path
 
-from .errors import LockError  # noqa: F401  (defined in errors, importable here)
+from .errors import LockError  # defined in errors, importable here
 
 LOCK_FILE = "run.lock"
 

@@ -27,7 +27,7 @@ import numpy as np
 from . import checkpoint as ck
 from . import config as C
 from . import guard, lock
-from .errors import Interrupted, RunError, RunFailure  # noqa: F401  (defined in errors, importable here)
+from .errors import Interrupted, RunError, RunFailure  # defined in errors, importable here
 from .stages import base, generate, homogenize, load, membrane_init, seat
 
 #: stage name -> module with start(sim, cfg, rng) and advance(sim, cfg, state, cycles)
