@@ -8,6 +8,7 @@ from typing import Annotated, List, Optional
 
 import typer
 
+from ..errors import CheckpointError, RunError
 from .app import bad_input, fail
 
 Quiet = Annotated[bool, typer.Option("--quiet", "-q", help="no progress bar (batch use)")]
@@ -95,7 +96,7 @@ def register(app: typer.Typer) -> None:
         from .config_cmd import load_with_sets
 
         cfg = load_with_sets(config, set_)
-        with bad_input(pipeline.RunError):
+        with bad_input(RunError):
             pipeline.create(output, cfg, overwrite=overwrite)
         _execute(output, quiet, max_cycles)
 
@@ -112,10 +113,9 @@ def register(app: typer.Typer) -> None:
                output: Annotated[Path, typer.Option("-o", "--output", help="new run directory")],
                set_: Sets = None, quiet: Quiet = False, max_cycles: MaxCycles = None) -> None:
         """Start a new run from a stage's checkpoint with changed parameters for the later stages."""
-        from .. import checkpoint as ck
         from .. import pipeline
 
-        with bad_input(pipeline.RunError, ck.CheckpointError):
+        with bad_input(RunError, CheckpointError):
             pipeline.branch(run_dir, from_stage, set_ or [], output)
         _execute(output, quiet, max_cycles)
 
@@ -123,10 +123,9 @@ def register(app: typer.Typer) -> None:
     def status(run_dir: Annotated[Path, typer.Argument(help="run directory")],
                as_json: Annotated[bool, typer.Option("--json", help="print JSON")] = False) -> None:
         """Each stage of a run: completed or not, steps and wall time."""
-        from .. import checkpoint as ck
         from .. import pipeline
 
-        with bad_input(ck.CheckpointError):
+        with bad_input(CheckpointError):
             rows = pipeline.status(run_dir)
         if as_json:
             typer.echo(json.dumps(rows))
