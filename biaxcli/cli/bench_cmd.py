@@ -6,6 +6,8 @@ from typing import Annotated, Optional
 
 import typer
 
+from .app import fail
+
 
 def register(app: typer.Typer) -> None:
     @app.command()
@@ -35,8 +37,7 @@ def register(app: typer.Typer) -> None:
             _study(fast, config, output, workdir, 1 if threads is None else threads, from_results)
             return
         if fast:
-            typer.echo("error: --fast: only with --study", err=True)
-            raise typer.Exit(2)
+            fail("--fast: only with --study")
         from .. import bench as b
 
         if write_packing:
@@ -46,8 +47,7 @@ def register(app: typer.Typer) -> None:
             out = b.main_json(particles=particles, packing=packing, steps=steps, repeats=repeats, kn=kn, ks=ks,
                               mu=mu, density=density, dt=dt, damping=damping, threads=threads)
         except (ValueError, OSError) as exc:
-            typer.echo(f"error: {exc}", err=True)
-            raise typer.Exit(2)
+            fail(str(exc))
         typer.echo(out)
 
 
@@ -55,31 +55,25 @@ def _study(fast: bool, config: str, doc: str, workdir: str | None, threads: int,
     """``biax bench --study``: run :func:`biaxcli.study.run_study` (or load its results), write the
     page, print the tables."""
     from .. import study as st
-    from ..pipeline import RunError
-    from ..stages.base import StageError
-    from .config_cmd import _load
+    from .config_cmd import load_with_sets
 
     import numba
 
     if not 1 <= threads <= numba.config.NUMBA_NUM_THREADS:
-        typer.echo(f"error: --threads = {threads}: must be in [1, {numba.config.NUMBA_NUM_THREADS}] "
-                   f"(NUMBA_NUM_THREADS)", err=True)
-        raise typer.Exit(2)
+        fail(f"--threads = {threads}: must be in [1, {numba.config.NUMBA_NUM_THREADS}] (NUMBA_NUM_THREADS)")
     if from_results is None:
-        _load(config, None)  # exit 2 with the problems of a bad config, before anything runs
+        load_with_sets(config, None)  # exit 2 with the problems of a bad config, before anything runs
     else:
         try:
             stored = st.load_result(from_results)
         except (OSError, ValueError) as exc:
-            typer.echo(f"error: --from-results {from_results}: {exc}", err=True)
-            raise typer.Exit(2)
+            fail(f"--from-results {from_results}: {exc}")
     try:
         res = stored if from_results else st.run_study(
             config, st.FAST if fast else st.FULL, workdir=workdir, threads=threads,
             log=lambda line: typer.echo(line, err=True))
         page = st.write_doc(res, doc)
-    except (RunError, StageError, OSError) as exc:
-        typer.echo(f"error: {exc}", err=True)
-        raise typer.Exit(1)
+    except OSError as exc:
+        fail(str(exc), 1)
     typer.echo("\n".join(st.console_lines(res)))
     typer.echo(f"wrote {page}, {page.with_suffix('.png')} and {page.with_suffix('.json')}", err=True)
