@@ -14,7 +14,8 @@ from .run_cmd import require_run
 
 def register(app: typer.Typer) -> None:
     @app.command()
-    def report(run_dir: Annotated[Path, typer.Argument(help="run directory")],
+    def report(run_dirs: Annotated[List[Path], typer.Argument(
+                   help="run directory; with --ensemble: run, sweep or folder-of-runs directories", metavar="DIR...")],
                cell_size: Annotated[Optional[float], typer.Option(
                    help="measurement-cell size, mean diameters  [default: 4]")] = None,
                cg_width: Annotated[Optional[float], typer.Option(
@@ -26,21 +27,33 @@ def register(app: typer.Typer) -> None:
                family: Annotated[bool, typer.Option(
                    help="all runs of the branch family (beside DIR) on the stress-strain figure")] = False,
                figures: Annotated[bool, typer.Option(help="draw the PNG figures")] = True,
-               as_json: Annotated[bool, typer.Option("--json", help="print summary.json")] = False) -> None:
+               as_json: Annotated[bool, typer.Option("--json", help="print summary.json")] = False,
+               ensemble: Annotated[bool, typer.Option(
+                   help="the statistics of all finished runs under the DIRs (docs/report.md, Ensembles)")] = False,
+               output: Annotated[Optional[Path], typer.Option(
+                   "-o", "--output", help="with --ensemble: the directory to write  [default: DIR/ensemble "
+                   "for one DIR]")] = None) -> None:
         """Write DIR/report/: summary.json, figures, data files and report.md (a partial run
-        reports what exists)."""
+        reports what exists).  With --ensemble: OUT/ensemble.json, ensemble.md and figures of
+        the family of finished runs under the DIRs (partial runs left out, each with a line)."""
         from ..report import page
         from ..report.analysis import Options
 
-        require_run(run_dir)
-        for other in with_ or []:
-            require_run(other)
         given = {"cell_size": cell_size, "cg_width": cg_width, "kernel": kernel}
         opt = Options(**{k: v for k, v in given.items() if v is not None})
         try:
             opt.check()
         except ValueError as exc:
             fail(str(exc))
+        if ensemble:
+            _ensemble(run_dirs, output, opt, figures, as_json)
+            return
+        if len(run_dirs) != 1 or output is not None:
+            fail("one run directory per report (several, or -o, go with --ensemble)")
+        run_dir = run_dirs[0]
+        require_run(run_dir)
+        for other in with_ or []:
+            require_run(other)
         compare = list(with_ or [])
         if family:
             compare += [d for d in page.family(run_dir)[1:] if d not in compare]
@@ -49,6 +62,27 @@ def register(app: typer.Typer) -> None:
             typer.echo(json.dumps(result["summary"], indent=2))
         else:
             typer.echo(f"report: {result['dir']} ({len(result['files'])} files: {', '.join(result['files'])})")
+
+    def _ensemble(dirs: List[Path], output: Optional[Path], opt, figures: bool, as_json: bool) -> None:
+        from ..report import ensemble as E
+
+        for d in dirs:
+            if not d.is_dir():
+                fail(f"{d}: no such directory")
+        if output is None:
+            if len(dirs) != 1:
+                fail("--ensemble with several DIRs needs -o OUT")
+            output = dirs[0] / "ensemble"
+        try:
+            result = E.write(dirs, output, opt, figures=figures, log=lambda line: typer.echo(line, err=True))
+        except ValueError as exc:
+            fail(str(exc), code=1)
+        for note in result["notes"]:
+            typer.echo(f"left out: {note}")
+        if as_json:
+            typer.echo(json.dumps(E.plain(result["statistics"]), indent=2))
+        else:
+            typer.echo(f"ensemble: {result['dir']} ({len(result['members'])} runs; {', '.join(result['files'])})")
 
     @app.command()
     def export(run_dir: Annotated[Path, typer.Argument(help="run directory")],

@@ -64,6 +64,12 @@ def no_band(reason: str) -> dict:
             "angle_between_deg": None, "reason": reason}
 
 
+def _no_load(fr: RunFrames) -> dict:
+    """The band of a run without the load's two states, with the reason."""
+    return no_band("no load stage state in the run" if fr.end is None else
+                   "no end checkpoint of the stage before load")
+
+
 def _load_fields(fr: RunFrames, start: Frame, end: Frame, opt: Options, a: Analysis) -> None:
     mask = fr.specimen(end)
     p = end.particles
@@ -103,8 +109,7 @@ def analyse(run_dir: Path, options: Options | None = None, frames: RunFrames | N
     fr = frames if frames is not None else load_frames(run_dir)
     a = Analysis(fr, opt)
     if fr.start is None or fr.end is None:
-        a.band = no_band("no load stage state in the run" if fr.end is None else
-                         "no end checkpoint of the stage before load")
+        a.band = _no_load(fr)
         return a
     _load_fields(fr, fr.start, fr.end, opt, a)
     a.in_band = band_membership(a.cell_grid, a.band)
@@ -119,13 +124,19 @@ def analyse(run_dir: Path, options: Options | None = None, frames: RunFrames | N
     return a
 
 
-def band_from_run(run_dir: Path, options: Options | None = None) -> dict:
-    """The ``shear_band`` section of the summary for the run in ``run_dir`` (no cell history)."""
+def end_analysis(run_dir: Path, options: Options | None = None) -> Analysis:
+    """The fields and shear band over the load of the run in ``run_dir`` (no snapshots, no cell
+    history); its ``band`` says why there is none in a run without the load's states."""
     opt = options or Options()
     fr = load_frames(run_dir, snapshots=False)
-    if fr.start is None or fr.end is None:
-        return no_band("no load stage state in the run" if fr.end is None else
-                       "no end checkpoint of the stage before load")
     a = Analysis(fr, opt)
+    if fr.start is None or fr.end is None:
+        a.band = _no_load(fr)
+        return a
     _load_fields(fr, fr.start, fr.end, opt, a)
-    return a.band
+    return a
+
+
+def band_from_run(run_dir: Path, options: Options | None = None) -> dict:
+    """The ``shear_band`` section of the summary for the run in ``run_dir`` (no cell history)."""
+    return end_analysis(run_dir, options).band
