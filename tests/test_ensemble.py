@@ -158,3 +158,109 @@ def _quick_run(d: Path, seed: int, execute: bool = True) -> Path:
     if execute:
         assert pipeline.execute(d)
     return d
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    """Two finished quick runs (seeds 1 and 2) and a partial one (created, not run), side by side."""
+    d = tmp_path_factory.mktemp("family")
+    return [_quick_run(d / "a", 1), _quick_run(d / "b", 2), _quick_run(d / "partial", 3, execute=False)]
+
+
+def test_report_ensemble_writes_the_files_and_leaves_out_partial_runs(tiny, tmp_path):
+    from biaxcli.report.summary import summarize
+
+    out = tmp_path / "out"
+    r = runner.invoke(app, ["report", "--ensemble", *map(str, tiny), "-o", str(out)])
+    assert r.exit_code == 0, r.output
+    assert "left out:" in r.output and "partial run (0 of 5 stages completed" in r.output
+    doc = json.loads((out / "ensemble.json").read_text())
+    st = doc["statistics"]
+    assert st["runs"] == 2 and doc["run_dirs"] == ["a", "b"] and len(doc["left_out"]) == 1
+    phis = [summarize(d)["phi_max_deg"] for d in tiny[:2]]
+    assert st["phi_max_deg"]["mean"] == pytest.approx(np.mean(phis))
+    assert st["phi_max_deg"]["sd"] == pytest.approx(np.std(phis, ddof=1))
+    for name in E.FILES:
+        assert (out / name).exists(), name
+    md = (out / "ensemble.md").read_text()
+    assert "partial run" in md and "| a |" in md and "![" in md
+    # the folder holding the runs names the same family
+    r2 = runner.invoke(app, ["report", "--ensemble", str(tiny[0].parent), "-o", str(tmp_path / "o2"), "--no-figures"])
+    assert r2.exit_code == 0, r2.output
+    assert json.loads((tmp_path / "o2" / "ensemble.json").read_text())["statistics"] == st
+
+
+def test_report_ensemble_refusals(tiny, tmp_path):
+    r = runner.invoke(app, ["report", "--ensemble", str(tiny[2]), "-o", str(tmp_path / "o")])
+    assert r.exit_code == 1 and "no finished run" in r.output
+    r = runner.invoke(app, ["report", "--ensemble", str(tiny[0]), str(tiny[1])])
+    assert r.exit_code == 2 and "needs -o OUT" in r.output
+    r = runner.invoke(app, ["report", str(tiny[0]), str(tiny[1])])
+    assert r.exit_code == 2 and "go with --ensemble" in r.output
+    r = runner.invoke(app, ["report", "--ensemble", str(tmp_path / "nowhere"), "-o", str(tmp_path / "o")])
+    assert r.exit_code == 2 and "no such directory" in r.output
+
+
+# -- the band study's specs ----------------------------------------------------------------------
+
+
+def _band_study():
+    spec = importlib.util.spec_from_file_location("band_study", ROOT / "scripts" / "band_study.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_band_study_specs_place_the_zone_by_rule(tmp_path):
+    from biaxcli import sweep as S
+
+    bs = _band_study()
+    seeds = [1, 2, 3, 4]
+    pos = [bs.seeded_position(s) for s in seeds]
+    assert pos == [bs.seeded_position(s) for s in seeds]                 # from the seed alone
+    assert len(set(pos)) == 4 and all(bs.SEEDED_RANGE[0] <= c <= bs.SEEDED_RANGE[1] for p in pos for c in p)
+    plans = {}
+    for v in ("none", "centre", "seeded", "large"):
+        p = tmp_path / f"{v}.toml"
+        p.write_text(bs.spec_text(v, "study", seeds))
+        plans[v] = S.plan_sweep(p)
+    for v, plan in plans.items():
+        cfgs = [plan.task(r.task).cfg for r in plan.runs]
+        assert [c.generate.seed for c in cfgs] == seeds, v
+        lo = [c.loading for c in cfgs]
+        if v in ("none", "large"):
+            assert all(x.weak_zone_friction == 1.0 for x in lo)
+        elif v == "centre":
+            assert all((x.weak_zone_friction, x.weak_zone_x, x.weak_zone_y) == (0.3, 0.5, 0.5) for x in lo)
+        else:
+            assert [(x.weak_zone_x, x.weak_zone_y) for x in lo] == pos
+    study = C.estimated_particle_count(plans["none"].task(plans["none"].runs[0].task).cfg)
+    large = C.estimated_particle_count(plans["large"].task(plans["large"].runs[0].task).cfg)
+    assert study == pytest.approx(large / 2, rel=0.02)                  # half the disks of shear-band.toml
+    # the same strain rate: v_p / H equal
+    a, b = (plans[v].task(plans[v].runs[0].task).cfg for v in ("none", "large"))
+    assert a.loading.platen_velocity / a.specimen.height == pytest.approx(b.loading.platen_velocity / b.specimen.height,
+                                                                         rel=1e-5)
+    assert tomllib.loads(bs.spec_text("seeded", "fast", seeds))["combine"] == "zip"
+
+
+def test_band_study_page_from_the_template(tiny, tmp_path):
+    """The page of two variants from the ensembles of the tiny runs (the sweeps' part is
+    scripts/band_study.sh --fast, a couple of minutes: too slow for the suite): every placeholder
+    filled, the figures copied beside the page, each variant's numbers those of its ensemble."""
+    import argparse
+
+    bs = _band_study()
+    ens = E.write(tiny, tmp_path / "ens")
+    runs = [{"variant": v, "spec": tmp_path / "specs" / f"{v}.toml", "wall_s": 60.0, "result": ens}
+            for v in ("none", "centre")]
+    args = argparse.Namespace(fast=True, specimen="fast", seeds=2, workers=1, out=tmp_path)
+    doc = bs.write_page(runs, args, tmp_path / "page.md", 120.0)
+    page = doc.read_text()
+    assert "${" not in page and "## No imperfection" in page and "## Weak zone at the centre" in page
+    assert "scripts/band_study.sh --fast" in page and "2.0 min in all" in page and "partial run" in page
+    for v in ("none", "centre"):
+        assert (tmp_path / f"page/{v}-bands.png").exists() and f"(page/{v}-inclinations.png)" in page
+    assert "\n".join(E.summary_table(ens["statistics"])) in page
+    assert page.count("**Where the bands fall.**") == 2 and "7 to 16 d50" in page
+    assert "did not include the variant with twice the disks" in page
