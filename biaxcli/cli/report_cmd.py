@@ -15,7 +15,7 @@ from .run_cmd import require_run
 def register(app: typer.Typer) -> None:
     @app.command()
     def report(run_dirs: Annotated[List[Path], typer.Argument(
-                   help="run directory; with --ensemble: run, sweep or folder-of-runs directories", metavar="DIR...")],
+                   help="run directory; with --ensemble: run, sweep or folder-of-runs directories", metavar="DIR")],
                cell_size: Annotated[Optional[float], typer.Option(
                    help="measurement-cell size, mean diameters  [default: 4]")] = None,
                cg_width: Annotated[Optional[float], typer.Option(

@@ -30,6 +30,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -284,7 +285,7 @@ def collect(paths, options=None, log=None) -> tuple[list[Member], list[str]]:
     """The finished runs under ``paths`` (:func:`find_runs`) as members, and one line per path
     or run left out; ``log(line)`` is called before each run is read."""
     dirs, notes = find_runs(paths)
-    members = []
+    members, read = [], []
     for d in dirs:
         if log is not None:
             log(f"reading {d}")
@@ -293,6 +294,12 @@ def collect(paths, options=None, log=None) -> tuple[list[Member], list[str]]:
             notes.append(m)
         else:
             members.append(m)
+            read.append(d.resolve())
+    names = [m.name for m in members]
+    if len(set(names)) < len(names):  # runs of two sweeps (runs/seed=1 in each): named by their paths
+        root = Path(os.path.commonpath([str(d) for d in read]))
+        for m, d in zip(members, read):
+            m.name = d.relative_to(root).as_posix()
     return members, notes
 
 
