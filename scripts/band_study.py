@@ -203,7 +203,15 @@ def page_values(runs: list[dict], args, doc: Path, total_s: float, fragments: di
             _agreement(a["thickness_all_d50"], b["thickness_all_d50"], "thickness (d50)")))
         size = fill(fragments["size"], {"comparison": size})
     else:
-        size = fragments["no_size"]
+        size = fill(fragments["no_size"], {"particles": str(runs[0]["result"]["members"][0].summary.get("particles"))})
+    closing = ["| variant | runs | band count | θ from σ3 (deg) | thickness (d50) | t (0 Roscoe, 1 MC) | φ_max (deg) | "
+               "ψ (deg) | wall (min) |", "|" + " --- |" * 9]
+    for r in runs:
+        st = r["result"]["statistics"]
+        closing.append(" | ".join(["", VARIANTS[r["variant"]][0], str(st["runs"]), E._counts(st["band_count"]),
+                                   _pm(st["inclination_all_deg"]), _pm(st["thickness_all_d50"]),
+                                   _pm(st["between"]["t"], ".2f"), _pm(st["phi_max_deg"]),
+                                   _pm(st["dilatancy_angle_deg"]), f"{r['wall_s'] / 60:.1f}", ""]).strip())
     first = runs[0]["result"]["members"][0].summary
     return {"date": datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
             "command": "scripts/band_study.sh" + (" --fast" if args.fast else ""),
@@ -212,6 +220,7 @@ def page_values(runs: list[dict], args, doc: Path, total_s: float, fragments: di
             "base": SPECIMENS[args.specimen][0], "overrides": ", ".join(f"`{s}`" for s in SPECIMENS[args.specimen][1])
             or "none", "seeds": f"{args.seeds}", "workers": str(args.workers or S.default_workers()),
             "total": f"{total_s / 60:.1f}", "variants": "\n\n".join(sections), "size": size,
+            "closing": "\n".join(closing),
             "out": str(args.out)}
 
 
