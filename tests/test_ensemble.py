@@ -264,3 +264,12 @@ def test_band_study_page_from_the_template(tiny, tmp_path):
     assert "\n".join(E.summary_table(ens["statistics"])) in page
     assert page.count("**Where the bands fall.**") == 2 and "7 to 16 d50" in page
     assert "did not include the variant with twice the disks" in page
+
+
+def test_an_unreadable_run_is_left_out_with_its_reason(tiny, tmp_path):
+    bad = tmp_path / "bad"
+    bad.mkdir()
+    (bad / pipeline.RUN_FILE).write_bytes(b"not hdf5")
+    members, notes = E.collect([tiny[0], bad])
+    assert [m.name for m in members] == ["a"]
+    assert len(notes) == 1 and notes[0].startswith(f"{bad}: skipped, not readable")

@@ -252,7 +252,7 @@ def find_runs(paths) -> tuple[list[Path], list[str]]:
 def read_member(run_dir: Path, options=None) -> Member | str:
     """The :class:`Member` of a finished run, or why it is skipped (a str): a partial run (not all
     its configured stages completed), a failed one (its ``failed.json``), an unreadable one."""
-    from .. import checkpoint as ck
+    from ..errors import BiaxError
     from ..pipeline import status
     from .analysis import end_analysis
     from .summary import summarize
@@ -260,7 +260,7 @@ def read_member(run_dir: Path, options=None) -> Member | str:
     run_dir = Path(run_dir)
     try:
         rows = status(run_dir)
-    except (ck.CheckpointError, OSError, ValueError) as exc:
+    except (BiaxError, OSError, ValueError) as exc:   # a damaged run file, a config this biax refuses
         return f"{run_dir}: skipped, not readable: {exc}"
     done = [r["stage"] for r in rows if r["completed"]]
     if len(done) < len(rows):
