@@ -152,16 +152,17 @@ def falls(st: dict) -> str:
 
 def threshold_note(st: dict) -> str:
     """Whether the detection's secondary-band threshold decides the count in this variant."""
-    r = st["second_contrast_ratio"]
-    if not r["n"]:
-        return (f"No run has a second band reaching {B.SECONDARY_CONTRAST:g} of its primary's contrast "
-                "(`band.SECONDARY_CONTRAST`); the contrast of a weaker candidate is not recorded, so whether one "
-                "lies just under the threshold is not known from the summaries.")
-    near, k = st["near_threshold"], E.NEAR_THRESHOLD
-    return (f"{r['n']} run(s) have a second band; its contrast over the primary's is {_pm(r, '.2f')} "
-            f"(threshold {B.SECONDARY_CONTRAST:g}, `band.SECONDARY_CONTRAST`). "
-            + (f"In {near} of them it is within {k:g} times the threshold, so the count of those runs is decided by it."
-               if near else f"None is within {k:g} times the threshold: the threshold does not decide these counts."))
+    two, left, k, t = st["second_contrast_ratio"], st["left_out_contrast_ratio"], E.NEAR_THRESHOLD, B.SECONDARY_CONTRAST
+    parts = [f"A second band must reach {t:g} of the primary's contrast (`band.SECONDARY_CONTRAST`)."]
+    parts.append(f" The second bands found reach {_pm(two, '.2f')}." if two["n"] else " No run has a second band.")
+    parts.append(f" The strongest candidates it left out reach {_pm(left, '.2f')}." if left["n"] else
+                 " It left no candidate out (the search stops at a candidate that is not localised: those are not "
+                 "counted here).")
+    near = st["near_threshold"]
+    parts.append(f" {near} of {st['runs']} run(s) lie within a factor {k:g} of the threshold on either side: "
+                 "their band count is decided by it." if near else
+                 f" No run lies within a factor {k:g} of it: the threshold does not decide these counts.")
+    return "".join(parts)
 
 
 def _agreement(a: dict, b: dict, what: str) -> str:

@@ -72,6 +72,7 @@ def test_statistics_give_the_known_mean_sd_and_counts(family):
     assert st["pattern"] == {"X": 1, "single": 7}
     assert (st["two_bands"], st["conjugate"], st["cross"]) == (1, 1, 1)
     assert st["second_contrast_ratio"]["mean"] == pytest.approx(0.25) and st["near_threshold"] == 1
+    assert st["left_out_contrast_ratio"]["n"] == 0
     t = st["thickness_primary_d50"]
     assert t["mean"] == pytest.approx(11.5) and t["sd"] == pytest.approx(np.std(np.arange(8.0, 16.0), ddof=1))
     th = st["theories"]
@@ -101,6 +102,14 @@ def test_runs_without_a_peak_are_counted_with_their_reason_not_averaged(family):
     assert "2 run(s) without a peak (2 × no peak reached" in table
     rows = "\n".join(E.run_table(family))
     assert rows.count("| — | 40.0 |") == 2                           # phi_peak shown as missing, phi_max kept
+
+
+def test_left_out_candidates_near_the_threshold_are_counted():
+    ms = [fake_member(k) for k in range(3)]
+    for m, r in zip(ms, (0.05, 0.15, None)):    # 0.15 > 0.2 / 1.5: near; 0.05 is far below
+        m.summary["shear_band"]["left_out_contrast_ratio"] = r
+    st = E.statistics(ms)
+    assert st["left_out_contrast_ratio"]["n"] == 2 and st["near_threshold"] == 1
 
 
 def test_a_band_outside_the_theories_and_no_band():

@@ -120,3 +120,15 @@ def test_a_corner_strip_is_not_a_band():
     found = detect(g)
     assert found["count"] == 1 and found["direction_deg"] == pytest.approx(60.0, abs=1.5)
     assert found["bands"][0]["length_m"] >= 40 * D
+
+
+def test_a_candidate_under_the_secondary_threshold_is_reported_as_left_out():
+    """A weak band crossing a strong one: found as a candidate, left out by SECONDARY_CONTRAST,
+    its contrast ratio kept (the ensemble counts how often the threshold decides the count)."""
+    weak = detect(field([(60.0, 6 * D, 0.3, CENTRE, None), (122.0, 6 * D, 0.08, CENTRE, None)], seed=3))
+    assert weak["count"] == 1 and 0.0 < weak["left_out_contrast_ratio"] < B.SECONDARY_CONTRAST
+    stronger = detect(field([(60.0, 6 * D, 0.3, CENTRE, None), (122.0, 6 * D, 0.1, CENTRE, None)], seed=3))
+    assert stronger["left_out_contrast_ratio"] > weak["left_out_contrast_ratio"]
+    both = detect(field([(60.0, 6 * D, 0.3, CENTRE, None), (122.0, 6 * D, 0.15, CENTRE, None)], seed=3))
+    assert both["count"] == 2 and both["left_out_contrast_ratio"] is None
+    assert both["bands"][1]["contrast"] / both["bands"][0]["contrast"] >= B.SECONDARY_CONTRAST

@@ -60,7 +60,7 @@ def no_band(reason: str) -> dict:
     """The ``shear_band`` of a run that has no load to look at: detected None, with the reason."""
     return {"detected": None, "count": None, "inclination_deg": None, "direction_deg": None,
             "thickness_m": None, "thickness_d": None, "position": None, "offset_m": None, "contrast": None,
-            "line": None, "bands": [], "pattern": None, "conjugate": None, "cross": None, "intersection": None,
+            "line": None, "bands": [], "left_out_contrast_ratio": None, "pattern": None, "conjugate": None, "cross": None, "intersection": None,
             "angle_between_deg": None, "reason": reason}
 
 

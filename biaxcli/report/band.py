@@ -203,7 +203,9 @@ def detect(grid, shear: np.ndarray, inside: np.ndarray, mean_diameter: float, wi
     {"x", "y"} (m, the point of the centre line nearest the grid's centre), ``offset_m`` (that
     point's signed distance from the grid centre along the band normal), ``contrast`` (peak over
     median of the profile, minus 1), ``line`` (the centre line's end points in the grid),
-    ``bands``: the same for each band found (largest contrast first), and the :func:`pattern` of
+    ``bands``: the same for each band found (largest contrast first), ``left_out_contrast_ratio``
+    (the contrast over the primary's of the strongest candidate that :data:`SECONDARY_CONTRAST`
+    left out; None when none was), and the :func:`pattern` of
     the first two (``pattern``, ``conjugate``, ``cross``, ``intersection``,
     ``angle_between_deg``).
     """
@@ -256,6 +258,9 @@ def detect(grid, shear: np.ndarray, inside: np.ndarray, mean_diameter: float, wi
         keep &= np.abs(sb - sk) > max(thickness, h)
     # the primary band is the one of largest contrast; the others must reach a fraction of it
     bands.sort(key=lambda b: -b["_contrast"])
+    ratios = [b["_contrast"] / bands[0]["_contrast"] for b in bands[1:]] \
+        if bands and 0 < bands[0]["_contrast"] < math.inf else []
+    left_out = [r for r in ratios if r < SECONDARY_CONTRAST]
     bands = [b for b in bands if b["_contrast"] >= SECONDARY_CONTRAST * bands[0]["_contrast"]] if bands else []
     pat = pattern(bands, x, y, g, bounds)
     for b in bands:
@@ -266,6 +271,8 @@ def detect(grid, shear: np.ndarray, inside: np.ndarray, mean_diameter: float, wi
                 "contrast", "line"):
         out[key] = first.get(key)
     out["bands"] = bands
+    # how near the count came to another: the strongest candidate the secondary threshold left out
+    out["left_out_contrast_ratio"] = float(max(left_out)) if left_out else None
     out.update(pat)
     return out
 

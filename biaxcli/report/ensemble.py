@@ -44,7 +44,8 @@ HIST_BIN_DEG = 2.5
 #: points of the common axial-strain axis of the mean curves
 CURVE_POINTS = 201
 #: a second band whose contrast over the primary's is below this multiple of
-#: :data:`band.SECONDARY_CONTRAST` counts as near the threshold (its run's band count hangs on it)
+#: :data:`band.SECONDARY_CONTRAST`, or a left-out candidate above it over this factor, is near the
+#: threshold (its run's band count hangs on it)
 NEAR_THRESHOLD = 1.5
 #: the output files of :func:`write` (figures only when drawn)
 FILES = ("ensemble.json", "ensemble.md", "ensemble_runs.csv", "ensemble_curves.csv", "ensemble_bands.png",
@@ -196,6 +197,7 @@ def statistics(members: list[Member]) -> dict:
     two = [sb for sb in sbs if (sb.get("count") or 0) >= 2]
     ratios = [sb["bands"][1]["contrast"] / sb["bands"][0]["contrast"] for sb in two
               if sb["bands"][0].get("contrast") and sb["bands"][1].get("contrast") is not None]
+    left = [sb["left_out_contrast_ratio"] for sb in sbs if sb.get("left_out_contrast_ratio") is not None]
     return {
         "runs": n,
         "band_count": dict(sorted(count.items())),
@@ -205,7 +207,9 @@ def statistics(members: list[Member]) -> dict:
         "two_bands": len(two),
         "angle_between_deg": describe(sb.get("angle_between_deg") for sb in two),
         "second_contrast_ratio": describe(ratios),
-        "near_threshold": sum(r < NEAR_THRESHOLD * B.SECONDARY_CONTRAST for r in ratios),
+        "left_out_contrast_ratio": describe(left),
+        "near_threshold": sum(r < NEAR_THRESHOLD * B.SECONDARY_CONTRAST for r in ratios)
+        + sum(r > B.SECONDARY_CONTRAST / NEAR_THRESHOLD for r in left),
         "inclination_primary_deg": describe(b["inclination_deg"] for b in primary),
         "inclination_all_deg": describe(b["inclination_deg"] for b in every),
         "thickness_primary_d50": describe(b["thickness_d50"] for b in primary),
@@ -336,8 +340,9 @@ def summary_table(st: dict) -> list[str]:
         ("pattern", _counts(st["pattern"])),
         ("two-band runs: conjugate / crossing (X)", f"{st['conjugate']} / {st['cross']} of {st['two_bands']}"),
         ("angle between two bands (deg)", _pm(st["angle_between_deg"])),
-        ("second band's contrast over the primary's", _pm(st["second_contrast_ratio"], ".2f")
-         + (f"; {st['near_threshold']} near the threshold" if st["near_threshold"] else "")),
+        ("second band's contrast over the primary's", _pm(st["second_contrast_ratio"], ".2f")),
+        ("left-out candidate's contrast over the primary's", _pm(st["left_out_contrast_ratio"], ".2f")),
+        (f"runs whose count the threshold ({B.SECONDARY_CONTRAST:g}) decides", str(st["near_threshold"])),
         ("inclination from σ3, primary band (deg)", _pm(st["inclination_primary_deg"])),
         ("inclination from σ3, all bands (deg)", _pm(st["inclination_all_deg"])),
         ("thickness, primary band (d50)", _pm(st["thickness_primary_d50"])),
