@@ -53,9 +53,9 @@ def _collect(f: h5py.File, with_partial: bool) -> tuple[dict, dict]:
 
     for a, v in f.attrs.items():
         attrs[f"@{a}"] = v
-    if not with_partial and "checkpoints" in f:
-        attrs.pop("checkpoints@next_index", None)
     f.visititems(visit)
+    if not with_partial:  # counts the partial checkpoints too
+        attrs.pop("checkpoints@next_index", None)
     return datasets, attrs
 
 
