@@ -6,7 +6,8 @@ Layout (schema 1)::
     /                       attrs: format="biax-run", schema_version, biax_version, created
     /config                 attr toml: the resolved config text
     /checkpoints            attr next_index: the counter of the next checkpoint
-      /<NNNN>_<stage>_<tag> one checkpoint, <tag> = "end" or "step<step_count:09d>"
+      /<NNNN>_<stage>_<tag> one checkpoint, <tag> = "end" or step_tag(step_count) =
+                            "step<step_count:012d>" (older files: also 9 digits)
         attrs: stage, label ("end" | "partial"), step_count, time, dt, rebuilds, local_damping,
                viscous_damping, gravity [2], timestep_factor, fixed_timestep (nan = none), skin,
                thickness, saved, rng_state (JSON, optional), sha256
@@ -55,6 +56,8 @@ from typing import Any, Iterator
 import h5py
 import numpy as np
 
+from . import __version__
+
 SCHEMA_VERSION = 1
 FORMAT = "biax-run"
 
@@ -67,6 +70,21 @@ SIM_PARAMETERS = ("local_damping", "viscous_damping", "gravity", "timestep_facto
                   "skin", "thickness", "rolling_friction", "rolling_stiffness")
 
 _NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
+
+#: the run file's name in a run directory
+RUN_FILE = "run.h5"
+
+
+def run_file(run_dir) -> Path:
+    """The run file of the run directory ``run_dir``."""
+    return Path(run_dir) / RUN_FILE
+
+
+def step_tag(step_count: int) -> str:
+    """The one name of a step in checkpoint and file names: ``step<step_count:012d>`` (partial
+    checkpoints, diagnostic files).  Names are only written with it; readers go by the stored
+    ``label``/``step_count`` attrs, so files with the older 9-digit tags read the same."""
+    return f"step{int(step_count):012d}"
 
 
 class CheckpointError(Exception):
@@ -321,8 +339,6 @@ def _rewrite(path, *, drop: tuple[str, ...] = (), new: bool = False) -> Iterator
 def create_run(path, config_toml: str, *, overwrite: bool = False) -> None:
     """Create a new run file holding the resolved config text; refuses to replace an existing
     file unless ``overwrite``."""
-    from . import __version__
-
     path = Path(path)
     if not isinstance(config_toml, str):
         raise TypeError(f"config_toml must be str, got {type(config_toml).__name__}")
@@ -416,8 +432,8 @@ def save_checkpoint(path, sim, stage: str, label: str, stage_state: dict | None 
     """Store the full state of ``sim`` as a new checkpoint; returns its group name.
 
     ``label`` is ``"end"`` (the stage finished; group ``<NNNN>_<stage>_end``), ``"partial"``
-    (mid-stage; group ``<NNNN>_<stage>_step<step_count:09d>``) or any other name such as
-    ``"step000123456"``, which is a mid-stage checkpoint named ``<NNNN>_<stage>_<label>``.  The
+    (mid-stage; group ``<NNNN>_<stage>_<step_tag(step_count)>``) or any other name such as
+    ``step_tag(n)``, which is a mid-stage checkpoint named ``<NNNN>_<stage>_<label>``.  The
     stored ``label`` attr is ``"end"`` or ``"partial"``.  ``stage_state`` is a flat
     dict of the stage's own state (numbers, str, None, numeric arrays); ``rng_state`` is
     ``Generator.bit_generator.state`` (stored as JSON).  With ``prune`` the older partial
@@ -442,7 +458,7 @@ def save_checkpoint(path, sim, stage: str, label: str, stage_state: dict | None 
         cps = f["checkpoints"]
         index = int(_py(cps.attrs.get("next_index", 0)))
         index = max([index] + [_checkpoint_index(n) + 1 for n in cps])
-        tag = f"step{int(sim.step_count):09d}" if label == PARTIAL else label
+        tag = step_tag(sim.step_count) if label == PARTIAL else label
         name = f"{index:04d}_{stage}_{tag}"
         g = cps.create_group(name)
         cps.attrs["next_index"] = np.int64(index + 1)
@@ -758,7 +774,7 @@ def _snapshot_name(step_count: int) -> str:
 def append_snapshots(path, stage: str, snapshots: list) -> int:
     """Store particle snapshots of ``stage`` under ``/snapshots/<stage>/<step_count:012d>``;
     returns how many the stage has now.  Each snapshot is a flat dict with ``step_count``:
-    numbers become attrs, arrays datasets (:func:`biaxcli.report.snapshots.take`).  A snapshot at
+    numbers become attrs, arrays datasets (:func:`biaxcli.stages.snapshots.take`).  A snapshot at
     a step count already stored replaces it (a resumed stage may take it again)."""
     _check_name("stage", stage)
     if not snapshots:

@@ -66,7 +66,7 @@ CHUNK_SECONDS = 15.0
 #: first guess of the seconds per cycle and particle, before a chunk has been timed (~2x the
 #: engine's one-thread cost with the stages' per-interval Python work)
 PACE_GUESS = 2e-7
-RUN_FILE = "run.h5"
+RUN_FILE = ck.RUN_FILE
 #: signals that stop a run with a checkpoint of the current step (SIGHUP: the terminal closed)
 STOP_SIGNALS = tuple(getattr(signal, name) for name in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, name))
 
@@ -89,8 +89,7 @@ class Interrupted(RunError):
         self.signum, self.checkpoint = signum, checkpoint
 
 
-def run_file(run_dir: Path) -> Path:
-    return Path(run_dir) / RUN_FILE
+run_file = ck.run_file  # the run directory's run.h5 (checkpoint code; re-exported for callers)
 
 
 def log(run_dir: Path, message: str) -> None:
@@ -261,7 +260,7 @@ def _last_good(path: Path) -> str:
 def diagnostic_path(run_dir: Path, stage: str, step: int) -> Path:
     """Where the state of a failed stage is written: ``diagnostic_<stage>_step<N>.h5`` beside
     run.h5 (a run file of its own, so it can never replace or prune a good checkpoint)."""
-    return Path(run_dir) / f"diagnostic_{stage}_step{int(step):012d}.h5"
+    return Path(run_dir) / f"diagnostic_{stage}_{ck.step_tag(step)}.h5"
 
 
 def _write_diagnostic(run_dir: Path, sim, stage: str, state: dict, rng, reason: str, problem=None) -> str:
@@ -409,17 +408,16 @@ def _run_stages(run_dir: Path, path: Path, cfg, signals: _Signals, progress, max
             if report.done:
                 break
             if budget is not None and budget <= 0:
-                ck.save_checkpoint(path, sim, stage, f"step{sim.step_count:012d}", state, rng.bit_generator.state)
+                ck.save_checkpoint(path, sim, stage, ck.PARTIAL, state, rng.bit_generator.state)
                 ck.mark_stage(path, stage, False, sim.step_count - steps0, time.perf_counter() - wall0)
                 log(run_dir, f"{stage}: paused at step {sim.step_count} (cycle budget spent)")
                 return False
             if signals.received is not None:
-                name = ck.save_checkpoint(path, sim, stage, f"step{sim.step_count:012d}", state,
-                                          rng.bit_generator.state)
+                name = ck.save_checkpoint(path, sim, stage, ck.PARTIAL, state, rng.bit_generator.state)
                 ck.mark_stage(path, stage, False, sim.step_count - steps0, time.perf_counter() - wall0)
                 raise _stop(run_dir, signals, stage, sim.step_count, name)
             if time.perf_counter() - last_save > checkpoint_seconds:
-                ck.save_checkpoint(path, sim, stage, f"step{sim.step_count:012d}", state, rng.bit_generator.state)
+                ck.save_checkpoint(path, sim, stage, ck.PARTIAL, state, rng.bit_generator.state)
                 last_save = time.perf_counter()
         wall = time.perf_counter() - wall0
         ck.save_checkpoint(path, sim, stage, "end", state, rng.bit_generator.state)

@@ -123,7 +123,7 @@ def test_select_checkpoints(run, sim):
     assert [c["name"] for c in listing] == [a, b]
     assert listing[0] == {"name": a, "stage": "isotropic", "label": "end", "step_count": sim.step_count,
                           "time": sim.time}
-    assert a == "0000_isotropic_end" and b == f"0001_shear_step{sim.step_count:09d}"
+    assert a == "0000_isotropic_end" and b == f"0001_shear_{ck.step_tag(sim.step_count)}"
     assert ck.load_checkpoint(run)[1] == {"k": 2}
     assert ck.load_checkpoint(run, name=a)[1] == {"k": 1}
     assert ck.load_checkpoint(run, stage="isotropic")[3]["name"] == a

@@ -28,7 +28,7 @@ class StepReport:
     """What one ``advance`` call did: cycles run, whether the stage is finished, a convergence
     measure for the progress bar (``measure`` with its ``label``; ``fraction`` in [0, 1]), and
     time-series rows (equal-length 1-D arrays per series name); ``snapshots``: particle
-    snapshots taken in the call (dicts of :func:`biaxcli.report.snapshots.take`), which the
+    snapshots taken in the call (dicts of :func:`biaxcli.stages.snapshots.take`), which the
     pipeline appends to the run file."""
 
     cycles: int

@@ -59,8 +59,7 @@ import math
 import numpy as np
 
 from ..engine import Simulation
-from ..report import snapshots
-from . import base, columns, membranes
+from . import base, columns, membranes, snapshots
 
 #: series recorded every ``loading.history_interval`` cycles (one float64 dataset each)
 SERIES = ("cycle", "time", "eps_y", "eps_x", "eps_v", "height", "width", "platen_velocity", "sigma_y_platen",

@@ -1,4 +1,4 @@
-"""What the load stage records for the report's local-field history: particle snapshots.
+"""Particle snapshots the load stage takes for the report's local-field history.
 
 ``loading.snapshots`` = N (default 20, 0 = none) snapshots are taken
 while loading, the k-th when the vertical strain first passes k / N of ``loading.strain_limit``
@@ -9,13 +9,15 @@ loading (the end checkpoint of the stage before) is the reference for displaceme
 
 A snapshot holds what the local fields need (about 60 kB for Table 2's 563 disks): positions,
 velocities, rotations and the membrane's external forces of every particle, the touching
-ball-ball and ball-wall contacts with their forces, and the walls.  It is written by the pipeline
-to ``/snapshots/<stage>/`` (:func:`biaxcli.checkpoint.append_snapshots`).
+ball-ball and ball-wall contacts with their forces, and the walls.  The pipeline
+writes it to ``/snapshots/<stage>/`` (:func:`biaxcli.checkpoint.append_snapshots`); the report
+reads it back with :func:`biaxcli.checkpoint.read_snapshots` (a stage writes, the report only reads).
 """
 
 from __future__ import annotations
 
 import numpy as np
+
 
 def take(sim) -> dict:
     """The snapshot of ``sim`` now: a flat dict of scalars and arrays (schema in
