@@ -36,6 +36,8 @@ import tomli_w
 from pydantic import (AfterValidator, BaseModel, BeforeValidator, ConfigDict, Field, ValidationError,
                       model_validator)
 
+from .stages import registry as _registry
+
 __all__ = [
     "STAGES", "ConfigError", "Config", "SpecimenConfig", "ParticlesConfig", "WallsConfig", "ServoConfig",
     "LoadingConfig", "BoundaryConfig", "EngineConfig", "GenerateConfig",
@@ -45,18 +47,9 @@ __all__ = [
     "estimated_memory", "machine_memory", "check_resources",
 ]
 
-#: The pipeline, in the order the stages run.
-STAGES: tuple[str, ...] = ("generate", "seat", "membrane-init", "homogenize", "load")
-#: the stages run when a config names none: those this version of biax implements
-#: the membrane stages each boundary mode runs between seat and load
-MODE_STAGES: dict[str, tuple[str, ...]] = {"rigid": (), "stress": ("membrane-init", "homogenize"),
-                                           "velocity": ("membrane-init",)}
-
-
-def default_stages(mode: str) -> tuple[str, ...]:
-    """The whole pipeline for a boundary mode: generate, seat, its membrane stages, load."""
-    return ("generate", "seat", *MODE_STAGES.get(mode, ()), "load")
-
+#: the pipeline in the order the stages run, the membrane stages each boundary mode runs between
+#: seat and load, and each mode's whole pipeline: derived from the stages' declarations
+STAGES, MODE_STAGES, default_stages = _registry.NAMES, _registry.MODE_STAGES, _registry.default_stages
 
 #: ``stages`` when the config does not set it (the default boundary mode, "stress")
 DEFAULT_STAGES: tuple[str, ...] = default_stages("stress")
@@ -362,7 +355,7 @@ def _check_stages(v: tuple[str, ...]) -> tuple[str, ...]:
     return v
 
 
-StageName = Literal["generate", "seat", "membrane-init", "homogenize", "load"]
+StageName = Literal[_registry.NAMES]
 
 
 class Config(BaseModel):

@@ -27,34 +27,17 @@ import numpy as np
 from . import checkpoint as ck
 from . import config as C
 from . import guard, lock
-from .stages import base, generate, homogenize, load, membrane_init, seat
+from .stages import base, generate, homogenize, load, membrane_init, registry, seat
 
-#: stage name -> module with start(sim, cfg, rng) and advance(sim, cfg, state, cycles)
-STAGES = {"generate": generate, "seat": seat, "membrane-init": membrane_init, "homogenize": homogenize,
-          "load": load}
-ORDER = list(C.STAGES)
-
-#: the first stage that reads each config section; a branch may change only sections whose
-#: first reader comes after the stage it branches from
-FIRST_USE = {"name": None, "stages": None, "specimen": "generate", "particles": "generate",
-             "walls": "generate", "engine": "generate", "generate": "generate", "servo": "seat",
-             "boundary": "membrane-init", "loading": "load"}
-
-#: keys read by an earlier stage than their section's first reader, when ``condition(cfg)`` holds
-KEY_FIRST_USE = {
-    "servo.confining_stress": ("generate", lambda cfg: cfg.generate.seating_stress is None,
-                               "generate installs the mean servo stress when generate.seating_stress is unset"),
-    "servo.vertical_stress": ("generate", lambda cfg: cfg.generate.seating_stress is None,
-                              "generate installs the mean servo stress when generate.seating_stress is unset"),
-    "loading.strain_limit": ("membrane-init", lambda cfg: cfg.boundary.mode == "velocity",
-                             "membrane-init sizes the boundary-ball columns of the velocity mode so that "
-                             "neighbours touch at the strain limit"),
-    "boundary.redetect_fraction": ("homogenize", lambda cfg: True,
-                                   "only homogenize's settling and load detect the membranes"),
-}
-
-MODE_STAGES = C.MODE_STAGES
-AVAILABLE_MODES = ("rigid", "stress", "velocity")
+#: stage name -> module with start(sim, cfg, rng) and advance(sim, cfg, state, cycles), in pipeline
+#: order; each module declares itself (``STAGE``, :mod:`biaxcli.stages.registry`)
+STAGES = {m.STAGE.name: m for m in sorted((generate, seat, membrane_init, homogenize, load),
+                                          key=lambda m: registry.NAMES.index(m.STAGE.name))}
+ORDER = list(registry.NAMES)
+MODE_STAGES = registry.MODE_STAGES
+AVAILABLE_MODES = registry.MODES
+#: the branch rule: the first stage that reads a config key (from the stages' declarations)
+first_use = registry.first_use
 
 CHUNK_CYCLES = 2000
 #: a chunk is also cut to about this many seconds (from the pace of the last one), so that on
@@ -112,11 +95,11 @@ def check_stages(cfg) -> None:
     if positions != sorted(positions) or len(set(positions)) != len(positions):
         raise RunError(f"stages = {cfg.stages}: stages must be listed once each, in the order {ORDER}")
     mode = cfg.boundary.mode
-    if mode not in AVAILABLE_MODES and any(s in cfg.stages for s in ("membrane-init", "homogenize", "load")):
+    if mode not in AVAILABLE_MODES:
         raise RunError(f"boundary.mode = {mode!r} is not available in this version of biax; "
                        f"available: {list(AVAILABLE_MODES)}")
     needs = MODE_STAGES[mode]
-    extra = [s for s in ("membrane-init", "homogenize") if s in cfg.stages and s not in needs]
+    extra = [s for s in cfg.stages if mode not in registry.BY_NAME[s].modes]
     if extra:
         raise RunError(f"stages = {list(cfg.stages)}: {extra} not used with boundary.mode = {mode!r} "
                        f"(it loads with {list(needs) or 'the lateral walls'} before load)")
@@ -439,17 +422,6 @@ def status(run_dir: Path) -> list[dict]:
         rows.append({"stage": stage, "completed": bool(r.pop("completed", False)),
                      "steps": int(r.pop("steps", 0)), "wall_time": float(r.pop("wall_time", 0.0)), **r})
     return rows
-
-
-def first_use(cfg, key: str) -> tuple[str | None, str, str]:
-    """(first stage that reads ``key`` in this config, the key or section it goes by, why) for
-    the branch rule."""
-    if key in KEY_FIRST_USE:
-        stage, condition, reason = KEY_FIRST_USE[key]
-        if condition(cfg):
-            return stage, key, f" ({reason})"
-    section = key.split(".", 1)[0]
-    return FIRST_USE.get(section), section, ""
 
 
 def branch(run_dir: Path, from_stage: str, overrides: list[str], new_dir: Path) -> Path:

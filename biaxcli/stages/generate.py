@@ -50,8 +50,11 @@ from numba import njit
 
 from .. import config as C
 from ..engine import Particles, Simulation
-from . import base
+from . import base, registry
 from .materials import ball_stiffness, engine_options, wall_stiffness
+
+#: this stage's name, modes and the config keys it reads (:mod:`biaxcli.stages.registry`)
+STAGE = registry.GENERATE
 
 #: porosity below which disks cannot be packed without overlaps everywhere: the hexagonal
 #: packing's 1 - pi / (2 sqrt 3) = 0.0931

@@ -37,8 +37,11 @@ from __future__ import annotations
 import numpy as np
 
 from ..engine import FIX_VX, Simulation
-from . import base
+from . import base, registry
 from .membranes import SIDES, Membranes, apply_pressure, membrane_width, platens, probe
+
+#: this stage's name, modes and the config keys it reads (:mod:`biaxcli.stages.registry`)
+STAGE = registry.HOMOGENIZE
 
 
 def start(sim: Simulation, cfg, rng):

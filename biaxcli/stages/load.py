@@ -59,7 +59,10 @@ import math
 import numpy as np
 
 from ..engine import Simulation
-from . import base, columns, membranes, snapshots
+from . import base, columns, membranes, registry, snapshots
+
+#: this stage's name, modes and the config keys it reads (:mod:`biaxcli.stages.registry`)
+STAGE = registry.LOAD
 
 #: series recorded every ``loading.history_interval`` cycles (one float64 dataset each)
 SERIES = ("cycle", "time", "eps_y", "eps_x", "eps_v", "height", "width", "platen_velocity", "sigma_y_platen",

@@ -42,18 +42,19 @@ from __future__ import annotations
 import numpy as np
 
 from ..engine import Simulation
-from . import base, columns
+from . import base, columns, registry
 from .membranes import wall_contacts
 
-MODES = ("stress", "velocity")
+#: this stage's name, modes and the config keys it reads (:mod:`biaxcli.stages.registry`)
+STAGE = registry.MEMBRANE_INIT
 
 
 def start(sim: Simulation, cfg, rng):
     if sim is None:
         raise base.StageError("membrane-init needs a seated specimen (the seat stage)")
-    if cfg.boundary.mode not in MODES:
+    if cfg.boundary.mode not in STAGE.modes:
         raise base.StageError(f"membrane-init: boundary.mode = {cfg.boundary.mode!r}; this stage is for "
-                              f"{' and '.join(repr(m) for m in MODES)}")
+                              f"{' and '.join(repr(m) for m in STAGE.modes)}")
     if cfg.boundary.mode == "velocity":
         return sim, {"applied": False, "settle_cycles": 0, "within_cycles": 0}
     return sim, {"applied": False}

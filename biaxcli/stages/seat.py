@@ -21,7 +21,10 @@ from __future__ import annotations
 import numpy as np
 
 from ..engine import Simulation
-from . import base
+from . import base, registry
+
+#: this stage's name, modes and the config keys it reads (:mod:`biaxcli.stages.registry`)
+STAGE = registry.SEAT
 
 
 def targets(cfg) -> dict:
