@@ -163,8 +163,7 @@ def starting_point(path: Path, cfg, stage: str):
     sim, prev_state, rng_state, _ = ck.load_checkpoint(path, stage=before)
     rng = _rng_restore(cfg, rng_state)
     sim, state = STAGES[stage].start(sim, cfg, rng)
-    # what earlier stages established (e.g. seat's reference dimensions) travels on, prefixed
-    state.update({k if "." in k else f"{before}.{k}": v for k, v in prev_state.items()})
+    base.inherit(state, before, prev_state)
     return sim, state, rng
 
 

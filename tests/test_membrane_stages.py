@@ -29,8 +29,10 @@ def quick_cfg(*overrides: str):
 
 
 def handed_on(stage: str, state: dict) -> dict:
-    """What the pipeline passes from ``stage``'s state to the next stage (its key prefixing)."""
-    return {k if "." in k else f"{stage}.{k}": v for k, v in state.items()}
+    """What the pipeline passes from ``stage``'s state to the next stage (:func:`base.inherit`)."""
+    out: dict = {}
+    base.inherit(out, stage, state)
+    return out
 
 
 def run_stage(module, sim, cfg, before: dict | None = None, chunk: int = CHUNK, after_chunk=None, on_start=None):

@@ -168,8 +168,7 @@ def test_branch_runs_later_stages_with_the_new_parameters(reference, tmp_path):
 def test_branch_refuses_a_change_an_earlier_stage_used(reference, tmp_path, key):
     with pytest.raises(pipeline.RunError) as exc:
         pipeline.branch(reference, "generate", [key], tmp_path / "refused")
-    section = key.split(".")[0]
-    assert f"`{section}` is first used by stage generate" in str(exc.value)
+    assert f"`{key.split('=')[0]}` is first used by stage generate" in str(exc.value)
     assert not (tmp_path / "refused").exists()
 
 

@@ -41,6 +41,13 @@ class StepReport:
     snapshots: list = field(default_factory=list)
 
 
+def inherit(state: dict, before: str, before_state: dict) -> None:
+    """Hand on what the earlier stages established (e.g. seat's reference dimensions): the state
+    of stage ``before`` joins ``state``, its own keys prefixed ``"<before>.<key>"``, keys it
+    inherited itself (already prefixed) unchanged."""
+    state.update({k if "." in k else f"{before}.{k}": v for k, v in before_state.items()})
+
+
 class StageError(RuntimeError):
     """A stage cannot go on (no equilibrium within the cycle cap, an unreachable target...)."""
 
