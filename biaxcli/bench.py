@@ -13,9 +13,13 @@ import resource
 import time
 from pathlib import Path
 
+import numba
 import numpy as np
 
+from .config import MAX_OVERLAP_FRACTION
 from .engine import Particles, Simulation, Walls
+from .engine.neighbors import build_contacts
+from .guard import deepest_overlap
 
 
 def synthetic_packing(n: int, radius: float = 1e-3, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
@@ -77,10 +81,6 @@ def read_packing(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
 
 def _refuse_overlaps(path, pos: np.ndarray, r: np.ndarray) -> None:
     """ValueError when two disks overlap beyond the blow-up limit (biaxcli.guard's test)."""
-    from .config import MAX_OVERLAP_FRACTION
-    from .engine.neighbors import build_contacts
-    from .guard import deepest_overlap
-
     p = Particles.from_arrays(pos, r, density=1.0, kn=1.0, ks=1.0, mu=0.0)
     c = build_contacts(p, Walls(), 0.0)
     deepest = deepest_overlap(pos, r, c.pair_i, c.pair_j, MAX_OVERLAP_FRACTION)
@@ -138,8 +138,6 @@ def run_bench(*, particles: int = 20_000, packing: str | None = None, steps: int
               kn: float = 1e6, ks: float = 1e6, mu: float = 0.5, density: float = 2630.0,
               dt: float | None = 2e-6, damping: float = 0.0, threads: int | None = None, seed: int = 0) -> dict:
     """Time ``repeats`` runs of ``steps`` steps after a JIT warm-up; returns the figures as a dict."""
-    import numba
-
     if threads is not None:
         numba.set_num_threads(int(threads))
     if packing:

@@ -44,6 +44,7 @@ from numba import njit
 
 #: the limits (shared with the config, which refuses set-ups that would need to pass them)
 from .config import MAX_OVERLAP_FRACTION, OUTSIDE_FRACTION  # noqa: F401
+from .engine.simulation import critical_timestep
 
 #: the box walls the "outside" test uses
 BOX = ("bottom", "top", "left", "right")
@@ -250,8 +251,6 @@ def raise_if_blown(sim, stage: str | None = None, max_overlap: float = MAX_OVERL
 def critical_timestep_problem(sim) -> Problem | None:
     """A fixed ``engine.timestep`` above the critical step of Eq. (9) for this specimen (the
     config's ``timestep_factor`` is limited to (0, 1] for the same reason); None otherwise."""
-    from .engine.simulation import critical_timestep
-
     if sim.fixed_timestep is None:
         return None
     crit = critical_timestep(sim.particles, sim.contacts)

@@ -33,6 +33,7 @@ figures (peak friction angle against each varied parameter; the family's stress-
 
 from __future__ import annotations
 
+import concurrent.futures as cf
 import csv
 import difflib
 import hashlib
@@ -40,8 +41,10 @@ import io
 import itertools
 import json
 import math
+import multiprocessing
 import os
 import shutil
+import signal
 import threading
 import time
 import tomllib
@@ -52,10 +55,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Annotated, Any, Callable, Literal, Optional, TypeVar
 
+import numba
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, model_validator
 
+from . import checkpoint as ck
 from . import config as C
 from . import lock, pipeline
+from .report.summary import summarize
 
 SPEC_TEXT_LIMIT = 10**9          # C._show's limit when a value becomes TOML override text
 TABLE_FILE = "results.csv"
@@ -495,8 +501,6 @@ def run_task(job: dict) -> dict:
     lock); action "created", "branched", "resumed" or "skipped".
     """
     with _RUN_LOCK:
-        import numba
-
         numba.set_num_threads(max(1, min(int(job.get("threads", 1)), numba.config.NUMBA_NUM_THREADS)))
         t0 = time.perf_counter()
         d = Path(job["dir"])
@@ -518,8 +522,6 @@ def run_task(job: dict) -> dict:
             (d / FAILED_FILE).write_text(json.dumps(record, indent=1))
         if out["status"] == "done" and job.get("summarize"):
             try:
-                from .report.summary import summarize
-
                 out["summary"] = summarize(d)
             except Exception as exc:
                 out["error"] = f"summary: {type(exc).__name__}: {exc}"
@@ -653,9 +655,6 @@ def _drive(plan: Plan, jobs: dict, submit: Callable, wait_first: Callable, on_re
 
 
 def _run_local(plan, jobs, workers, on_result) -> dict:
-    import concurrent.futures as cf
-    import multiprocessing
-
     n = max(1, min(workers or default_workers(), len(jobs)))
     # spawn: fresh interpreters (numba's threads do not survive a fork)
     pool = cf.ProcessPoolExecutor(max_workers=n, mp_context=multiprocessing.get_context("spawn"),
@@ -671,15 +670,13 @@ def _run_local(plan, jobs, workers, on_result) -> dict:
 def _worker_init() -> None:
     """A local worker lets Ctrl-C (sent to the whole process group) reach only the running
     run, whose driver checkpoints and stops; an idle worker waits for the pool to close."""
-    import signal
-
     signal.signal(signal.SIGINT, lambda signum, frame: None)
 
 
 def _connect(scheduler: str):
     """A ``distributed.Client`` of the scheduler at ``scheduler``; SweepError if there is none."""
     try:
-        import distributed
+        import distributed  # optional (biax[dask]); only a --scheduler run needs it
     except ImportError:
         raise SweepError([f"--scheduler {scheduler}: dask.distributed is not installed; "
                           f"python3 -m pip install 'biax[dask]'"]) from None
@@ -690,7 +687,7 @@ def _connect(scheduler: str):
 
 
 def _run_dask(plan, jobs, client, on_result) -> dict:
-    import distributed
+    import distributed  # optional (biax[dask]), present once _connect succeeded
 
     token = uuid.uuid4().hex[:8]
     submitted = []
@@ -866,8 +863,7 @@ def comparison_figures(plan: Plan, rows: list[dict], out_dir: Path) -> list[Path
     done = [r for r in rows if r["status"] == "done"]
     if not done:
         return []
-    from . import checkpoint as ck
-    from .report import figures
+    from .report import figures  # matplotlib: only the figures need it
 
     plt = figures.plt
     written = []

@@ -6,6 +6,8 @@ from typing import Annotated, Optional
 
 import typer
 
+from .config_cmd import _load
+
 
 def register(app: typer.Typer) -> None:
     @app.command()
@@ -55,7 +57,6 @@ def _study(fast: bool, config: str, doc: str, workdir: str | None, threads: int)
     from .. import study as st
     from ..pipeline import RunError
     from ..stages.base import StageError
-    from .config_cmd import _load
 
     import numba
 
