@@ -144,7 +144,7 @@ def test_membrane_init_builds_the_columns_and_removes_the_walls(velocity_run):
     assert not np.any(np.isin(sim.contacts.wall_w, [w.index("left"), w.index("right")]))
     # both columns took over the confinement
     rec = ck.read_stages(path)["membrane-init"]
-    col = columns.Columns(sim, state)
+    col = columns.Columns(sim, state["left_index"], state["right_index"])
     sl, sr = col.stress(sim)
     target = cfg.servo.confining_stress
     print(f"membrane-init: {2 * n_col} balls, settled {rec['settled']} after {rec['settle_cycles']} cycles, "

@@ -11,7 +11,8 @@ strings, small arrays), which the pipeline stores in each checkpoint.  The contr
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
+from typing import Callable, ClassVar
 
 import numpy as np
 
@@ -39,6 +40,68 @@ class StepReport:
     history: dict = field(default_factory=dict)
     summary: dict = field(default_factory=dict)
     snapshots: list = field(default_factory=list)
+
+
+def drive(sim: Simulation, cfg, cycles: int, series: tuple[str, ...], sample: Callable, *,
+          control: Callable | None = None, observe: Callable | None = None, after: Callable | None = None,
+          due: Callable | None = None) -> tuple[int, dict, bool]:
+    """The stage loop, written once: at most ``cycles`` cycles in control intervals.  Each
+    interval, in this order:
+
+    1. ``control(sim)`` sets the boundary (wall servo, platen speed, membrane forces);
+    2. the engine runs :data:`CONTROL_INTERVAL` steps;
+    3. ``observe(sim) -> ending`` updates the stage's counters and measures; ``ending`` True
+       means the stage ends with this interval (its last row is then always recorded);
+    4. when ``ending`` or ``due(sim)`` (default :func:`sample_due`: every
+       ``loading.history_interval`` cycles on the step count), a history row ``sample(sim)``
+       (values in ``series`` order, or a dict by series name);
+    5. ``after(sim, ending) -> done`` (default: ``ending``) does what follows the row (a phase
+       change, a snapshot, a failure check); the loop stops when it says done.
+
+    Returns (cycles run, {series: float64 [rows]}, done)."""
+    rows: dict[str, list] = {k: [] for k in series}
+    run = 0
+    done = False
+    while run < cycles:
+        if control is not None:
+            control(sim)
+        sim.run(CONTROL_INTERVAL)
+        run += CONTROL_INTERVAL
+        ending = bool(observe(sim)) if observe is not None else False
+        if ending or (due(sim) if due is not None else sample_due(sim, cfg)):
+            row = sample(sim)
+            for k, v in (((k, row[k]) for k in series) if isinstance(row, dict) else zip(series, row)):
+                rows[k].append(v)
+        done = bool(after(sim, ending)) if after is not None else ending
+        if done:
+            break
+    return run, {k: np.asarray(v, dtype=np.float64) for k, v in rows.items()}, done
+
+
+class StageOutput:
+    """What a stage hands on to the later ones, typed (a dataclass subclass per stage).  It lives
+    in the state under ``"<stage>.<field>"`` keys (:func:`inherit` prefixes a stage's own keys),
+    so checkpoints, resume and older run files keep the same layout; :meth:`of` reads it back."""
+
+    stage: ClassVar[str]
+
+    @classmethod
+    def present(cls, state: dict) -> bool:
+        return all(f"{cls.stage}.{f.name}" in state for f in fields(cls))
+
+    @classmethod
+    def of(cls, state: dict):
+        """The output as a later stage sees it (the keys prefixed with the stage's name)."""
+        return cls(**{f.name: state[f"{cls.stage}.{f.name}"] for f in fields(cls)})
+
+    @classmethod
+    def own(cls, state: dict):
+        """The output in the stage's own state (keys not prefixed yet)."""
+        return cls(**{f.name: state[f.name] for f in fields(cls)})
+
+    def entries(self) -> dict:
+        """The state entries of this output, under the stage's own (unprefixed) keys."""
+        return {f.name: getattr(self, f.name) for f in fields(self)}
 
 
 def inherit(state: dict, before: str, before_state: dict) -> None:

@@ -111,8 +111,8 @@ def build(sim: Simulation, cfg) -> dict:
 class Columns:
     """The two columns of a simulation, from the state of :func:`build`: measurement and servo."""
 
-    def __init__(self, sim: Simulation, state: dict, prefix: str = ""):
-        self.index = {name: np.asarray(state[f"{prefix}{name}_index"], dtype=np.int64) for name, _ in SIDES}
+    def __init__(self, sim: Simulation, left_index: np.ndarray, right_index: np.ndarray):
+        self.index = {"left": np.asarray(left_index, dtype=np.int64), "right": np.asarray(right_index, dtype=np.int64)}
         n = sim.particles.n
         self.side_of = np.zeros(n, dtype=np.int8)  # 0 specimen, -1 left ball, +1 right ball
         self.local = np.full(n, -1, dtype=np.int64)

@@ -250,22 +250,25 @@ def assign_friction(sim: Simulation, cfg) -> None:
     sim.properties_changed()
 
 
+SERIES = ("cycle", "unbalanced_ratio", "kinetic_energy", "phase")
+
+
 def advance(sim: Simulation, cfg, state: dict, cycles: int) -> base.StepReport:
     """Equilibrate the current phase for up to ``cycles`` cycles."""
     g = cfg.generate
-    done_cycles = 0
-    ratio = sim.unbalanced_ratio()
-    rows = {"cycle": [], "unbalanced_ratio": [], "kinetic_energy": [], "phase": []}
-    while done_cycles < cycles:
-        sim.run(base.CONTROL_INTERVAL)
-        done_cycles += base.CONTROL_INTERVAL
+    now = {"ratio": sim.unbalanced_ratio()}
+
+    def observe(sim):
         state["phase_cycles"] += base.CONTROL_INTERVAL
-        ratio = sim.unbalanced_ratio()
-        if base.sample_due(sim, cfg):
-            rows["cycle"].append(sim.step_count)
-            rows["unbalanced_ratio"].append(ratio)
-            rows["kinetic_energy"].append(sim.kinetic_energy())
-            rows["phase"].append(PHASE_CODE[state["phase"]])
+        now["ratio"] = sim.unbalanced_ratio()
+        return False
+
+    def sample(sim):
+        return sim.step_count, now["ratio"], sim.kinetic_energy(), PHASE_CODE[state["phase"]]
+
+    def after(sim, ending):
+        """The phase change once the current phase is in equilibrium (True: generation is done)."""
+        ratio = now["ratio"]
         if ratio < g.equilibrium_ratio:
             if state["phase"] in ("frictionless", "isotropic"):
                 if not isotropic_installed(sim, state):
@@ -281,13 +284,17 @@ def advance(sim: Simulation, cfg, state: dict, cycles: int) -> base.StepReport:
                     assign_friction(sim, cfg)
                     state["phase"] = "frictional"
                 state["phase_cycles"] = 0
-            else:
-                state["phase"] = "done"
-                break
-        elif state["phase_cycles"] > g.max_cycles:
+                return False
+            state["phase"] = "done"
+            return True
+        if state["phase_cycles"] > g.max_cycles:
             raise base.StageError(
                 f"generate ({state['phase']}): no equilibrium after {g.max_cycles} cycles (generate.max_cycles); "
                 f"unbalanced ratio {ratio:.3g} > generate.equilibrium_ratio = {g.equilibrium_ratio}")
+        return False
+
+    done_cycles, rows, _ = base.drive(sim, cfg, cycles, SERIES, sample, observe=observe, after=after)
+    ratio = now["ratio"]
     done = state["phase"] == "done"
     frac = 0.0 if ratio <= 0 else min(1.0, max(0.0, math.log10(max(ratio, 1e-12)) / math.log10(g.equilibrium_ratio)))
     frac = 0.5 * frac + (0.5 if state["phase"] == "frictional" else 0.0)
@@ -300,5 +307,4 @@ def advance(sim: Simulation, cfg, state: dict, cycles: int) -> base.StepReport:
                    "radius_factor": state["radius_factor"], "expansions": state["expansions"],
                    "isotropic_stress": state["isotropic_stress"],
                    "mean_wall_stress": mean_wall_stress(sim)}
-    return base.StepReport(done_cycles, done, "unbalanced ratio", ratio, 1.0 if done else frac,
-                           {k: np.asarray(v, dtype=np.float64) for k, v in rows.items()}, summary)
+    return base.StepReport(done_cycles, done, "unbalanced ratio", ratio, 1.0 if done else frac, rows, summary)

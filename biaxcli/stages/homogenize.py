@@ -38,6 +38,7 @@ import numpy as np
 
 from ..engine import FIX_VX, Simulation
 from . import base, registry
+from .membrane_init import SideForces
 from .membranes import SIDES, Membranes, apply_pressure, membrane_width, platens, probe
 
 #: this stage's name, modes and the config keys it reads (:mod:`biaxcli.stages.registry`)
@@ -53,16 +54,17 @@ def start(sim: Simulation, cfg, rng):
 def _side_sets(sim: Simulation, cfg, state: dict):
     """Per side: (U, p0 over U, t over U, F0)."""
     out = {}
+    given = SideForces.of(state)
     for name, side in SIDES:
-        init_idx = np.asarray(state[f"membrane-init.{name}_index"], dtype=np.int64)
-        init_f = np.abs(np.asarray(state[f"membrane-init.{name}_force"], dtype=np.float64))
+        init_idx = np.asarray(getattr(given, f"{name}_index"), dtype=np.int64)
+        init_f = np.abs(np.asarray(getattr(given, f"{name}_force"), dtype=np.float64))
         idx, h, _ = probe(sim, cfg, side)
         union = np.union1d(init_idx, idx)
         p0 = np.zeros(union.size)
         p0[np.searchsorted(union, init_idx)] = init_f / init_f.sum()
         t = np.zeros(union.size)
         t[np.searchsorted(union, idx)] = h / h.sum()
-        out[name] = (union, p0, t, float(state["membrane-init.side_force"]))
+        out[name] = (union, p0, t, float(given.side_force))
     return out
 
 
@@ -88,72 +90,107 @@ def _release(sim: Simulation, state: dict) -> None:
     p.fixed[held] = (p.fixed[held] & ~np.uint8(FIX_VX)) | bits
 
 
+def _ramp(sim: Simulation, cfg, state: dict, sigma: float, n_it: int, now: dict) -> None:
+    """One iteration of the ramp: the shares and the side totals of iteration i = s N applied as
+    the boundary particles' external forces; the shares' and heights' standard deviations in
+    ``now["stds"]``."""
+    sets = _side_sets(sim, cfg, state)
+    _hold(sim, state, sets)
+    state["iteration"] += 1
+    s = state["iteration"] / n_it
+    y0, y1 = platens(sim)
+    p = sim.particles
+    p.external_force[:] = 0.0
+    stds = {}
+    for name, side in SIDES:
+        union, p0, t, f0 = sets[name]
+        share = (1.0 - s) * p0 + s * t
+        total = (1.0 - s) * f0 + s * sigma * sim.thickness * (y1 - y0)
+        p.external_force[union, 0] += -side * share * total
+        stds[name] = (float(np.std(share)), float(np.std(t)))
+    now["stds"] = stds
+
+
+def _settle_control(sim: Simulation, cfg, state: dict, sigma: float, now: dict) -> None:
+    """The membranes' pressure (re-detected when due) and the platens' servo at the vertical
+    stress over the membranes' width; the platen stresses used in ``now["stresses"]``."""
+    sv = cfg.servo
+    sides = Membranes(state).update(sim, cfg, sigma)
+    goal = {"bottom": sv.vertical_stress, "top": sv.vertical_stress}
+    now["stresses"] = base.servo_velocities(sim, goal, sv.gain, sv.max_velocity, base.CONTROL_INTERVAL,
+                                            width=membrane_width(sim, sides))
+    # both platens at the mean speed: the membrane's pressure has a net vertical part
+    # sigma t (W_top - W_bottom) where the specimen is not a rectangle, which the platens
+    # take unequally; servoing each alone would let the specimen drift
+    w = sim.walls
+    b, t = w.index("bottom"), w.index("top")
+    speed = 0.5 * (w.velocity[b] @ w.normal[b] + w.velocity[t] @ w.normal[t])
+    w.velocity[b], w.velocity[t] = speed * w.normal[b], speed * w.normal[t]
+
+
+SERIES = ("cycle", "iteration", "std_share_left", "std_share_right", "std_height_left", "std_height_right",
+          "unbalanced_ratio")
+
+
 def advance(sim: Simulation, cfg, state: dict, cycles: int) -> base.StepReport:
     sigma = cfg.servo.confining_stress
+    sv = cfg.servo
     n_it = cfg.boundary.homogenize_iterations
-    rows = {k: [] for k in ("cycle", "iteration", "std_share_left", "std_share_right", "std_height_left",
-                            "std_height_right", "unbalanced_ratio")}
-    if "membrane-init.left_index" not in state:
+    if not SideForces.present(state):
         raise base.StageError("homogenize needs the membranes of the membrane-init stage (run it first)")
-    done_cycles = 0
-    measure = float("nan")
-    while done_cycles < cycles and state["phase"] != "done":
+    now = {"measure": float("nan")}
+
+    def control(sim):
         if state["phase"] == "ramp":
-            sets = _side_sets(sim, cfg, state)
-            _hold(sim, state, sets)
-            state["iteration"] += 1
-            s = state["iteration"] / n_it
-            y0, y1 = platens(sim)
-            p = sim.particles
-            p.external_force[:] = 0.0
-            stds = {}
-            for name, side in SIDES:
-                union, p0, t, f0 = sets[name]
-                share = (1.0 - s) * p0 + s * t
-                total = (1.0 - s) * f0 + s * sigma * sim.thickness * (y1 - y0)
-                p.external_force[union, 0] += -side * share * total
-                stds[name] = (float(np.std(share)), float(np.std(t)))
-            sim.run(base.CONTROL_INTERVAL)
-            done_cycles += base.CONTROL_INTERVAL
+            _ramp(sim, cfg, state, sigma, n_it, now)
+        else:  # settle under the membrane pressure, the platens' servo at the vertical stress
+            _settle_control(sim, cfg, state, sigma, now)
+
+    def observe(sim):
+        if state["phase"] == "settle":
+            state["settle_cycles"] += base.CONTROL_INTERVAL
+            now["measure"] = sim.unbalanced_ratio()
+            stresses = now["stresses"]
+            now["off"] = abs(0.5 * (stresses["bottom"] + stresses["top"]) / sv.vertical_stress - 1.0)
+        return False
+
+    def sample(sim):
+        stds = now["stds"]
+        return (sim.step_count, state["iteration"], stds["left"][0], stds["right"][0], stds["left"][1],
+                stds["right"][1], sim.unbalanced_ratio())
+
+    def after(sim, ending):
+        if state["phase"] == "ramp":
+            stds = now["stds"]
             below = all(sp <= st for sp, st in stds.values())
-            for k, v in zip(rows, (sim.step_count, state["iteration"], stds["left"][0], stds["right"][0],
-                                   stds["left"][1], stds["right"][1], sim.unbalanced_ratio())):
-                rows[k].append(v)
-            measure = max(sp - st for sp, st in stds.values())
+            now["measure"] = max(sp - st for sp, st in stds.values())
             if below or state["iteration"] >= n_it:
                 state.update({"std_share_left": stds["left"][0], "std_share_right": stds["right"][0],
                               "std_height_left": stds["left"][1], "std_height_right": stds["right"][1],
                               "phase": "settle"})
                 _release(sim, state)
-        else:  # settle under the membrane pressure, the platens' servo at the vertical stress
-            sv = cfg.servo
-            sides = Membranes(state).update(sim, cfg, sigma)
-            goal = {"bottom": sv.vertical_stress, "top": sv.vertical_stress}
-            stresses = base.servo_velocities(sim, goal, sv.gain, sv.max_velocity, base.CONTROL_INTERVAL,
-                                             width=membrane_width(sim, sides))
-            # both platens at the mean speed: the membrane's pressure has a net vertical part
-            # sigma t (W_top - W_bottom) where the specimen is not a rectangle, which the platens
-            # take unequally; servoing each alone would let the specimen drift
-            w = sim.walls
-            b, t = w.index("bottom"), w.index("top")
-            speed = 0.5 * (w.velocity[b] @ w.normal[b] + w.velocity[t] @ w.normal[t])
-            w.velocity[b], w.velocity[t] = speed * w.normal[b], speed * w.normal[t]
-            sim.run(base.CONTROL_INTERVAL)
-            done_cycles += base.CONTROL_INTERVAL
-            state["settle_cycles"] += base.CONTROL_INTERVAL
-            measure = sim.unbalanced_ratio()
-            off = abs(0.5 * (stresses["bottom"] + stresses["top"]) / sv.vertical_stress - 1.0)
-            if measure <= sv.equilibrium_ratio and off <= sv.tolerance:
-                sim.walls.velocity[:] = 0.0
-                apply_pressure(sim, cfg, sigma)
-                Membranes(state).forget()
-                state["phase"] = "done"
-            elif state["settle_cycles"] >= cfg.boundary.settle_cycles:
-                raise base.StageError(
-                    f"homogenize: no equilibrium under the membrane pressure after boundary.settle_cycles = "
-                    f"{cfg.boundary.settle_cycles} cycles (unbalanced ratio {measure:.3g}, "
-                    f"servo.equilibrium_ratio = {sv.equilibrium_ratio}; mean platen stress off its target by "
-                    f"{off:.2%}, servo.tolerance = {sv.tolerance:.2%})")
+            return False
+        measure, off = now["measure"], now["off"]
+        if measure <= sv.equilibrium_ratio and off <= sv.tolerance:
+            sim.walls.velocity[:] = 0.0
+            apply_pressure(sim, cfg, sigma)
+            Membranes(state).forget()
+            state["phase"] = "done"
+            return True
+        if state["settle_cycles"] >= cfg.boundary.settle_cycles:
+            raise base.StageError(
+                f"homogenize: no equilibrium under the membrane pressure after boundary.settle_cycles = "
+                f"{cfg.boundary.settle_cycles} cycles (unbalanced ratio {measure:.3g}, "
+                f"servo.equilibrium_ratio = {sv.equilibrium_ratio}; mean platen stress off its target by "
+                f"{off:.2%}, servo.tolerance = {sv.tolerance:.2%})")
+        return False
+
+    if state["phase"] == "done":
+        done_cycles, rows = 0, {k: np.zeros(0) for k in SERIES}
+    else:
+        done_cycles, rows, _ = base.drive(sim, cfg, cycles, SERIES, sample, control=control, observe=observe,
+                                          after=after, due=lambda sim: state["phase"] == "ramp")
+    measure = now["measure"]
     done = state["phase"] == "done"
     summary = {}
     if done:
@@ -161,5 +198,4 @@ def advance(sim: Simulation, cfg, state: dict, cycles: int) -> base.StepReport:
                                          "std_height_right", "settle_cycles")}
     frac = min(1.0, state["iteration"] / n_it) * 0.5 + (0.5 if state["phase"] != "ramp" else 0.0)
     label = "share std excess" if state["phase"] == "ramp" else "unbalanced ratio"
-    return base.StepReport(done_cycles, done, label, measure, 1.0 if done else frac,
-                           {k: np.asarray(v, dtype=np.float64) for k, v in rows.items()}, summary)
+    return base.StepReport(done_cycles, done, label, measure, 1.0 if done else frac, rows, summary)

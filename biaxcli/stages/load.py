@@ -60,6 +60,7 @@ import numpy as np
 
 from ..engine import Simulation
 from . import base, columns, membranes, registry, snapshots
+from .membrane_init import BallColumns
 
 #: this stage's name, modes and the config keys it reads (:mod:`biaxcli.stages.registry`)
 STAGE = registry.LOAD
@@ -202,11 +203,12 @@ class VelocityBoundary:
     servo-controlled (module docstring, :mod:`biaxcli.stages.columns`)."""
 
     def __init__(self, sim: Simulation, cfg, state: dict):
-        if "membrane-init.left_index" not in state:
+        if not BallColumns.present(state):
             raise base.StageError("load with boundary.mode = 'velocity' needs the boundary-ball columns of "
                                   "the membrane-init stage (run it first)")
         self.cfg = cfg
-        self.columns = columns.Columns(sim, state, prefix="membrane-init.")
+        given = BallColumns.of(state)
+        self.columns = columns.Columns(sim, given.left_index, given.right_index)
         self.specimen = self.columns.specimen
 
     def control(self, sim: Simulation) -> None:
@@ -315,12 +317,11 @@ def advance(sim: Simulation, cfg, state: dict, cycles: int) -> base.StepReport:
             sim.properties_changed()
         state["weak_zone"] = zone
     w0, h0 = reference_dimensions(sim, state, boundary)
-    rows = {k: [] for k in SERIES}
     snaps = []  # particle snapshots for the report (loading.snapshots)
-    done_cycles = 0
-    eps_y = (base.box_size(sim.walls)[1] - h0) / h0
-    while done_cycles < cycles:
-        speed = platen_speed(cfg, state["load_cycles"])
+    now = {"eps_y": (base.box_size(sim.walls)[1] - h0) / h0}
+
+    def control(sim):
+        now["speed"] = speed = platen_speed(cfg, state["load_cycles"])
         _platens(sim, speed)
         boundary.control(sim)
         if lo.affine_damping:
@@ -332,22 +333,26 @@ def advance(sim: Simulation, cfg, state: dict, cycles: int) -> base.StepReport:
             x = sim.particles.positions[:, 0] if boundary.specimen is None else \
                 sim.particles.positions[boundary.specimen, 0]
             _damping_frame(sim, speed, rate_x, 0.5 * (float(x.min()) + float(x.max())))
-        sim.run(base.CONTROL_INTERVAL)
-        done_cycles += base.CONTROL_INTERVAL
+
+    def observe(sim):
         state["load_cycles"] += base.CONTROL_INTERVAL
-        eps_y = (base.box_size(sim.walls)[1] - h0) / h0
+        now["eps_y"] = eps_y = (base.box_size(sim.walls)[1] - h0) / h0
         if not math.isfinite(eps_y) or not np.all(np.isfinite(sim.particles.positions)):
             raise base.StageError(f"load: the simulation blew up at step {sim.step_count} (non-finite state)")
-        end = eps_y <= lo.strain_limit
-        if base.sample_due(sim, cfg) or end:
-            for k, v in _sample(sim, cfg, boundary, w0, h0, speed).items():
-                rows[k].append(v)
-        snap = snapshots.take_if_due(sim, cfg, state, eps_y)
+        return eps_y <= lo.strain_limit  # the end of the test: its last row is always recorded
+
+    def after(sim, ending):
+        snap = snapshots.take_if_due(sim, cfg, state, now["eps_y"])
         if snap is not None:
             snaps.append(snap)
-        if end:
+        if ending:
             state["finished"] = True
-            break
+        return ending
+
+    done_cycles, rows, _ = base.drive(sim, cfg, cycles, SERIES,
+                                      lambda sim: _sample(sim, cfg, boundary, w0, h0, now["speed"]),
+                                      control=control, observe=observe, after=after)
+    eps_y = now["eps_y"]
     summary = {}
     if state["finished"]:
         sim.walls.velocity[:] = 0.0
@@ -359,6 +364,5 @@ def advance(sim: Simulation, cfg, state: dict, cycles: int) -> base.StepReport:
             sl, sr = boundary.columns.stress(sim)
             summary.update({"sigma_left": sl, "sigma_right": sr, **boundary.columns.indentation_summary(sim)})
     frac = min(1.0, max(0.0, eps_y / lo.strain_limit))
-    return base.StepReport(done_cycles, state["finished"], "vertical strain", eps_y, frac,
-                           {k: np.asarray(v, dtype=np.float64) for k, v in rows.items()}, summary,
+    return base.StepReport(done_cycles, state["finished"], "vertical strain", eps_y, frac, rows, summary,
                            snapshots=snaps)

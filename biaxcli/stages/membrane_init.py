@@ -39,6 +39,9 @@ the column geometry to the load stage.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from typing import ClassVar
+
 import numpy as np
 
 from ..engine import Simulation
@@ -47,6 +50,30 @@ from .membranes import wall_contacts
 
 #: this stage's name, modes and the config keys it reads (:mod:`biaxcli.stages.registry`)
 STAGE = registry.MEMBRANE_INIT
+
+
+@dataclass(frozen=True)
+class SideForces(base.StageOutput):
+    """What membrane-init hands on in ``stress`` mode: the boundary particles of each side (those
+    that touched the lateral wall), [k] int64, the horizontal force each took, [k] N (left
+    pushing +x, right -x), and the balanced magnitude of each side's total, N."""
+
+    stage: ClassVar[str] = STAGE.name
+    left_index: np.ndarray
+    left_force: np.ndarray
+    right_index: np.ndarray
+    right_force: np.ndarray
+    side_force: float
+
+
+@dataclass(frozen=True)
+class BallColumns(base.StageOutput):
+    """What membrane-init hands on in ``velocity`` mode: the boundary balls of each column,
+    bottom to top, [n_col] int64 (the rest of the column's state is :func:`columns.build`'s)."""
+
+    stage: ClassVar[str] = STAGE.name
+    left_index: np.ndarray
+    right_index: np.ndarray
 
 
 def start(sim: Simulation, cfg, rng):
@@ -82,8 +109,7 @@ def advance(sim: Simulation, cfg, state: dict, cycles: int) -> base.StepReport:
     p.external_force[:] = 0.0
     p.external_force[left, 0] += fl
     p.external_force[right, 0] += fr
-    state.update({"applied": True, "left_index": left, "left_force": fl, "right_index": right,
-                  "right_force": fr, "side_force": total})
+    state.update({"applied": True, **SideForces(left, fl, right, fr, total).entries()})
     summary = {"left_particles": int(left.size), "right_particles": int(right.size), "side_force": total,
                "force_left": float(np.sum(p.external_force[:, 0][left])),
                "force_right": float(-np.sum(p.external_force[:, 0][right]))}
@@ -99,36 +125,38 @@ def _advance_velocity(sim: Simulation, cfg, state: dict, cycles: int) -> base.St
     if not state["applied"]:
         state.update(columns.build(sim, cfg))
         state["applied"] = True
-    col = columns.Columns(sim, state)
+    balls = BallColumns.own(state)
+    col = columns.Columns(sim, balls.left_index, balls.right_index)
     sigma = s.confining_stress
-    rows = {k: [] for k in VELOCITY_SERIES}
-    done_cycles = 0
-    done = False
-    worst = ratio = float("nan")
-    while done_cycles < cycles:
+    now = {"worst": float("nan"), "ratio": float("nan")}
+
+    def control(sim):
         sim.walls.velocity[:] = 0.0
         col.servo(sim, sigma, s.gain, s.max_velocity)
-        sim.run(base.CONTROL_INTERVAL)
-        done_cycles += base.CONTROL_INTERVAL
+
+    def observe(sim):
         state["settle_cycles"] += base.CONTROL_INTERVAL
-        sl, sr = col.stress(sim)
-        worst = max(abs(sl - sigma), abs(sr - sigma)) / sigma
-        ratio = sim.unbalanced_ratio(col.specimen)
-        if worst <= s.tolerance and ratio <= s.equilibrium_ratio:
+        now["sides"] = sl, sr = col.stress(sim)
+        now["worst"] = max(abs(sl - sigma), abs(sr - sigma)) / sigma
+        now["ratio"] = sim.unbalanced_ratio(col.specimen)
+        if now["worst"] <= s.tolerance and now["ratio"] <= s.equilibrium_ratio:
             state["within_cycles"] += base.CONTROL_INTERVAL
         else:
             state["within_cycles"] = 0
         settled = state["within_cycles"] >= s.sustain_cycles
-        capped = state["settle_cycles"] >= b.settle_cycles
-        if base.sample_due(sim, cfg) or settled or capped:
-            ind = col.indentation_summary(sim)
-            for k, v in zip(VELOCITY_SERIES, (sim.step_count, sl, sr, ratio, worst, ind["indentation_mean"],
-                                              ind["indentation_max"])):
-                rows[k].append(v)
-        if settled or capped:
+        if settled or state["settle_cycles"] >= b.settle_cycles:
             state["settled"] = int(settled)
-            done = True
-            break
+            return True
+        return False
+
+    def sample(sim):
+        ind = col.indentation_summary(sim)
+        return (sim.step_count, *now["sides"], now["ratio"], now["worst"], ind["indentation_mean"],
+                ind["indentation_max"])
+
+    done_cycles, rows, done = base.drive(sim, cfg, cycles, VELOCITY_SERIES, sample, control=control,
+                                         observe=observe)
+    worst, ratio = now["worst"], now["ratio"]
     summary = {}
     if done:
         # the balls stop; the load stage sets their velocities from its first control on
@@ -143,5 +171,4 @@ def _advance_velocity(sim: Simulation, cfg, state: dict, cycles: int) -> base.St
                    "unbalanced_ratio": ratio, **col.indentation_summary(sim), "timestep": sim.dt}
     frac = 1.0 if done else min(1.0, max(state["within_cycles"] / s.sustain_cycles,
                                          state["settle_cycles"] / b.settle_cycles))
-    return base.StepReport(done_cycles, done, "column stress error", worst, frac,
-                           {k: np.asarray(v, dtype=np.float64) for k, v in rows.items()}, summary)
+    return base.StepReport(done_cycles, done, "column stress error", worst, frac, rows, summary)

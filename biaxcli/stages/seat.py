@@ -43,42 +43,50 @@ def relative_errors(stresses: dict, goal: dict) -> dict:
     return {k: abs(stresses[k] - goal[k]) / goal[k] for k in goal}
 
 
+SERIES = ("cycle", "sigma_x_wall", "sigma_y_wall", "sigma_xx_inside", "sigma_yy_inside", "width", "height",
+          "unbalanced_ratio", "max_error")
+
+
 def advance(sim: Simulation, cfg, state: dict, cycles: int) -> base.StepReport:
     s = cfg.servo
     goal = targets(cfg)
-    names = ("cycle", "sigma_x_wall", "sigma_y_wall", "sigma_xx_inside", "sigma_yy_inside",
-             "width", "height", "unbalanced_ratio", "max_error")
-    rows = {k: [] for k in names}
-    done_cycles = 0
-    worst = np.inf
-    done = False
-    while done_cycles < cycles:
-        stresses = base.servo_velocities(sim, goal, s.gain, s.max_velocity, base.CONTROL_INTERVAL)
-        sim.run(base.CONTROL_INTERVAL)
-        done_cycles += base.CONTROL_INTERVAL
+    now = {"worst": np.inf}  # the last interval's measures
+
+    def control(sim):
+        base.servo_velocities(sim, goal, s.gain, s.max_velocity, base.CONTROL_INTERVAL)
+
+    def observe(sim):
         state["stage_cycles"] += base.CONTROL_INTERVAL
-        stresses = base.wall_stresses(sim.walls, sim.thickness)
-        worst = max(relative_errors(stresses, goal).values())
-        ratio = sim.unbalanced_ratio()
-        if worst <= s.tolerance and ratio <= s.equilibrium_ratio:
+        now["stresses"] = base.wall_stresses(sim.walls, sim.thickness)
+        now["worst"] = max(relative_errors(now["stresses"], goal).values())
+        now["ratio"] = sim.unbalanced_ratio()
+        if now["worst"] <= s.tolerance and now["ratio"] <= s.equilibrium_ratio:
             state["within_cycles"] += base.CONTROL_INTERVAL
         else:
             state["within_cycles"] = 0
-        if base.sample_due(sim, cfg):
-            width, height = base.box_size(sim.walls)
-            inner = sim.stress((sim.walls.point[2, 0], sim.walls.point[3, 0], sim.walls.point[0, 1], sim.walls.point[1, 1]))
-            for k, v in zip(names, (sim.step_count, 0.5 * (stresses["left"] + stresses["right"]),
-                                    0.5 * (stresses["bottom"] + stresses["top"]), inner[0, 0], inner[1, 1],
-                                    width, height, ratio, worst)):
-                rows[k].append(v)
+        return False
+
+    def sample(sim):
+        st, w = now["stresses"], sim.walls
+        width, height = base.box_size(w)
+        b, t, l, r = (w.index(n) for n in base.BOX_WALLS)
+        inner = sim.stress((w.point[l, 0], w.point[r, 0], w.point[b, 1], w.point[t, 1]))
+        return (sim.step_count, 0.5 * (st["left"] + st["right"]), 0.5 * (st["bottom"] + st["top"]), inner[0, 0],
+                inner[1, 1], width, height, now["ratio"], now["worst"])
+
+    def after(sim, ending):
         if state["within_cycles"] >= s.sustain_cycles:
-            done = True
-            break
+            return True
         if state["stage_cycles"] > cfg.generate.max_cycles:
             raise base.StageError(
                 f"seat: the walls did not hold the target stresses within servo.tolerance = {s.tolerance} "
-                f"after {cfg.generate.max_cycles} cycles (worst relative error {worst:.3g}, "
-                f"unbalanced ratio {ratio:.3g})")
+                f"after {cfg.generate.max_cycles} cycles (worst relative error {now['worst']:.3g}, "
+                f"unbalanced ratio {now['ratio']:.3g})")
+        return False
+
+    done_cycles, rows, done = base.drive(sim, cfg, cycles, SERIES, sample, control=control, observe=observe,
+                                         after=after)
+    worst = now["worst"]
     summary = {}
     if done:
         sim.walls.velocity[:] = 0.0
@@ -88,5 +96,4 @@ def advance(sim: Simulation, cfg, state: dict, cycles: int) -> base.StepReport:
         summary = {"reference_width": width, "reference_height": height, "max_stress_error": worst,
                    "unbalanced_ratio": sim.unbalanced_ratio()}
     frac = min(1.0, state["within_cycles"] / s.sustain_cycles)
-    return base.StepReport(done_cycles, done, "worst stress error", worst, frac,
-                           {k: np.asarray(v, dtype=np.float64) for k, v in rows.items()}, summary)
+    return base.StepReport(done_cycles, done, "worst stress error", worst, frac, rows, summary)
