@@ -47,9 +47,9 @@ __all__ = [
     "estimated_memory", "machine_memory", "check_resources",
 ]
 
-#: the pipeline in the order the stages run, the membrane stages each boundary mode runs between
-#: seat and load, and each mode's whole pipeline: derived from the stages' declarations
-STAGES, MODE_STAGES, default_stages = _registry.NAMES, _registry.MODE_STAGES, _registry.default_stages
+#: the pipeline in the order the stages run, and each boundary mode's whole pipeline: from the
+#: stages' declarations
+STAGES, default_stages = _registry.NAMES, _registry.default_stages
 
 #: ``stages`` when the config does not set it (the default boundary mode, "stress")
 DEFAULT_STAGES: tuple[str, ...] = default_stages("stress")

@@ -34,8 +34,6 @@ from .stages import base, generate, homogenize, load, membrane_init, registry, s
 STAGES = {m.STAGE.name: m for m in sorted((generate, seat, membrane_init, homogenize, load),
                                           key=lambda m: registry.NAMES.index(m.STAGE.name))}
 ORDER = list(registry.NAMES)
-MODE_STAGES = registry.MODE_STAGES
-AVAILABLE_MODES = registry.MODES
 #: the branch rule: the first stage that reads a config key (from the stages' declarations)
 first_use = registry.first_use
 
@@ -95,10 +93,10 @@ def check_stages(cfg) -> None:
     if positions != sorted(positions) or len(set(positions)) != len(positions):
         raise RunError(f"stages = {cfg.stages}: stages must be listed once each, in the order {ORDER}")
     mode = cfg.boundary.mode
-    if mode not in AVAILABLE_MODES:
+    if mode not in registry.MODES:
         raise RunError(f"boundary.mode = {mode!r} is not available in this version of biax; "
-                       f"available: {list(AVAILABLE_MODES)}")
-    needs = MODE_STAGES[mode]
+                       f"available: {list(registry.MODES)}")
+    needs = registry.MODE_STAGES[mode]
     extra = [s for s in cfg.stages if mode not in registry.BY_NAME[s].modes]
     if extra:
         raise RunError(f"stages = {list(cfg.stages)}: {extra} not used with boundary.mode = {mode!r} "

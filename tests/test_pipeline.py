@@ -272,3 +272,21 @@ def test_cli_corrupted_checkpoint_is_reported(tmp_path):
     r = runner.invoke(app, ["branch", str(d), "--from", "generate", "-o", str(tmp_path / "b"), "--quiet"])
     assert r.exit_code != 0
     assert "checksum" in r.output.lower() and "Traceback" not in r.output
+
+
+def test_partial_checkpoints_have_one_tag_and_old_tags_still_resume(reference, tmp_path):
+    """A partial checkpoint is named with checkpoint.step_tag (12 digits); a run file whose
+    partial checkpoint has the older 9-digit tag resumes from it all the same."""
+    d = tmp_path / "cut"
+    pipeline.create(d, quick_cfg())
+    assert pipeline.execute(d, max_cycles=1234) is False
+    path = pipeline.run_file(d)
+    (part,) = [c for c in ck.list_checkpoints(path) if c["label"] != "end"]
+    assert part["name"] == f"0000_generate_{ck.step_tag(part['step_count'])}" and len(ck.step_tag(1)) == 16
+    old = f"0000_generate_step{part['step_count']:09d}"
+    with h5py.File(path, "r+") as f:
+        f["checkpoints"].move(part["name"], old)
+    assert [c["name"] for c in ck.list_checkpoints(path)] == [old]
+    assert pipeline.execute(d) is True
+    for stage in pipeline.load_config(d).stages:
+        assert_identical(final_arrays(reference, stage), final_arrays(d, stage))
