@@ -13,7 +13,7 @@ paper's INITIALIZING THE MEMBRANE).
    external forces, constant until homogenize takes over).
 
 In ``stress`` mode the stage is an instantaneous change of boundary condition: it runs no
-cycles.  Its state carries the two sets and their forces to homogenize.
+cycles.  It hands the two sets and their forces to homogenize (:class:`SideForces`).
 
 ``velocity`` mode (the paper's first algorithm, VELOCITY-CONTROLLED BOUNDARY; the choices and
 their reasons are in :mod:`biaxcli.stages.columns`):
@@ -33,8 +33,9 @@ their reasons are in :mod:`biaxcli.stages.columns`):
    starts from where the columns got) and reports ``settled = 0``: this mode's difficulty in
    holding a stress is one of the things it is there to show.
 
-Its state carries ``left_index``/``right_index`` (the balls, bottom to top), the wall lines and
-the column geometry to the load stage.
+What it hands on is typed: :class:`SideForces` (``stress``: the boundary particles and their
+forces, for homogenize) and :class:`BallColumns` (``velocity``: the balls, bottom to top, for
+load); the rest of the columns' state (wall lines, geometry) is :func:`columns.build`'s.
 """
 
 from __future__ import annotations
