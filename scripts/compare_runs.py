@@ -7,7 +7,9 @@ Every numeric dataset of either file must exist in both with the same dtype, sha
 (NaN compared as bits); every numeric attribute likewise.  What cannot be the same between two
 runs is left out: wall-clock attributes (``wall_time``, ``saved``, ``created``, ``biax_version``),
 the checkpoints' checksums (they cover the ``saved`` time) and the checkpoint counter in group
-names (``/checkpoints/0003_seat_end`` is compared with the same stage and label in the other file).
+names (``/checkpoints/0003_seat_end`` is compared with the same stage and label in the other file),
+and the mid-stage checkpoints, which are written on a wall-clock period (``--with-partial`` keeps
+them).
 Exit 0 when equal, 1 with one line per difference otherwise.  This is the check for refactors and
 resume; physics is judged on ensembles, never with this.
 """
@@ -36,11 +38,14 @@ def _key(name: str) -> str:
     return "/".join(parts)
 
 
-def _collect(f: h5py.File) -> tuple[dict, dict]:
+def _collect(f: h5py.File, with_partial: bool) -> tuple[dict, dict]:
     datasets, attrs = {}, {}
 
     def visit(name, obj):
         key = _key(name)
+        parts = key.split("/")
+        if not with_partial and parts[0] == "checkpoints" and len(parts) > 1 and not parts[1].endswith("_end"):
+            return
         for a, v in obj.attrs.items():
             attrs[f"{key}@{a}"] = v
         if isinstance(obj, h5py.Dataset):
@@ -48,6 +53,8 @@ def _collect(f: h5py.File) -> tuple[dict, dict]:
 
     for a, v in f.attrs.items():
         attrs[f"@{a}"] = v
+    if not with_partial and "checkpoints" in f:
+        attrs.pop("checkpoints@next_index", None)
     f.visititems(visit)
     return datasets, attrs
 
@@ -61,11 +68,11 @@ def _same(a, b) -> bool:
     return bool(np.all(a == b)) if a.size else True
 
 
-def compare(path_a: str, path_b: str, ignore_attrs: set[str]) -> list[str]:
+def compare(path_a: str, path_b: str, ignore_attrs: set[str], with_partial: bool = False) -> list[str]:
     problems = []
     with h5py.File(path_a, "r") as fa, h5py.File(path_b, "r") as fb:
-        da, aa = _collect(fa)
-        db, ab = _collect(fb)
+        da, aa = _collect(fa, with_partial)
+        db, ab = _collect(fb, with_partial)
     for key in sorted(set(da) | set(db)):
         if key not in da or key not in db:
             problems.append(f"dataset {key}: only in {'A' if key in da else 'B'}")
@@ -92,8 +99,9 @@ def main(argv=None) -> int:
     ap.add_argument("a")
     ap.add_argument("b")
     ap.add_argument("--ignore-attr", action="append", default=[], help="an attribute name to leave out")
+    ap.add_argument("--with-partial", action="store_true", help="compare the mid-stage checkpoints too")
     args = ap.parse_args(argv)
-    problems = compare(args.a, args.b, set(args.ignore_attr))
+    problems = compare(args.a, args.b, set(args.ignore_attr), args.with_partial)
     for line in problems:
         print(line)
     print(f"{args.a} vs {args.b}: {'identical' if not problems else f'{len(problems)} differences'}")

@@ -131,7 +131,9 @@ def test_a_failed_shared_stage_fails_its_branches_and_not_the_others(tmp_path):
     """The driver on a fake executor: the seat of one confining stress fails."""
     plan = S.plan_sweep(write_spec(tmp_path, STUDY))
     jobs = S._jobs(plan, tmp_path, 1, False)
-    bad = next(t.name for t in plan.shared() if t.cfg.stages[-1] == "seat" and t.cfg.servo.confining_stress == 5e5)
+    # boundary.settle_cycles is first read by homogenize in stress mode: the runs share up to membrane-init
+    bad = next(t.name for t in plan.shared()
+               if t.cfg.stages[-1] == "membrane-init" and t.cfg.servo.confining_stress == 5e5)
     ran = []
 
     def submit(fn, job, name):
@@ -148,7 +150,7 @@ def test_a_failed_shared_stage_fails_its_branches_and_not_the_others(tmp_path):
         if r["status"] == "refused":
             continue
         if r["confining"] == 5e5:
-            assert r["status"] == "failed" and f"shared stage seat ({bad}) failed: boom" in r["error"]
+            assert r["status"] == "failed" and f"shared stage membrane-init ({bad}) failed: boom" in r["error"]
         else:
             assert r["status"] == "done"
 
@@ -201,7 +203,8 @@ def _check_generated_once(out: Path, rows: list[dict]) -> None:
     generated = [name for name, text in logs.items() if "generate: starting" in text]
     assert len(generated) == 1 and generated[0].startswith("shared/generate-")
     seated = [name for name, text in logs.items() if "seat: starting" in text]
-    assert len(seated) == 2 and all(n.startswith("shared/seat-") for n in seated)
+    # shared up to membrane-init: in stress mode homogenize is the first to read boundary.settle_cycles
+    assert len(seated) == 2 and all(n.startswith("shared/membrane-init-") for n in seated)
     ref, _, _, _ = ck.load_checkpoint(pipeline.run_file(out / generated[0]), stage="generate")
     for r in rows:
         if r["status"] == "done":
