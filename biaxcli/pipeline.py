@@ -423,8 +423,8 @@ def status(run_dir: Path) -> list[dict]:
 
 def branch(run_dir: Path, from_stage: str, overrides: list[str], new_dir: Path) -> Path:
     """A new run that starts from the end of ``from_stage`` of ``run_dir`` with changed parameters
-    for the later stages.  A change to a section that ``from_stage`` or an earlier stage read is
-    refused, with the reason."""
+    for the later stages.  A change to a key that ``from_stage`` or an earlier stage reads
+    (:func:`first_use`, from the stages' declarations) is refused, with the reason."""
     run_dir, new_dir = Path(run_dir), Path(new_dir)
     cfg = load_config(run_dir)
     if from_stage not in cfg.stages:
