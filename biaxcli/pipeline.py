@@ -28,34 +28,15 @@ from . import checkpoint as ck
 from . import config as C
 from . import guard, lock
 from .errors import Interrupted, RunError, RunFailure  # defined in errors, importable here
-from .stages import base, generate, homogenize, load, membrane_init, seat
+from .stages import base, generate, homogenize, load, membrane_init, registry, seat
 
-#: stage name -> module with start(sim, cfg, rng) and advance(sim, cfg, state, cycles)
-STAGES = {"generate": generate, "seat": seat, "membrane-init": membrane_init, "homogenize": homogenize,
-          "load": load}
-ORDER = list(C.STAGES)
-
-#: the first stage that reads each config section; a branch may change only sections whose
-#: first reader comes after the stage it branches from
-FIRST_USE = {"name": None, "stages": None, "specimen": "generate", "particles": "generate",
-             "walls": "generate", "engine": "generate", "generate": "generate", "servo": "seat",
-             "boundary": "membrane-init", "loading": "load"}
-
-#: keys read by an earlier stage than their section's first reader, when ``condition(cfg)`` holds
-KEY_FIRST_USE = {
-    "servo.confining_stress": ("generate", lambda cfg: cfg.generate.seating_stress is None,
-                               "generate installs the mean servo stress when generate.seating_stress is unset"),
-    "servo.vertical_stress": ("generate", lambda cfg: cfg.generate.seating_stress is None,
-                              "generate installs the mean servo stress when generate.seating_stress is unset"),
-    "loading.strain_limit": ("membrane-init", lambda cfg: cfg.boundary.mode == "velocity",
-                             "membrane-init sizes the boundary-ball columns of the velocity mode so that "
-                             "neighbours touch at the strain limit"),
-    "boundary.redetect_fraction": ("homogenize", lambda cfg: True,
-                                   "only homogenize's settling and load detect the membranes"),
-}
-
-MODE_STAGES = C.MODE_STAGES
-AVAILABLE_MODES = ("rigid", "stress", "velocity")
+#: stage name -> module with start(sim, cfg, rng) and advance(sim, cfg, state, cycles), in pipeline
+#: order; each module declares itself (``STAGE``, :mod:`biaxcli.stages.registry`)
+STAGES = {m.STAGE.name: m for m in sorted((generate, seat, membrane_init, homogenize, load),
+                                          key=lambda m: registry.NAMES.index(m.STAGE.name))}
+ORDER = list(registry.NAMES)
+#: the branch rule: the first stage that reads a config key (from the stages' declarations)
+first_use = registry.first_use
 
 CHUNK_CYCLES = 2000
 #: a chunk is also cut to about this many seconds (from the pace of the last one), so that on
@@ -67,13 +48,12 @@ CHUNK_SECONDS = 15.0
 #: first guess of the seconds per cycle and particle, before a chunk has been timed (~2x the
 #: engine's one-thread cost with the stages' per-interval Python work)
 PACE_GUESS = 2e-7
-RUN_FILE = "run.h5"
+RUN_FILE = ck.RUN_FILE
 #: signals that stop a run with a checkpoint of the current step (SIGHUP: the terminal closed)
 STOP_SIGNALS = tuple(getattr(signal, name) for name in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, name))
 
 
-def run_file(run_dir: Path) -> Path:
-    return Path(run_dir) / RUN_FILE
+run_file = ck.run_file  # the run directory's run.h5 (checkpoint code; re-exported for callers)
 
 
 def log(run_dir: Path, message: str) -> None:
@@ -96,11 +76,11 @@ def check_stages(cfg) -> None:
     if positions != sorted(positions) or len(set(positions)) != len(positions):
         raise RunError(f"stages = {cfg.stages}: stages must be listed once each, in the order {ORDER}")
     mode = cfg.boundary.mode
-    if mode not in AVAILABLE_MODES and any(s in cfg.stages for s in ("membrane-init", "homogenize", "load")):
+    if mode not in registry.MODES:
         raise RunError(f"boundary.mode = {mode!r} is not available in this version of biax; "
-                       f"available: {list(AVAILABLE_MODES)}")
-    needs = MODE_STAGES[mode]
-    extra = [s for s in ("membrane-init", "homogenize") if s in cfg.stages and s not in needs]
+                       f"available: {list(registry.MODES)}")
+    needs = registry.MODE_STAGES[mode]
+    extra = [s for s in cfg.stages if mode not in registry.BY_NAME[s].modes]
     if extra:
         raise RunError(f"stages = {list(cfg.stages)}: {extra} not used with boundary.mode = {mode!r} "
                        f"(it loads with {list(needs) or 'the lateral walls'} before load)")
@@ -164,8 +144,7 @@ def starting_point(path: Path, cfg, stage: str):
     sim, prev_state, rng_state, _ = ck.load_checkpoint(path, stage=before)
     rng = _rng_restore(cfg, rng_state)
     sim, state = STAGES[stage].start(sim, cfg, rng)
-    # what earlier stages established (e.g. seat's reference dimensions) travels on, prefixed
-    state.update({k if "." in k else f"{before}.{k}": v for k, v in prev_state.items()})
+    base.inherit(state, before, prev_state)
     return sim, state, rng
 
 
@@ -244,7 +223,7 @@ def _last_good(path: Path) -> str:
 def diagnostic_path(run_dir: Path, stage: str, step: int) -> Path:
     """Where the state of a failed stage is written: ``diagnostic_<stage>_step<N>.h5`` beside
     run.h5 (a run file of its own, so it can never replace or prune a good checkpoint)."""
-    return Path(run_dir) / f"diagnostic_{stage}_step{int(step):012d}.h5"
+    return Path(run_dir) / f"diagnostic_{stage}_{ck.step_tag(step)}.h5"
 
 
 def _write_diagnostic(run_dir: Path, sim, stage: str, state: dict, rng, reason: str, problem=None) -> str:
@@ -392,17 +371,16 @@ def _run_stages(run_dir: Path, path: Path, cfg, signals: _Signals, progress, max
             if report.done:
                 break
             if budget is not None and budget <= 0:
-                ck.save_checkpoint(path, sim, stage, f"step{sim.step_count:012d}", state, rng.bit_generator.state)
+                ck.save_checkpoint(path, sim, stage, ck.PARTIAL, state, rng.bit_generator.state)
                 ck.mark_stage(path, stage, False, sim.step_count - steps0, time.perf_counter() - wall0)
                 log(run_dir, f"{stage}: paused at step {sim.step_count} (cycle budget spent)")
                 return False
             if signals.received is not None:
-                name = ck.save_checkpoint(path, sim, stage, f"step{sim.step_count:012d}", state,
-                                          rng.bit_generator.state)
+                name = ck.save_checkpoint(path, sim, stage, ck.PARTIAL, state, rng.bit_generator.state)
                 ck.mark_stage(path, stage, False, sim.step_count - steps0, time.perf_counter() - wall0)
                 raise _stop(run_dir, signals, stage, sim.step_count, name)
             if time.perf_counter() - last_save > checkpoint_seconds:
-                ck.save_checkpoint(path, sim, stage, f"step{sim.step_count:012d}", state, rng.bit_generator.state)
+                ck.save_checkpoint(path, sim, stage, ck.PARTIAL, state, rng.bit_generator.state)
                 last_save = time.perf_counter()
         wall = time.perf_counter() - wall0
         ck.save_checkpoint(path, sim, stage, "end", state, rng.bit_generator.state)
@@ -426,21 +404,10 @@ def status(run_dir: Path) -> list[dict]:
     return rows
 
 
-def first_use(cfg, key: str) -> tuple[str | None, str, str]:
-    """(first stage that reads ``key`` in this config, the key or section it goes by, why) for
-    the branch rule."""
-    if key in KEY_FIRST_USE:
-        stage, condition, reason = KEY_FIRST_USE[key]
-        if condition(cfg):
-            return stage, key, f" ({reason})"
-    section = key.split(".", 1)[0]
-    return FIRST_USE.get(section), section, ""
-
-
 def branch(run_dir: Path, from_stage: str, overrides: list[str], new_dir: Path) -> Path:
     """A new run that starts from the end of ``from_stage`` of ``run_dir`` with changed parameters
-    for the later stages.  A change to a section that ``from_stage`` or an earlier stage read is
-    refused, with the reason."""
+    for the later stages.  A change to a key that ``from_stage`` or an earlier stage reads
+    (:func:`first_use`, from the stages' declarations) is refused, with the reason."""
     run_dir, new_dir = Path(run_dir), Path(new_dir)
     cfg = load_config(run_dir)
     if from_stage not in cfg.stages:

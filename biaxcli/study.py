@@ -50,6 +50,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numba
 import numpy as np
 
 from . import config as C
@@ -650,7 +651,6 @@ def run_study(config_path: str | Path = "configs/quick.toml", settings: Settings
               workdir: str | Path | None = None, threads: int = 1, log=print) -> Result:
     """The whole study on the specimen of ``config_path``; ``workdir`` keeps the specimens' run
     directories (default: a temporary directory, removed after)."""
-    import numba
 
     numba.set_num_threads(int(threads))
     base_cfg = C.load_config(config_path)
@@ -894,13 +894,13 @@ def console_lines(res: Result) -> list[str]:
 def figure(res: Result, path: Path) -> None:
     """The speed-error figure: cost (:attr:`Result.cost`) against each error, fronts marked, the
     error tolerances dotted (PNG at ``path``)."""
-    import matplotlib
+    import matplotlib  # matplotlib: loaded only when the figure is drawn
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # matplotlib: loaded only when the figure is drawn
+    from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter  # matplotlib, as above
 
     def plain_log_ticks(ax):  # 0.2, 0.5, 1, 2 ... instead of crowded 10^x minor labels
-        from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
 
         ax.xaxis.set_major_locator(LogLocator(base=10.0, subs=(1.0, 2.0, 5.0)))
         ax.xaxis.set_major_formatter(FuncFormatter(lambda x, _: f"{x:g}"))

@@ -7,6 +7,7 @@ from typing import Annotated, Optional
 import typer
 
 from .app import fail
+from .config_cmd import load_with_sets
 
 
 def register(app: typer.Typer) -> None:
@@ -55,7 +56,6 @@ def _study(fast: bool, config: str, doc: str, workdir: str | None, threads: int,
     """``biax bench --study``: run :func:`biaxcli.study.run_study` (or load its results), write the
     page, print the tables."""
     from .. import study as st
-    from .config_cmd import load_with_sets
 
     import numba
 

@@ -1,33 +1,28 @@
 """The stages a config may name: the pipeline's order, the membrane stages of each boundary mode,
-the default ``stages`` of a mode and the check of a ``stages`` list.  Kept as one unit, apart from
-the schema, so that the stage list can come from the stages' own declarations in one edit."""
+the default ``stages`` of a mode (all from the stages' declarations) and the check of a ``stages``
+list."""
 
 from __future__ import annotations
 
 from typing import Literal
 
+from ..stages import registry as _registry
 from .messages import show
 
 __all__ = ["STAGES", "MODE_STAGES", "default_stages", "DEFAULT_STAGES", "StageName", "check_stages",
            "stages_of_the_mode"]
 
-#: The pipeline, in the order the stages run.
-STAGES: tuple[str, ...] = ("generate", "seat", "membrane-init", "homogenize", "load")
-#: the stages run when a config names none: those this version of biax implements
-#: the membrane stages each boundary mode runs between seat and load
-MODE_STAGES: dict[str, tuple[str, ...]] = {"rigid": (), "stress": ("membrane-init", "homogenize"),
-                                           "velocity": ("membrane-init",)}
-
-
-def default_stages(mode: str) -> tuple[str, ...]:
-    """The whole pipeline for a boundary mode: generate, seat, its membrane stages, load."""
-    return ("generate", "seat", *MODE_STAGES.get(mode, ()), "load")
-
+#: the pipeline in the order the stages run, the membrane stages each boundary mode runs between
+#: seat and load, and each mode's whole pipeline: from the stages' declarations
+#: (:mod:`biaxcli.stages.registry`, which imports nothing, so the config stays below the stages)
+STAGES: tuple[str, ...] = _registry.NAMES
+MODE_STAGES: dict[str, tuple[str, ...]] = _registry.MODE_STAGES
+default_stages = _registry.default_stages
 
 #: ``stages`` when the config does not set it (the default boundary mode, "stress")
 DEFAULT_STAGES: tuple[str, ...] = default_stages("stress")
 
-StageName = Literal["generate", "seat", "membrane-init", "homogenize", "load"]
+StageName = Literal[_registry.NAMES]
 
 
 def check_stages(v: tuple[str, ...]) -> tuple[str, ...]:

@@ -20,6 +20,7 @@ import numpy as np
 
 from .. import checkpoint as ck
 from .. import config as C
+from ..checkpoint import run_file
 from ..engine import Contacts, Particles, Walls
 
 
@@ -126,7 +127,6 @@ def _eps_at(history: dict, step: int) -> float | None:
 
 def load_frames(run_dir: Path, snapshots: bool = True) -> RunFrames:
     """The frames of the run in ``run_dir`` (module docstring)."""
-    from ..pipeline import run_file
 
     path = run_file(Path(run_dir))
     cfg = C.config_from_toml_text(ck.read_config_toml(path))

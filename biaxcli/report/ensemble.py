@@ -37,7 +37,11 @@ from pathlib import Path
 import numpy as np
 
 from . import band as B
-from .summary import friction_angle, moving_average, smoothing_window
+from ..checkpoint import run_file
+from ..errors import BiaxError
+from ..pipeline import status
+from .analysis import end_analysis
+from .summary import friction_angle, moving_average, smoothing_window, summarize
 
 #: the inclination histogram's bin width, deg
 HIST_BIN_DEG = 2.5
@@ -237,7 +241,6 @@ def find_runs(paths) -> tuple[list[Path], list[str]]:
     """The run directories named by ``paths``: a run directory itself; a sweep's directory (its
     ``runs/*``); or a folder of run directories (its children that hold a run file).  Returns
     (directories in the order given, children sorted; notes for paths that hold none)."""
-    from ..pipeline import run_file
 
     dirs: list[Path] = []
     notes = []
@@ -256,10 +259,6 @@ def find_runs(paths) -> tuple[list[Path], list[str]]:
 def read_member(run_dir: Path, options=None) -> Member | str:
     """The :class:`Member` of a finished run, or why it is skipped (a str): a partial run (not all
     its configured stages completed), a failed one (its ``failed.json``), an unreadable one."""
-    from ..errors import BiaxError
-    from ..pipeline import status
-    from .analysis import end_analysis
-    from .summary import summarize
 
     run_dir = Path(run_dir)
     try:
@@ -427,8 +426,8 @@ def figure_bands(members: list[Member], path: Path, title: str) -> Path:
     """Every band of every run over one specimen's outline (the run of median width): each band's
     centre line moved with its run's centre onto that outline (its direction kept) and clipped
     to it; primary bands solid, second bands dashed; the weak zones as circles."""
-    from .figures import MM, _save, _specimen_axes
-    import matplotlib.pyplot as plt
+    from .figures import MM, _save, _specimen_axes  # matplotlib: loaded only when figures are drawn
+    import matplotlib.pyplot as plt  # matplotlib: loaded only when figures are drawn
 
     ref = _reference(members)
     fig, ax = plt.subplots(figsize=(4.6, 7.4), layout="constrained")
@@ -468,8 +467,8 @@ def figure_bands(members: list[Member], path: Path, title: str) -> Path:
 def figure_inclinations(members: list[Member], st: dict, path: Path, title: str) -> Path:
     """Histogram of the bands' inclinations from sigma_3 (primary and second bands stacked), with
     the family's mean Mohr-Coulomb, Arthur and Roscoe angles as lines and ± one sd as spans."""
-    from .figures import _save
-    import matplotlib.pyplot as plt
+    from .figures import _save  # matplotlib: loaded only when figures are drawn
+    import matplotlib.pyplot as plt  # matplotlib: loaded only when figures are drawn
 
     fig, ax = plt.subplots(figsize=(6.4, 4.0), layout="constrained")
     edges = st["histogram"]["edges"]
@@ -497,8 +496,8 @@ def figure_inclinations(members: list[Member], st: dict, path: Path, title: str)
 def figure_curves(curves: dict, path: Path, title: str) -> Path:
     """The mean curves (:func:`mean_curves`) ± one sd, each run faint: deviator (MPa), mobilised
     friction angle (deg) and volumetric strain (%, dilation positive) against -eps_y (%)."""
-    from .figures import _save
-    import matplotlib.pyplot as plt
+    from .figures import _save  # matplotlib: loaded only when figures are drawn
+    import matplotlib.pyplot as plt  # matplotlib: loaded only when figures are drawn
 
     fig, axes = plt.subplots(3, 1, figsize=(6.4, 8.4), sharex=True, layout="constrained")
     x = 100.0 * curves["axial_strain"]

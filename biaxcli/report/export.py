@@ -31,8 +31,10 @@ from pathlib import Path
 import numpy as np
 
 from .. import checkpoint as ck
+from ..checkpoint import run_file
 from ..engine import measure
 from .data import Frame, frame_from_checkpoint, load_frames, specimen_count, specimen_mask
+from .fields import external_arms
 
 FORMATS = ("vtk", "csv")
 
@@ -116,7 +118,6 @@ def boundary_geometry(frame: Frame, specimen: np.ndarray):
     (stress mode: x_p - r f / |f| of the particles with an external force,
     :func:`fields.external_arms`) or through the centres of the boundary balls (velocity mode:
     the particles outside the specimen)."""
-    from .fields import external_arms
 
     p, w = frame.particles, frame.walls
     centre = 0.5 * ((p.positions - p.radius[:, None]).min(axis=0) + (p.positions + p.radius[:, None]).max(axis=0))
@@ -200,7 +201,6 @@ def _write(frame: Frame, specimen, out: Path, stem: str, fmt: str, displacement=
 def export(run_dir: Path, stage: str, fmt: str, out: Path, snapshots: bool = False) -> list[Path]:
     """Write the state at the end of ``stage`` (its latest checkpoint when it has no end one)
     into the directory ``out`` (created); returns the files written."""
-    from ..pipeline import run_file
 
     if fmt not in FORMATS:
         raise ExportError(f"--format {fmt!r}: allowed {', '.join(FORMATS)}")

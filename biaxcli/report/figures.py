@@ -14,9 +14,11 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.collections import LineCollection, PatchCollection  # noqa: E402
+from matplotlib.colors import Normalize  # noqa: E402
 from matplotlib.patches import Circle  # noqa: E402
 
 from . import fields as F  # noqa: E402
+from .summary import RESIDUAL_FRACTION, friction_angle, macro, moving_average, smoothing_window  # noqa: E402
 
 DPI = 130
 MM = 1e3
@@ -77,7 +79,6 @@ def stress_strain(curves: list, path: Path, title: str = "Macro response") -> Pa
     summary's peak marked (a filled dot; an open one at the largest q when no peak is reached);
     the mobilised friction angle from the smoothed stresses, with the residual's window and
     value when the summary gives one; the volumetric strain (dilation positive)."""
-    from .summary import RESIDUAL_FRACTION, friction_angle, macro, moving_average, smoothing_window
 
     fig, (a1, a2, a3) = plt.subplots(3, 1, figsize=(6.4, 9.0), sharex=True, layout="constrained")
     for label, h in curves:
@@ -135,7 +136,6 @@ def confinement(h: dict, target: float, path: Path, bound: float = 0.02,
     ``sigma_x_inertia``; they sum to the measured line), each as a moving average over 2 % of the
     test (labelled by the strain it spans), with the standard deviation of its raw rows in the
     legend; against -eps_y."""
-    from .summary import moving_average
 
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(6.4, 6.4), sharex=True, layout="constrained")
     x = -100.0 * h["eps_y"]
@@ -196,7 +196,6 @@ def displacement(positions, radius, disp, bounds, path: Path, title: str = "Disp
 def rotations(positions, radius, rotation, bounds, path: Path, title: str = "Particle rotations over the load") -> Path:
     """Disks coloured by their rotation (deg, counter-clockwise positive), a diverging scale
     symmetric about 0 (the 99th percentile of |rotation|)."""
-    from matplotlib.colors import Normalize
 
     fig, (ax,) = _panels(1, title)
     deg = np.degrees(rotation)
@@ -302,7 +301,6 @@ def band_figure(positions, radius, shear_at_particles, band: dict, profile_data,
     ax = axes[0]
     v = 100.0 * shear_at_particles
     lo, hi = _robust(v, np.ones(v.shape, dtype=bool) if scale_mask is None else np.asarray(scale_mask, dtype=bool))
-    from matplotlib.colors import Normalize
 
     pc = _disks(ax, positions, radius, v, cmap="magma", norm=Normalize(lo or 0.0, hi or 1.0), edge="none")
     _colorbar(fig, pc, ax, shear_label, lo is not None and (np.nanmin(v) < lo or np.nanmax(v) > hi))

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import checkpoint as ck
+from ..checkpoint import run_file
 from . import band as B
 from . import fields as F
 from .analysis import Analysis, Options, analyse
@@ -62,7 +63,6 @@ def family(run_dir: Path) -> list[Path]:
     """The runs of ``run_dir``'s branch family: run directories beside it (and beside the run
     the family was branched from) that branch, through ``biax branch``, from the same first run.
     The run itself comes first."""
-    from ..pipeline import run_file
 
     me = Path(run_dir).resolve()
     root = _root(me)
@@ -148,8 +148,7 @@ def write_report(run_dir: Path, options: Options | None = None, compare: list | 
                  figures: bool = True) -> dict:
     """Write ``run_dir/report/``; returns {"dir", "summary", "files": [names written]}.
     ``compare``: other run directories whose macro curves join the stress-strain figure."""
-    from . import figures as G
-    from ..pipeline import run_file
+    from . import figures as G  # matplotlib: loaded only when figures are drawn
 
     run_dir = Path(run_dir)
     opt = options or Options()

@@ -18,8 +18,11 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import __version__
 from .. import checkpoint as ck
 from .. import config as C
+from ..checkpoint import run_file
+from .analysis import band_from_run
 
 #: the fraction of the load's vertical-strain range at its end over which the residual friction
 #: angle is averaged
@@ -269,8 +272,6 @@ def summarize(run_dir: Path, *, band: dict | None = None) -> dict:
     shear-band result of :func:`biaxcli.report.analysis.band_from_run` when the caller has it
     already (the report command); otherwise it is computed here with the default options.
     """
-    from .. import __version__
-    from ..pipeline import run_file
 
     run_dir = Path(run_dir)
     path = run_file(run_dir)
@@ -297,7 +298,6 @@ def summarize(run_dir: Path, *, band: dict | None = None) -> dict:
     }
     out.update(macro(history.get("load", {}), cfg.servo.confining_stress))
     if band is None:
-        from .analysis import band_from_run
 
         band = band_from_run(run_dir)
     sb = dict(band)
