@@ -20,9 +20,14 @@ All arrays are those of :mod:`biaxcli.engine.state`.  ``energy`` is a [4] float6
 from __future__ import annotations
 
 import math
+from collections import namedtuple
 
 import numpy as np
 from numba import njit, prange
+
+#: the scalars of one :func:`run_steps` call: gravity (m/s^2), local damping alpha, time step (s),
+#: Verlet skin (m), rolling friction mu_r and rolling stiffness factor beta_r
+StepParameters = namedtuple("StepParameters", ["gx", "gy", "alpha", "dt", "skin", "mu_r", "kr_factor"])
 
 #: fastmath flags that keep NaN/inf semantics (blow-up detection relies on them)
 FAST = {"contract", "arcp", "nsz"}
@@ -75,6 +80,42 @@ def onset_window(vn, dt, a_bound):
     ``run_steps``).  The test is cheap and rarely true, so the common path reads no
     accelerations."""
     return 0.5 * dt * (abs(vn) + 0.5 * dt * a_bound)
+
+
+@njit(cache=True, inline="always")
+def normal_law(overlap, vn, v_bound, kn, ks, mass, acc, i, j, nx, ny, fn_last, dt, a_bound, visc_ratio):
+    """The normal contact law shared by ball-ball pairs and ball-wall contacts (one law for both,
+    as LAMMPS's GranularModel serves pair and wall contacts).
+
+    ``overlap`` U (Eq. 2, m) and ``vn`` (normal relative velocity of j to i at t - dt/2, m/s) of a
+    contact of particle ``j`` with particle ``i``, or with a wall when ``i < 0`` (infinite mass,
+    zero acceleration); ``v_bound`` >= |vn| (m/s) lets the onset test skip the normal; ``nx, ny``
+    the unit normal; ``fn_last`` the contact's normal force of the last step (N).  ``mass`` [n],
+    ``acc`` [n, 2] and ``a_bound`` as in :func:`onset_window`.  ``visc_ratio`` None compiles no
+    dashpots.  Returns (effective overlap u m, normal force Kn u N (Eq. 10), normal dashpot force
+    N, tangential dashpot coefficient N s/m); u <= 0 means the contact is open (zero force).
+    Inlined: it takes its caller's fastmath flags, so each kernel keeps its own arithmetic.
+    """
+    u = max(overlap, 0.0)
+    # rare: contact onset or release.  The first test bounds |vn| by v_bound so that it need not
+    # wait for the normal (measured ~3 % of the pair kernel)
+    if abs(overlap) < onset_window(v_bound, dt, a_bound) and abs(overlap) < onset_window(vn, dt, a_bound):
+        if i >= 0:
+            inv_m = 1.0 / mass[i] + 1.0 / mass[j]
+            a_other = (acc[j, 0] - acc[i, 0]) * nx + (acc[j, 1] - acc[i, 1]) * ny - fn_last * inv_m
+        else:
+            inv_m = 1.0 / mass[j]
+            a_other = acc[j, 0] * nx + acc[j, 1] * ny - fn_last * inv_m
+        u = onset_overlap(overlap, vn, a_other, kn * inv_m, dt)
+    fn = kn * u  # Eq. 10
+    fnd = 0.0
+    cs = 0.0
+    if visc_ratio is not None:  # decided when compiled: None compiles the law without dashpots
+        meff = mass[i] * mass[j] / (mass[i] + mass[j]) if i >= 0 else mass[j]
+        fnd = -2.0 * visc_ratio * math.sqrt(meff * kn) * vn
+        fnd = max(fnd, -fn) if fn > 0.0 else 0.0  # a dashpot never pulls the bodies together
+        cs = 2.0 * visc_ratio * math.sqrt(meff * ks) if fn > 0.0 else 0.0
+    return u, fn, fnd, cs
 
 
 @njit(cache=True, inline="always")
@@ -163,14 +204,10 @@ def ball_ball_forces(pos, vel, omega, radius, mass, acc, pair_i, pair_j, pair_pa
             kn = par_uniform[PAR_KN]
             ks = par_uniform[PAR_KS]
             mu = par_uniform[PAR_MU]
-        u = max(overlap, 0.0)
-        # rare: contact onset or release.  The first test bounds |vn| by |dvx| + |dvy| so that it
-        # need not wait for the normal (measured ~3 % of this kernel)
-        if abs(overlap) < onset_window(abs(dvx) + abs(dvy), dt, a_bound) and \
-                abs(overlap) < onset_window(vn, dt, a_bound):
-            inv_m = 1.0 / mass[i] + 1.0 / mass[j]
-            a_other = (acc[j, 0] - acc[i, 0]) * nx + (acc[j, 1] - acc[i, 1]) * ny - pair_fn[k] * inv_m
-            u = onset_overlap(overlap, vn, a_other, kn * inv_m, dt)
+        u, fn, fnd, cs = normal_law(overlap, vn, abs(dvx) + abs(dvy), kn, ks, mass, acc, i, j, nx, ny, pair_fn[k],
+                                    dt, a_bound, visc_ratio)
+        if visc_ratio is not None:
+            visc_total += -fnd * vn * dt
         arm_i = ri - 0.5 * overlap  # Eq. 3: contact point at x_i + arm_i n
         arm_j = rj - 0.5 * overlap
         tx = -ny
@@ -180,15 +217,6 @@ def ball_ball_forces(pos, vel, omega, radius, mass, acc, pair_i, pair_j, pair_pa
         # limit zero, which releases the shear spring (what it held counts as slip dissipation)
         # and zeroes every output.  Whether a candidate touches is unpredictable; the branch cost
         # ~11 % of this kernel (20k disks, docs/engine.md)
-        fn = kn * u  # Eq. 10
-        cs = 0.0
-        fnd = 0.0
-        if visc_ratio is not None:  # decided when compiled: None compiles the kernel without dashpots
-            meff = mass[i] * mass[j] / (mass[i] + mass[j])
-            fnd = -2.0 * visc_ratio * math.sqrt(meff * kn) * vn
-            fnd = max(fnd, -fn) if fn > 0.0 else 0.0  # a dashpot never pulls the disks together
-            cs = 2.0 * visc_ratio * math.sqrt(meff * ks) if fn > 0.0 else 0.0
-            visc_total += -fnd * vn * dt
         fnt = fn + fnd
         pair_fn[k] = fn
         if not shear:  # the same for every pair: predicted
@@ -217,7 +245,8 @@ def ball_wall_forces(pos, vel, omega, radius, mass, acc, wall_p, wall_w, wall_pa
 
     The overlap is ``r - d`` with d the signed distance of the centre from the wall line.
     ``wall_par [k, 3]`` = (Kn, ks, mu); ``acc`` and ``a_bound`` as in :func:`ball_ball_forces`
-    (a wall's own acceleration is taken as zero in the onset correction).  Writes ``wall_out [k, 4]`` = (force on the particle x, y
+    (a wall's own acceleration is taken as zero in the onset correction); the normal law is
+    :func:`normal_law`, the pairs' own, with ``visc_ratio`` None compiling it without dashpots.  Writes ``wall_out [k, 4]`` = (force on the particle x, y
     in N, its moment in N m, normal force in N), the shear history, and sums the force on each wall into ``w_force`` [w, 2].  Adds slip, viscous and wall work
     to ``energy``.
     """
@@ -232,43 +261,36 @@ def ball_wall_forces(pos, vel, omega, radius, mass, acc, wall_p, wall_w, wall_pa
         dvx = vel[p, 0] - w_vel[w, 0]
         dvy = vel[p, 1] - w_vel[w, 1]
         vn = dvx * nx + dvy * ny
-        u = max(overlap, 0.0)
-        if abs(overlap) < onset_window(vn, dt, a_bound):
-            inv_m = 1.0 / mass[p]
-            a_other = acc[p, 0] * nx + acc[p, 1] * ny - wall_out[c, WOUT_FN] * inv_m
-            u = onset_overlap(overlap, vn, a_other, wall_par[c, PAR_KN] * inv_m, dt)
+        kn = wall_par[c, PAR_KN]
+        ks = wall_par[c, PAR_KS]
+        u, fn, fnd, cs = normal_law(overlap, vn, vn, kn, ks, mass, acc, -1, p, nx, ny, wall_out[c, WOUT_FN], dt,
+                                    a_bound, visc_ratio)
         if u <= 0.0:
             if wall_fs[c] != 0.0:
                 # the contact opens: as for ball-ball pairs (zero Coulomb limit in _shear_update),
                 # what the shear spring still held counts as slip dissipation
                 vt = dvx * -ny + dvy * nx - omega[p] * (radius[p] - 0.5 * overlap)
-                slip = _shear_update(wall_fs[c], wall_par[c, PAR_KS], 0.0, 0.0, vt * dt, 0.0, vt)[2]
+                slip = _shear_update(wall_fs[c], ks, 0.0, 0.0, vt * dt, 0.0, vt)[2]
                 energy[E_FRICTION] += slip
+            # a branch, unlike the pairs: it stores exact +0.0 outputs and history (the branch-free
+            # form can leave -0.0, which the checkpoints would keep), and walls have few candidates
             wall_fs[c] = 0.0
             for q in range(4):
                 wall_out[c, q] = 0.0
             continue
+        if visc_ratio is not None:
+            energy[E_VISCOUS] += -fnd * vn * dt
         arm = radius[p] - 0.5 * overlap
         tx = -ny
         ty = nx
         vt = dvx * tx + dvy * ty - omega[p] * arm
-        kn = wall_par[c, PAR_KN]
-        ks = wall_par[c, PAR_KS]
-        fn = kn * u
-        cs = 0.0
-        fnd = 0.0
-        if visc_ratio > 0.0:
-            fnd = -2.0 * visc_ratio * math.sqrt(mass[p] * kn) * vn
-            if fn + fnd < 0.0:
-                fnd = -fn
-            cs = 2.0 * visc_ratio * math.sqrt(mass[p] * ks)
-            energy[E_VISCOUS] += -fnd * vn * dt
         fs_tot = 0.0
         if shear:
             fs_store, fs_tot, slip, pd = _shear_update(wall_fs[c], ks, wall_par[c, PAR_MU], fn, vt * dt, cs, vt)
             wall_fs[c] = fs_store
             energy[E_FRICTION] += slip
-            energy[E_VISCOUS] += -pd * dt
+            if visc_ratio is not None:
+                energy[E_VISCOUS] += -pd * dt
         fnt = fn + fnd
         fx = fnt * nx + fs_tot * tx
         fy = fnt * ny + fs_tot * ty
@@ -452,13 +474,16 @@ def gather_and_integrate(pos, vel, omega, theta, mass, inertia, force, acc, mome
 
 
 @njit(cache=True)
-def run_steps(nsteps, pos, vel, omega, theta, radius, mass, inertia, force, acc, moment, ext_force, fixed,
-              row_ptr, pair_i, pair_j, col_ptr, col_pair, pair_par, fs, pair_out, pair_fn,
-              wall_p, wall_w, wall_ptr, wall_par, wall_fs, wall_out,
-              w_point, w_normal, w_vel, w_force, ref_pos, ref_wall,
-              gx, gy, alpha, visc_ratio, dt, skin, energy, damp_frame, pair_mr, wall_mr, mu_r, kr_factor,
-              shear=True, par_uniform=None):
+def run_steps(nsteps, particles, contacts, walls, par, energy, damp_frame, visc_ratio=None, shear=True,
+              par_uniform=None):
     """Advance up to ``nsteps`` steps; stop early when the neighbour list must be rebuilt.
+
+    ``particles``, ``contacts``, ``walls``: the arrays of :class:`~biaxcli.engine.state.Particles`,
+    ``Contacts`` and ``Walls`` grouped as the named tuples of their ``arrays()`` (one field per
+    dataclass field, same names and shapes); ``par``: :class:`StepParameters`; ``energy`` [4] J
+    accumulators; ``damp_frame`` [6] (:func:`gather_and_integrate`).  Compile-time switches:
+    ``visc_ratio`` (None: no dashpots, else the fraction of critical damping), ``shear`` and
+    ``par_uniform`` (:func:`ball_ball_forces`).
 
     The list stays valid while no particle has moved more than skin/2 and no particle plus wall
     displacement exceeds the skin since the last rebuild.  Rolling resistance (``pair_mr``,
@@ -466,8 +491,12 @@ def run_steps(nsteps, pos, vel, omega, theta, radius, mass, inertia, force, acc,
     law and the rotation (``Simulation.shear_active``).  Returns (steps done, whether the list
     must be rebuilt before the next step).
     """
+    P, C, W = particles, contacts, walls
+    pos, vel, omega, acc, ext_force = P.positions, P.velocities, P.omega, P.acceleration, P.external_force
+    radius, mass = P.radius, P.mass
+    w_point, w_vel, ref_wall = W.point, W.velocity, C.ref_wall_points
+    gx, gy, dt, mu_r, kr_factor = par.gx, par.gy, par.dt, par.mu_r, par.kr_factor
     nw = w_point.shape[0]
-    wall_visc = 0.0 if visc_ratio is None else visc_ratio
     # one pass: any applied force (the membrane's, gravity)? the largest |acceleration| of the last step
     loaded = gx != 0.0 or gy != 0.0
     a_max2 = 0.0
@@ -478,21 +507,22 @@ def run_steps(nsteps, pos, vel, omega, theta, radius, mass, inertia, force, acc,
     for s in range(nsteps):
         # |a_n| <= 2 max|a| this step; the last step's maximum, doubled, stands in for it
         a_bound = 4.0 * a_max
-        slip, visc = ball_ball_forces(pos, vel, omega, radius, mass, acc, pair_i, pair_j, pair_par, fs,
-                                      pair_out, pair_fn, dt, visc_ratio, a_bound, shear, par_uniform)
+        slip, visc = ball_ball_forces(pos, vel, omega, radius, mass, acc, C.pair_i, C.pair_j, C.pair_par, C.fs,
+                                      C.pair_out, C.pair_fn, dt, visc_ratio, a_bound, shear, par_uniform)
         energy[E_FRICTION] += slip
         energy[E_VISCOUS] += visc
-        ball_wall_forces(pos, vel, omega, radius, mass, acc, wall_p, wall_w, wall_par, wall_fs, wall_out,
-                         w_point, w_normal, w_vel, w_force, dt, wall_visc, energy, a_bound, shear)
+        ball_wall_forces(pos, vel, omega, radius, mass, acc, C.wall_p, C.wall_w, C.wall_par, C.wall_fs, C.wall_out,
+                         w_point, W.normal, w_vel, W.force, dt, visc_ratio, energy, a_bound, shear)
         if mu_r > 0.0:
-            energy[E_FRICTION] += ball_ball_rolling(omega, radius, pair_i, pair_j, pair_par, pair_fn, pair_mr,
-                                                    pair_out, dt, mu_r, kr_factor)
-            energy[E_FRICTION] += ball_wall_rolling(omega, radius, wall_p, wall_par, wall_mr, wall_out, dt, mu_r,
-                                                    kr_factor)
-        damp, work, max_p, a_max = gather_and_integrate(pos, vel, omega, theta, mass, inertia, force, acc, moment,
-                                                 ext_force, fixed, row_ptr, col_ptr, col_pair, pair_out,
-                                                 wall_ptr, wall_out, gx, gy, alpha, dt, ref_pos, damp_frame,
-                                                 shear or mu_r > 0.0, loaded)
+            energy[E_FRICTION] += ball_ball_rolling(omega, radius, C.pair_i, C.pair_j, C.pair_par, C.pair_fn,
+                                                    C.pair_mr, C.pair_out, dt, mu_r, kr_factor)
+            energy[E_FRICTION] += ball_wall_rolling(omega, radius, C.wall_p, C.wall_par, C.wall_mr, C.wall_out, dt,
+                                                    mu_r, kr_factor)
+        damp, work, max_p, a_max = gather_and_integrate(pos, vel, omega, P.theta, mass, P.inertia, P.force, acc,
+                                                        P.moment, ext_force, P.fixed, C.row_ptr, C.col_ptr,
+                                                        C.col_pair, C.pair_out, C.wall_ptr, C.wall_out, gx, gy,
+                                                        par.alpha, dt, C.ref_positions, damp_frame,
+                                                        shear or mu_r > 0.0, loaded)
         energy[E_LOCAL_DAMPING] += damp
         energy[E_BOUNDARY_WORK] += work
         max_w = 0.0
@@ -502,6 +532,6 @@ def run_steps(nsteps, pos, vel, omega, theta, radius, mass, inertia, force, acc,
             ddx = w_point[w, 0] - ref_wall[w, 0]
             ddy = w_point[w, 1] - ref_wall[w, 1]
             max_w = max(max_w, math.sqrt(ddx * ddx + ddy * ddy))
-        if 2.0 * max_p > skin or max_p + max_w > skin:
+        if 2.0 * max_p > par.skin or max_p + max_w > par.skin:
             return s + 1, True
     return nsteps, False

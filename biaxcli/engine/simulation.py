@@ -158,16 +158,10 @@ class Simulation:
         shear = self.shear_active()
         while left > 0:
             c = self.contacts
-            done, stale = kernels.run_steps(
-                left, p.positions, p.velocities, p.omega, p.theta, p.radius, p.mass, p.inertia,
-                p.force, p.acceleration, p.moment, p.external_force, p.fixed,
-                c.row_ptr, c.pair_i, c.pair_j, c.col_ptr, c.col_pair, c.pair_par, c.fs, c.pair_out,
-                c.pair_fn,
-                c.wall_p, c.wall_w, c.wall_ptr, c.wall_par, c.wall_fs, c.wall_out,
-                w.point, w.normal, w.velocity, w.force, c.ref_positions, c.ref_wall_points,
-                self.gravity[0], self.gravity[1], self.local_damping, self.viscous_damping or None,
-                self.dt, self.skin, self.energy, self.damping_frame, c.pair_mr, c.wall_mr,
-                self.rolling_friction, self.rolling_stiffness, shear, c.par_uniform)
+            par = kernels.StepParameters(self.gravity[0], self.gravity[1], self.local_damping, self.dt, self.skin,
+                                         self.rolling_friction, self.rolling_stiffness)
+            done, stale = kernels.run_steps(left, p.arrays(), c.arrays(), w.arrays(), par, self.energy,
+                                            self.damping_frame, self.viscous_damping or None, shear, c.par_uniform)
             self.step_count += done
             self.time += done * self.dt
             left -= done

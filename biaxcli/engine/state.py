@@ -19,6 +19,7 @@ Sign conventions
 
 from __future__ import annotations
 
+from collections import namedtuple
 from dataclasses import dataclass, field, fields
 
 import numpy as np
@@ -124,6 +125,10 @@ class Particles:
             fixed=np.zeros(n, dtype=np.uint8),
         )
 
+    def arrays(self) -> "ParticleArrays":
+        """Every field as one named tuple (same names), the form the kernels take (kernels.run_steps)."""
+        return ParticleArrays(*(getattr(self, name) for name in ParticleArrays._fields))
+
     def subset(self, keep: np.ndarray) -> "Particles":
         """A copy holding only the rows ``keep`` (an index or boolean array)."""
         return Particles(**{f.name: getattr(self, f.name)[keep].copy() for f in fields(self)})
@@ -183,6 +188,10 @@ class Walls:
 
     def index(self, name: str) -> int:
         return self.names.index(name)
+
+    def arrays(self) -> "WallArrays":
+        """Every array field (not ``names``) as one named tuple, the form the kernels take."""
+        return WallArrays(*(getattr(self, name) for name in WallArrays._fields))
 
     def copy(self) -> "Walls":
         return Walls(**{f.name: (list(getattr(self, f.name)) if f.name == "names" else getattr(self, f.name).copy()) for f in fields(self)})
@@ -285,5 +294,16 @@ class Contacts:
     wall_ks = property(lambda self: self.wall_par[:, 1])
     wall_mu = property(lambda self: self.wall_par[:, 2])
 
+    def arrays(self) -> "ContactArrays":
+        """Every field as one named tuple (same names), the form the kernels take."""
+        return ContactArrays(*(getattr(self, name) for name in ContactArrays._fields))
+
     def copy(self) -> "Contacts":
         return Contacts(**{f.name: getattr(self, f.name).copy() for f in fields(self)})
+
+
+# The kernels' view of the state: one named tuple per dataclass, built from its fields, so that a new
+# field reaches kernels.run_steps without touching its signature or Simulation.run.
+ParticleArrays = namedtuple("ParticleArrays", [f.name for f in fields(Particles)])
+WallArrays = namedtuple("WallArrays", [f.name for f in fields(Walls) if f.name != "names"])
+ContactArrays = namedtuple("ContactArrays", [f.name for f in fields(Contacts)])
