@@ -40,13 +40,11 @@ Errors in the file (missing, not HDF5, truncated, foreign, newer schema, checksu
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import datetime
 import errno
 import hashlib
 import io
 import json
-import math
 import os
 import re
 from pathlib import Path
@@ -61,10 +59,6 @@ FORMAT = "biax-run"
 #: label of the checkpoint written when a stage ends / mid-stage
 END = "end"
 PARTIAL = "partial"
-
-#: simulation parameters stored as checkpoint attrs (besides the counters)
-SIM_PARAMETERS = ("local_damping", "viscous_damping", "gravity", "timestep_factor", "fixed_timestep",
-                  "skin", "thickness", "rolling_friction", "rolling_stiffness")
 
 _NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
 
@@ -424,8 +418,6 @@ def save_checkpoint(path, sim, stage: str, label: str, stage_state: dict | None 
     checkpoints of the same stage are removed (the latest partial per stage and every end
     checkpoint are kept).
     """
-    from .engine.neighbors import PRIMARY_FIELDS
-
     _check_name("stage", stage)
     _check_name("label", label)
     kind = END if label == END else PARTIAL
@@ -450,38 +442,21 @@ def save_checkpoint(path, sim, stage: str, label: str, stage_state: dict | None 
         a = g.attrs
         a["stage"] = stage
         a["label"] = kind
-        a["step_count"] = np.int64(sim.step_count)
-        a["time"] = np.float64(sim.time)
-        a["dt"] = np.float64(sim.dt)
-        a["rebuilds"] = np.int64(sim.rebuilds)
-        a["local_damping"] = np.float64(sim.local_damping)
-        a["viscous_damping"] = np.float64(sim.viscous_damping)
-        a["gravity"] = np.asarray(sim.gravity, dtype=np.float64).reshape(2)
-        a["timestep_factor"] = np.float64(sim.timestep_factor)
-        a["fixed_timestep"] = np.float64(math.nan if sim.fixed_timestep is None else sim.fixed_timestep)
-        a["skin"] = np.float64(sim.skin)
-        a["thickness"] = np.float64(sim.thickness)
-        a["rolling_friction"] = np.float64(sim.rolling_friction)
-        a["rolling_stiffness"] = np.float64(sim.rolling_stiffness)
+        state = sim.state_dict()
+        for key, value in state["scalars"].items():
+            a[key] = value
         a["saved"] = _now()
         if rng_json is not None:
             a["rng_state"] = rng_json
-        g.create_dataset("energy", data=np.asarray(sim.energy, dtype=np.float64))
-
-        gp = g.create_group("particles")
-        for fld in dataclasses.fields(sim.particles):
-            gp.create_dataset(fld.name, data=np.ascontiguousarray(getattr(sim.particles, fld.name)))
-        gw = g.create_group("walls")
-        for fld in dataclasses.fields(sim.walls):
-            value = getattr(sim.walls, fld.name)
-            if fld.name == "names":
-                gw.create_dataset("names", data=np.array([str(s) for s in value], dtype=object).reshape(-1),
-                                  dtype=h5py.string_dtype("utf-8"))
-            else:
-                gw.create_dataset(fld.name, data=np.ascontiguousarray(value))
-        gc = g.create_group("contacts")
-        for fld in PRIMARY_FIELDS:
-            gc.create_dataset(fld, data=np.ascontiguousarray(getattr(sim.contacts, fld)))
+        g.create_dataset("energy", data=state["energy"])
+        for group in sim.state_layout():
+            sub = g.create_group(group)
+            for key, value in state[group].items():
+                if isinstance(value, list):  # the wall names
+                    sub.create_dataset(key, data=np.array([str(s) for s in value], dtype=object).reshape(-1),
+                                       dtype=h5py.string_dtype("utf-8"))
+                else:
+                    sub.create_dataset(key, data=value)
         gs = g.create_group("stage_state")
         for key, kind, value in items:
             if kind == "attr":
@@ -519,9 +494,7 @@ def load_checkpoint(path, name: str | None = None, stage: str | None = None):
     name, stage, label, step_count, time, dt, rebuilds, saved.  Continuing the returned
     simulation gives bit-identical results to continuing the one that was saved.
     """
-    from .engine import Particles, Simulation, Walls
-    from .engine.neighbors import OPTIONAL_FIELDS, PRIMARY_FIELDS, contacts_from_arrays
-    from .engine.state import PARTICLE_OPTIONAL_FIELDS
+    from .engine import Simulation
 
     path = Path(path)
     with _reading(path) as f:
@@ -529,48 +502,21 @@ def load_checkpoint(path, name: str | None = None, stage: str | None = None):
         g = f["checkpoints"][chosen]
         _verify(g, path)
         a = {k: _py(v) for k, v in g.attrs.items()}
-
-        def arrays(sub: str, names) -> dict:
-            grp = g[sub]
-            missing = [n for n in names if n not in grp]
+        state = {"scalars": a, "energy": g["energy"][()]}
+        for group, (names, optional) in Simulation.state_layout().items():
+            grp = g[group]
+            missing = [n for n in names if n not in grp and n not in optional]
             if missing:
-                raise CheckpointError(f"{path}: checkpoint {chosen}: {sub}/ lacks {', '.join(missing)}")
-            return {n: grp[n][()] for n in names}
-
-        pfields = [fl.name for fl in dataclasses.fields(Particles)]
-        # fields written by biax versions after the file's: zeros (for the accelerations: the first
-        # step's onset correction then works from the half-step velocity alone)
-        optional = [n for n in PARTICLE_OPTIONAL_FIELDS if n not in g["particles"]]
-        pdata = arrays("particles", [n for n in pfields if n not in optional])
-        for name in optional:
-            pdata[name] = np.zeros_like(pdata["force"])
-        particles = Particles(**pdata)
-        wfields = [fl.name for fl in dataclasses.fields(Walls) if fl.name != "names"]
-        wdata = arrays("walls", wfields + ["names"])
-        names = [str(s) for s in g["walls"]["names"].asstr()[()].reshape(-1).tolist()]
-        wdata["names"] = names
-        walls = Walls(**wdata)
-        stored = arrays("contacts", [n for n in PRIMARY_FIELDS if n not in OPTIONAL_FIELDS or n in g["contacts"]])
-        energy = np.array(g["energy"][()], dtype=np.float64)
+                raise CheckpointError(f"{path}: checkpoint {chosen}: {group}/ lacks {', '.join(missing)}")
+            state[group] = {n: (grp[n].asstr()[()].reshape(-1).tolist() if h5py.check_string_dtype(grp[n].dtype)
+                                else grp[n][()]) for n in names if n in grp}
         stage_state = _read_stage_state(g["stage_state"])
         rng_json = a.get("rng_state")
 
-    fixed = float(a["fixed_timestep"])
-    sim = Simulation(particles, walls, local_damping=float(a["local_damping"]),
-                     viscous_damping=float(a["viscous_damping"]),
-                     gravity=tuple(float(x) for x in np.asarray(a["gravity"]).reshape(2)),
-                     timestep_factor=float(a["timestep_factor"]),
-                     timestep=None if math.isnan(fixed) else fixed,
-                     skin=float(a["skin"]), thickness=float(a["thickness"]),
-                     rolling_friction=float(a.get("rolling_friction", 0.0)),
-                     rolling_stiffness=float(a.get("rolling_stiffness", 1.0)))
-    # the constructor rebuilt the neighbour list: restore the stored one and the counters
-    sim.contacts = contacts_from_arrays(particles, walls, stored)
-    sim.dt = float(a["dt"])
-    sim.step_count = int(a["step_count"])
-    sim.time = float(a["time"])
-    sim.rebuilds = int(a["rebuilds"])
-    sim.energy = energy
+    try:
+        sim = Simulation.from_state_dict(state)
+    except KeyError as exc:
+        raise CheckpointError(f"{path}: checkpoint {chosen}: {exc.args[0]}") from None
     rng_state = None if rng_json is None else json.loads(rng_json)
     info = {"name": chosen, "stage": str(a["stage"]), "label": str(a["label"]), "step_count": sim.step_count,
             "time": sim.time, "dt": sim.dt, "rebuilds": sim.rebuilds, "saved": a.get("saved")}

@@ -13,13 +13,14 @@ Example::
 from __future__ import annotations
 
 import math
+from dataclasses import fields
 
 import numpy as np
 from numba import njit
 
 from . import kernels, measure
-from .neighbors import build_contacts, pair_parameters
-from .state import Contacts, Particles, Walls
+from .neighbors import OPTIONAL_FIELDS, PRIMARY_FIELDS, build_contacts, contacts_from_arrays, pair_parameters
+from .state import PARTICLE_OPTIONAL_FIELDS, Contacts, Particles, Walls
 
 # the per-particle arrays of Particles, in its field order
 _PARTICLE_FIELDS = ("positions", "velocities", "omega", "theta", "radius", "mass", "inertia", "kn", "ks", "mu",
@@ -72,6 +73,16 @@ def critical_timestep(particles: Particles, contacts: Contacts, rolling_stiffnes
                                     c.wall_p, c.wall_par, float(rolling_stiffness)))
 
 
+#: the scalars of Simulation.state_dict(), in the order they are stored: counters, then the
+#: parameters (attribute names; ``fixed_timestep`` is the ``timestep`` keyword, nan = none)
+STATE_COUNTERS = ("step_count", "time", "dt", "rebuilds")
+STATE_PARAMETERS = ("local_damping", "viscous_damping", "gravity", "timestep_factor", "fixed_timestep", "skin",
+                    "thickness", "rolling_friction", "rolling_stiffness")
+#: parameters a stored state may lack (written by biax versions before they existed): the
+#: constructor's defaults then hold
+STATE_OPTIONAL_PARAMETERS = ("rolling_friction", "rolling_stiffness")
+
+
 class Simulation:
     """Steps an assembly of disks with walls (Eqs. 1-13).
 
@@ -117,6 +128,69 @@ class Simulation:
         self.contacts: Contacts | None = None
         self.dt = math.nan
         self.rebuild()
+
+    # -- state -----------------------------------------------------------------------------
+    @staticmethod
+    def state_layout() -> dict:
+        """The array groups of :meth:`state_dict`: group -> (its fields, those a stored state may lack)."""
+        return {"particles": (tuple(f.name for f in fields(Particles)), PARTICLE_OPTIONAL_FIELDS),
+                "walls": (tuple(f.name for f in fields(Walls)), ()),
+                "contacts": (PRIMARY_FIELDS, OPTIONAL_FIELDS)}
+
+    def state_dict(self) -> dict:
+        """Everything needed to continue this simulation bit for bit (the checkpoint's content).
+
+        ``{"scalars": {name: numpy scalar or [2] array}, "energy": [4], "particles": {field: array},
+        "walls": {field: array, "names": list of str}, "contacts": {field: array}}`` with the
+        scalars of ``STATE_COUNTERS + STATE_PARAMETERS`` (int64 / float64; ``fixed_timestep`` nan
+        for none, ``gravity`` [2]) and the groups of :meth:`state_layout`.  The arrays are the
+        simulation's own (not copies).  The damping frame is not part of it: stages set it.
+        """
+        scalars = {}
+        for name in STATE_COUNTERS + STATE_PARAMETERS:
+            value = getattr(self, name)
+            if name == "gravity":
+                value = np.asarray(value, dtype=np.float64).reshape(2)
+            elif name == "fixed_timestep":
+                value = np.float64(math.nan if value is None else value)
+            else:
+                value = np.int64(value) if isinstance(value, (int, np.integer)) else np.float64(value)
+            scalars[name] = value
+        state = {"scalars": scalars, "energy": np.asarray(self.energy, dtype=np.float64)}
+        owners = {"particles": self.particles, "walls": self.walls, "contacts": self.contacts}
+        for group, (names, _) in self.state_layout().items():
+            state[group] = {name: (list(getattr(owners[group], name)) if name == "names"
+                                   else np.ascontiguousarray(getattr(owners[group], name))) for name in names}
+        return state
+
+    @classmethod
+    def from_state_dict(cls, state: dict) -> "Simulation":
+        """The simulation :meth:`state_dict` describes; continuing it gives bit-identical results.
+
+        Accepts a state that lacks ``STATE_OPTIONAL_PARAMETERS`` (constructor defaults) or the
+        optional fields of :meth:`state_layout` (zeros).  Raises ``KeyError`` naming what else is missing.
+        """
+        sc = state["scalars"]
+        missing = [n for n in STATE_COUNTERS + STATE_PARAMETERS if n not in sc and n not in STATE_OPTIONAL_PARAMETERS]
+        if missing:
+            raise KeyError(f"the state lacks {', '.join(missing)}")
+        pdata = dict(state["particles"])
+        for name in PARTICLE_OPTIONAL_FIELDS:
+            if name not in pdata:  # for the accelerations: the first step's onset correction then
+                pdata[name] = np.zeros_like(pdata["force"])  # works from the half-step velocity alone
+        particles = Particles(**pdata)
+        walls = Walls(**{**state["walls"], "names": [str(s) for s in state["walls"]["names"]]})
+        fixed = float(sc["fixed_timestep"])
+        keywords = {n: sc[n] for n in STATE_PARAMETERS if n in sc and n != "fixed_timestep"}
+        sim = cls(particles, walls, timestep=None if math.isnan(fixed) else fixed, **keywords)
+        # the constructor rebuilt the neighbour list: restore the stored one and the counters
+        sim.contacts = contacts_from_arrays(particles, walls, state["contacts"])
+        sim.dt = float(sc["dt"])
+        sim.step_count = int(sc["step_count"])
+        sim.time = float(sc["time"])
+        sim.rebuilds = int(sc["rebuilds"])
+        sim.energy = np.array(state["energy"], dtype=np.float64)
+        return sim
 
     # -- neighbour list and time step -------------------------------------------------------
     def rebuild(self) -> None:
