@@ -83,13 +83,14 @@ def onset_window(vn, dt, a_bound):
 
 
 @njit(cache=True, inline="always")
-def normal_law(overlap, vn, v_bound, kn, ks, mass, acc, i, j, nx, ny, fn_last, dt, a_bound, visc_ratio):
+def normal_law(overlap, vn, v_bound, kn, ks, mass, acc, i, j, nx, ny, fn_last, dt, a_bound, visc_ratio, wall=None):
     """The normal contact law shared by ball-ball pairs and ball-wall contacts (one law for both,
     as LAMMPS's GranularModel serves pair and wall contacts).
 
     ``overlap`` U (Eq. 2, m) and ``vn`` (normal relative velocity of j to i at t - dt/2, m/s) of a
-    contact of particle ``j`` with particle ``i``, or with a wall when ``i < 0`` (infinite mass,
-    zero acceleration); ``v_bound`` >= |vn| (m/s) lets the onset test skip the normal; ``nx, ny``
+    contact of particle ``j`` with particle ``i``, or, with ``wall`` not None (decided when
+    compiled, so that each kernel's arithmetic is its own), with a wall (infinite mass, zero
+    acceleration; ``i`` unused); ``v_bound`` >= |vn| (m/s) lets the onset test skip the normal; ``nx, ny``
     the unit normal; ``fn_last`` the contact's normal force of the last step (N).  ``mass`` [n],
     ``acc`` [n, 2] and ``a_bound`` as in :func:`onset_window`.  ``visc_ratio`` None compiles no
     dashpots.  Returns (effective overlap u m, normal force Kn u N (Eq. 10), normal dashpot force
@@ -100,7 +101,7 @@ def normal_law(overlap, vn, v_bound, kn, ks, mass, acc, i, j, nx, ny, fn_last, d
     # rare: contact onset or release.  The first test bounds |vn| by v_bound so that it need not
     # wait for the normal (measured ~3 % of the pair kernel)
     if abs(overlap) < onset_window(v_bound, dt, a_bound) and abs(overlap) < onset_window(vn, dt, a_bound):
-        if i >= 0:
+        if wall is None:
             inv_m = 1.0 / mass[i] + 1.0 / mass[j]
             a_other = (acc[j, 0] - acc[i, 0]) * nx + (acc[j, 1] - acc[i, 1]) * ny - fn_last * inv_m
         else:
@@ -111,7 +112,7 @@ def normal_law(overlap, vn, v_bound, kn, ks, mass, acc, i, j, nx, ny, fn_last, d
     fnd = 0.0
     cs = 0.0
     if visc_ratio is not None:  # decided when compiled: None compiles the law without dashpots
-        meff = mass[i] * mass[j] / (mass[i] + mass[j]) if i >= 0 else mass[j]
+        meff = mass[i] * mass[j] / (mass[i] + mass[j]) if wall is None else mass[j]
         fnd = -2.0 * visc_ratio * math.sqrt(meff * kn) * vn
         fnd = max(fnd, -fn) if fn > 0.0 else 0.0  # a dashpot never pulls the bodies together
         cs = 2.0 * visc_ratio * math.sqrt(meff * ks) if fn > 0.0 else 0.0
@@ -264,7 +265,7 @@ def ball_wall_forces(pos, vel, omega, radius, mass, acc, wall_p, wall_w, wall_pa
         kn = wall_par[c, PAR_KN]
         ks = wall_par[c, PAR_KS]
         u, fn, fnd, cs = normal_law(overlap, vn, vn, kn, ks, mass, acc, -1, p, nx, ny, wall_out[c, WOUT_FN], dt,
-                                    a_bound, visc_ratio)
+                                    a_bound, visc_ratio, True)
         if u <= 0.0:
             if wall_fs[c] != 0.0:
                 # the contact opens: as for ball-ball pairs (zero Coulomb limit in _shear_update),
