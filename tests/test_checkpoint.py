@@ -13,11 +13,12 @@ from biaxcli.bench import box_walls, synthetic_packing
 from biaxcli.checkpoint import CheckpointError
 from biaxcli.engine import Particles, Simulation
 from biaxcli.engine.neighbors import PRIMARY_FIELDS
+from biaxcli.engine.simulation import STATE_COUNTERS, STATE_PARAMETERS
 
 CONFIG = '[run]\nname = "test"\n\n[specimen]\nparticles = 50\n'
 
 
-def make_sim(timestep=None, steps=100) -> Simulation:
+def make_sim(timestep=None, steps=100, **options) -> Simulation:
     pos, r = synthetic_packing(50)
     rng = np.random.default_rng(1)
     vel = rng.normal(scale=0.05, size=pos.shape)
@@ -25,7 +26,8 @@ def make_sim(timestep=None, steps=100) -> Simulation:
     w = box_walls(pos, r, 1e6, 1e6, 0.3)
     w.velocity[w.index("top")] = (0.0, -0.02)
     w.velocity[w.index("right")] = (-0.01, 0.0)
-    sim = Simulation(p, w, local_damping=0.1, viscous_damping=0.05, gravity=(0.0, -9.81), timestep=timestep)
+    sim = Simulation(p, w, local_damping=0.1, viscous_damping=0.05, gravity=(0.0, -9.81), timestep=timestep,
+                     **options)
     sim.run(steps)
     return sim
 
@@ -56,8 +58,7 @@ def assert_same_state(a: Simulation, b: Simulation):
         x, y = getattr(a.contacts, f.name), getattr(b.contacts, f.name)
         assert x.dtype == y.dtype and np.array_equal(x, y), f.name
     assert np.array_equal(a.energy, b.energy)
-    for attr in ("local_damping", "viscous_damping", "gravity", "timestep_factor", "fixed_timestep", "skin",
-                 "thickness", "step_count", "time", "rebuilds", "dt"):
+    for attr in STATE_COUNTERS + STATE_PARAMETERS:
         assert getattr(a, attr) == getattr(b, attr), attr
 
 
@@ -82,6 +83,29 @@ def test_round_trip_and_bit_identical_continuation(tmp_path, timestep):
         assert np.array_equal(getattr(original.particles, attr), getattr(loaded.particles, attr)), attr
     assert np.array_equal(original.contacts.fs, loaded.contacts.fs)
     assert_same_state(original, loaded)
+
+
+def test_contact_conventions_stored_only_when_not_default(tmp_path):
+    """onset_correction and lever_arm (issue 20): optional attrs, absent at their defaults (so a
+    default run writes what earlier versions wrote), restored and continued bit for bit."""
+    path = tmp_path / "run.h5"
+    ck.create_run(path, CONFIG)
+    default = ck.save_checkpoint(path, make_sim(steps=20), "a", "end")
+    lammps = make_sim(steps=20, onset_correction=False, lever_arm="radius")
+    other = ck.save_checkpoint(path, lammps, "b", "end")
+    with h5py.File(path, "r") as f:
+        assert "onset_correction" not in f["checkpoints"][default].attrs
+        assert "lever_arm" not in f["checkpoints"][default].attrs
+        assert f["checkpoints"][other].attrs["lever_arm"] == "radius"
+        assert not f["checkpoints"][other].attrs["onset_correction"]
+    loaded = ck.load_checkpoint(path, name=default)[0]
+    assert loaded.onset_correction is True and loaded.lever_arm == "contact_point"
+    loaded = ck.load_checkpoint(path, name=other)[0]
+    assert loaded.onset_correction is False and loaded.lever_arm == "radius"
+    assert_same_state(lammps, loaded)
+    lammps.run(100)
+    loaded.run(100)
+    assert_same_state(lammps, loaded)
 
 
 def test_stage_state_and_rng_round_trip(run, sim):

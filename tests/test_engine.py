@@ -515,3 +515,66 @@ def test_fixed_timestep_is_honoured():
     lone = Simulation(free, timestep=dt)
     lone.run(1000)
     assert np.allclose(free.positions[0], (1.0 + 0.3 * 1000 * dt, 1.0 - 0.2 * 1000 * dt), rtol=1e-12, atol=0.0)
+
+
+# ------------------------------------------------------------------------------------------------
+# LAMMPS's conventions (issue 20): no onset correction, the shear force acting at the radius
+
+
+def _hooke_history(kn, kt, mu, delta, vt, r_i, r_j, dt):
+    """LAMMPS's Hooke law with shear history, first step of a contact (zero history, no damping):
+    F_n = kn delta, F_t = -kt (vt dt) limited to mu F_n, vt the relative tangential velocity of
+    the contact points taken at the radii (pair_style gran/hooke/history and fix wall/gran
+    hooke/history, https://docs.lammps.org/pair_gran.html and fix_wall_gran.html).  Returns
+    (F_n, F_t along t = (-n_y, n_x) on j, moment on i, moment on j); a wall has r_i = 0."""
+    fn = kn * delta
+    ft = min(max(-kt * vt * dt, -mu * fn), mu * fn)
+    return fn, ft, -r_i * ft, -r_j * ft
+
+
+@pytest.mark.parametrize("mu", [10.0, 0.05])  # sticks, slides
+def test_lammps_conventions_give_hooke_history_forces(mu):
+    dt, delta = 1e-7, 2e-9  # s; m, inside the onset window (|vn| dt / 2 = 2.5e-9 m), so the correction would act
+    ri, rj = R, 1.3 * R
+    kn_i, kn_j, kw = KN, 2.0 * KN, 3.0 * KN
+    angle = 0.3
+    n = np.array([math.cos(angle), math.sin(angle)])
+    t = np.array([-n[1], n[0]])
+    d = ri + rj - delta
+    # a pair well above the floor, and a third disk on the floor out of the pair's reach
+    p = Particles.from_arrays([[0.0, 0.01], (0.0, 0.01) + d * n, [0.1, R - delta]], [ri, rj, R], density=RHO,
+                              kn=[kn_i, kn_j, KN], ks=[kn_i, kn_j, KN], mu=mu)
+    p.velocities[:] = [0.02 * t + 0.03 * n, -0.02 * n - 0.01 * t, (0.03, -0.05)]
+    p.omega[:] = [40.0, -25.0, 30.0]
+    w = Walls()
+    w.add("floor", (0.0, 0.0), (0.0, 1.0), kn=kw, ks=kw, mu=mu)
+    sims = {}
+    for onset, arm in [(False, "radius"), (True, "contact_point")]:
+        sim = Simulation(p.copy(), w.copy(), local_damping=0.0, timestep=dt, onset_correction=onset,
+                         lever_arm=arm)
+        assert sim.contacts.n_pairs == 1 and sim.contacts.n_wall == 1
+        sim.run(1)
+        sims[arm] = sim
+    c = sims["radius"].contacts
+    # the closed form on the geometry as stored (the overlap is a difference of rounded positions)
+    dx, dy = p.positions[1] - p.positions[0]
+    d = math.sqrt(dx * dx + dy * dy)
+    n, delta_pair = np.array([dx, dy]) / d, ri + rj - d
+    t = np.array([-n[1], n[0]])
+    dv = p.velocities[1] - p.velocities[0]
+    vt = dv @ t - p.omega[1] * rj - p.omega[0] * ri
+    fn, ft, tq_i, tq_j = _hooke_history(series(kn_i, kn_j), series(kn_i, kn_j), mu, delta_pair, vt, ri, rj, dt)
+    assert (mu * fn > abs(series(kn_i, kn_j) * vt * dt)) == (mu == 10.0)  # the case it is meant to be
+    got = np.array([c.fn[0], c.fx[0], c.fy[0], c.tq_i[0], c.tq_j[0]])
+    want = np.array([fn, *(fn * n + ft * t), tq_i, tq_j])
+    assert np.allclose(got, want, rtol=1e-12, atol=0.0), (got, want)
+    # the wall: the disk is j, the wall an i of infinite mass at rest, with no radius
+    vt_w = p.velocities[2] @ np.array([-1.0, 0.0]) - p.omega[2] * R
+    fn, ft, _, tq = _hooke_history(series(KN, kw), series(KN, kw), mu, R - p.positions[2, 1], vt_w, 0.0, R, dt)
+    got = np.array([c.wall_fn[0], c.wall_fx[0], c.wall_fy[0], c.wall_tq[0]])
+    want = np.array([fn, -ft, fn, tq])
+    assert np.allclose(got, want, rtol=1e-12, atol=0.0), (got, want)
+    # biax's own conventions differ on this contact: the onset correction and the lever arm act
+    d = sims["contact_point"].contacts
+    assert abs(d.fn[0] / c.fn[0] - 1.0) > 1e-3 and abs(d.wall_fn[0] / c.wall_fn[0] - 1.0) > 1e-3
+    assert d.tq_i[0] != c.tq_i[0]

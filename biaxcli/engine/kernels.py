@@ -83,7 +83,8 @@ def onset_window(vn, dt, a_bound):
 
 
 @njit(cache=True, inline="always")
-def normal_law(overlap, vn, v_bound, kn, ks, mass, acc, i, j, nx, ny, fn_last, dt, a_bound, visc_ratio, wall=None):
+def normal_law(overlap, vn, v_bound, kn, ks, mass, acc, i, j, nx, ny, fn_last, dt, a_bound, visc_ratio, onset,
+               wall=None):
     """The normal contact law shared by ball-ball pairs and ball-wall contacts (one law for both,
     as LAMMPS's GranularModel serves pair and wall contacts).
 
@@ -93,14 +94,16 @@ def normal_law(overlap, vn, v_bound, kn, ks, mass, acc, i, j, nx, ny, fn_last, d
     acceleration; ``i`` unused); ``v_bound`` >= |vn| (m/s) lets the onset test skip the normal; ``nx, ny``
     the unit normal; ``fn_last`` the contact's normal force of the last step (N).  ``mass`` [n],
     ``acc`` [n, 2] and ``a_bound`` as in :func:`onset_window`.  ``visc_ratio`` None compiles no
-    dashpots.  Returns (effective overlap u m, normal force Kn u N (Eq. 10), normal dashpot force
+    dashpots; ``onset`` None compiles it without the onset correction (:func:`onset_overlap`):
+    plain central differences, Fn = Kn max(U, 0), as in PFC and LAMMPS.  Returns (effective overlap u m, normal force Kn u N (Eq. 10), normal dashpot force
     N, tangential dashpot coefficient N s/m); u <= 0 means the contact is open (zero force).
     Inlined: it takes its caller's fastmath flags, so each kernel keeps its own arithmetic.
     """
     u = max(overlap, 0.0)
     # rare: contact onset or release.  The first test bounds |vn| by v_bound so that it need not
     # wait for the normal (measured ~3 % of the pair kernel)
-    if abs(overlap) < onset_window(v_bound, dt, a_bound) and abs(overlap) < onset_window(vn, dt, a_bound):
+    if onset is not None and abs(overlap) < onset_window(v_bound, dt, a_bound) and \
+            abs(overlap) < onset_window(vn, dt, a_bound):
         if wall is None:
             inv_m = 1.0 / mass[i] + 1.0 / mass[j]
             a_other = (acc[j, 0] - acc[i, 0]) * nx + (acc[j, 1] - acc[i, 1]) * ny - fn_last * inv_m
@@ -117,6 +120,16 @@ def normal_law(overlap, vn, v_bound, kn, ks, mass, acc, i, j, nx, ny, fn_last, d
         fnd = max(fnd, -fn) if fn > 0.0 else 0.0  # a dashpot never pulls the bodies together
         cs = 2.0 * visc_ratio * math.sqrt(meff * ks) if fn > 0.0 else 0.0
     return u, fn, fnd, cs
+
+
+@njit(cache=True, inline="always")
+def lever_arm(r, overlap, arm_radius):
+    """Distance (m) from a particle's centre to where its contact's shear force acts: the contact
+    point of Eq. 3, r - U/2 (PFC's), or with ``arm_radius`` not None (decided when compiled) the
+    radius r (LAMMPS's gran/hooke/history)."""
+    if arm_radius is not None:
+        return r
+    return r - 0.5 * overlap
 
 
 @njit(cache=True, inline="always")
@@ -149,7 +162,7 @@ def _shear_update(fs_old, ks, mu, fn, du, cs, vt):
 
 @njit(parallel=True, cache=True, fastmath=FAST)
 def ball_ball_forces(pos, vel, omega, radius, mass, acc, pair_i, pair_j, pair_par, fs, pair_out, pair_fn, dt,
-                     visc_ratio, a_bound, shear=True, par_uniform=None):
+                     visc_ratio, a_bound, shear=True, par_uniform=None, onset=True, arm_radius=None):
     """Forces of every candidate pair at time t; parallel over the pairs.
 
     Shapes: pos, vel, acc [n, 2] (acc: the accelerations of the last step, m/s^2, read only near
@@ -162,7 +175,9 @@ def ball_ball_forces(pos, vel, omega, radius, mass, acc, pair_i, pair_j, pair_pa
     law: the same forces, without its arithmetic (Simulation decides, see ``shear_active``).
     Compiled cases (numba prunes an ``is None`` test on an argument when it compiles):
     ``visc_ratio`` None, no dashpots (their never-taken arithmetic cost ~4 ns per particle-step);
-    ``par_uniform`` = (Kn, ks, mu) shared by every pair instead of the rows of ``pair_par``.
+    ``par_uniform`` = (Kn, ks, mu) shared by every pair instead of the rows of ``pair_par``;
+    ``onset`` None, no onset correction (:func:`normal_law`); ``arm_radius`` not None, the shear
+    force acts at the radius instead of the contact point (:func:`lever_arm`).
 
     One flat loop over the pairs rather than rows of the half list: rows hold 2-4 pairs, and the
     exit of such a short inner loop is mispredicted about once a row (measured in the full step,
@@ -206,11 +221,11 @@ def ball_ball_forces(pos, vel, omega, radius, mass, acc, pair_i, pair_j, pair_pa
             ks = par_uniform[PAR_KS]
             mu = par_uniform[PAR_MU]
         u, fn, fnd, cs = normal_law(overlap, vn, abs(dvx) + abs(dvy), kn, ks, mass, acc, i, j, nx, ny, pair_fn[k],
-                                    dt, a_bound, visc_ratio)
+                                    dt, a_bound, visc_ratio, onset)
         if visc_ratio is not None:
             visc_total += -fnd * vn * dt
-        arm_i = ri - 0.5 * overlap  # Eq. 3: contact point at x_i + arm_i n
-        arm_j = rj - 0.5 * overlap
+        arm_i = lever_arm(ri, overlap, arm_radius)  # Eq. 3: contact point at x_i + arm_i n
+        arm_j = lever_arm(rj, overlap, arm_radius)
         tx = -ny
         ty = nx
         vt = dvx * tx + dvy * ty - omega[j] * arm_j - omega[i] * arm_i
@@ -241,7 +256,8 @@ def ball_ball_forces(pos, vel, omega, radius, mass, acc, pair_i, pair_j, pair_pa
 
 @njit(cache=True)
 def ball_wall_forces(pos, vel, omega, radius, mass, acc, wall_p, wall_w, wall_par, wall_fs, wall_out,
-                     w_point, w_normal, w_vel, w_force, dt, visc_ratio, energy, a_bound, shear=True):
+                     w_point, w_normal, w_vel, w_force, dt, visc_ratio, energy, a_bound, shear=True, onset=True,
+                     arm_radius=None):
     """Forces between particles and walls at time t (Eqs. 1-3 and 10-13, ball-wall case).
 
     The overlap is ``r - d`` with d the signed distance of the centre from the wall line.
@@ -265,12 +281,12 @@ def ball_wall_forces(pos, vel, omega, radius, mass, acc, wall_p, wall_w, wall_pa
         kn = wall_par[c, PAR_KN]
         ks = wall_par[c, PAR_KS]
         u, fn, fnd, cs = normal_law(overlap, vn, vn, kn, ks, mass, acc, -1, p, nx, ny, wall_out[c, WOUT_FN], dt,
-                                    a_bound, visc_ratio, True)
+                                    a_bound, visc_ratio, onset, True)
         if u <= 0.0:
             if wall_fs[c] != 0.0:
                 # the contact opens: as for ball-ball pairs (zero Coulomb limit in _shear_update),
                 # what the shear spring still held counts as slip dissipation
-                vt = dvx * -ny + dvy * nx - omega[p] * (radius[p] - 0.5 * overlap)
+                vt = dvx * -ny + dvy * nx - omega[p] * lever_arm(radius[p], overlap, arm_radius)
                 slip = _shear_update(wall_fs[c], ks, 0.0, 0.0, vt * dt, 0.0, vt)[2]
                 energy[E_FRICTION] += slip
             # a branch, unlike the pairs: it stores exact +0.0 outputs and history (the branch-free
@@ -281,7 +297,7 @@ def ball_wall_forces(pos, vel, omega, radius, mass, acc, wall_p, wall_w, wall_pa
             continue
         if visc_ratio is not None:
             energy[E_VISCOUS] += -fnd * vn * dt
-        arm = radius[p] - 0.5 * overlap
+        arm = lever_arm(radius[p], overlap, arm_radius)
         tx = -ny
         ty = nx
         vt = dvx * tx + dvy * ty - omega[p] * arm
@@ -476,7 +492,7 @@ def gather_and_integrate(pos, vel, omega, theta, mass, inertia, force, acc, mome
 
 @njit(cache=True)
 def run_steps(nsteps, particles, contacts, walls, par, energy, damp_frame, visc_ratio=None, shear=True,
-              par_uniform=None):
+              par_uniform=None, onset=True, arm_radius=None):
     """Advance up to ``nsteps`` steps; stop early when the neighbour list must be rebuilt.
 
     ``particles``, ``contacts``, ``walls``: the arrays of :class:`~biaxcli.engine.state.Particles`,
@@ -484,7 +500,8 @@ def run_steps(nsteps, particles, contacts, walls, par, energy, damp_frame, visc_
     dataclass field, same names and shapes); ``par``: :class:`StepParameters`; ``energy`` [4] J
     accumulators; ``damp_frame`` [6] (:func:`gather_and_integrate`).  Compile-time switches:
     ``visc_ratio`` (None: no dashpots, else the fraction of critical damping), ``shear`` and
-    ``par_uniform`` (:func:`ball_ball_forces`).
+    ``par_uniform``, ``onset`` (True, or None: no onset correction) and ``arm_radius`` (None:
+    the contact point of Eq. 3, True: the radius), see :func:`ball_ball_forces`.
 
     The list stays valid while no particle has moved more than skin/2 and no particle plus wall
     displacement exceeds the skin since the last rebuild.  Rolling resistance (``pair_mr``,
@@ -509,11 +526,13 @@ def run_steps(nsteps, particles, contacts, walls, par, energy, damp_frame, visc_
         # |a_n| <= 2 max|a| this step; the last step's maximum, doubled, stands in for it
         a_bound = 4.0 * a_max
         slip, visc = ball_ball_forces(pos, vel, omega, radius, mass, acc, C.pair_i, C.pair_j, C.pair_par, C.fs,
-                                      C.pair_out, C.pair_fn, dt, visc_ratio, a_bound, shear, par_uniform)
+                                      C.pair_out, C.pair_fn, dt, visc_ratio, a_bound, shear, par_uniform,
+                                      onset, arm_radius)
         energy[E_FRICTION] += slip
         energy[E_VISCOUS] += visc
         ball_wall_forces(pos, vel, omega, radius, mass, acc, C.wall_p, C.wall_w, C.wall_par, C.wall_fs, C.wall_out,
-                         w_point, W.normal, w_vel, W.force, dt, visc_ratio, energy, a_bound, shear)
+                         w_point, W.normal, w_vel, W.force, dt, visc_ratio, energy, a_bound, shear, onset,
+                         arm_radius)
         if mu_r > 0.0:
             energy[E_FRICTION] += ball_ball_rolling(omega, radius, C.pair_i, C.pair_j, C.pair_par, C.pair_fn,
                                                     C.pair_mr, C.pair_out, dt, mu_r, kr_factor)

@@ -77,10 +77,15 @@ def critical_timestep(particles: Particles, contacts: Contacts, rolling_stiffnes
 #: parameters (attribute names; ``fixed_timestep`` is the ``timestep`` keyword, nan = none)
 STATE_COUNTERS = ("step_count", "time", "dt", "rebuilds")
 STATE_PARAMETERS = ("local_damping", "viscous_damping", "gravity", "timestep_factor", "fixed_timestep", "skin",
-                    "thickness", "rolling_friction", "rolling_stiffness")
+                    "thickness", "rolling_friction", "rolling_stiffness", "onset_correction", "lever_arm")
 #: parameters a stored state may lack (written by biax versions before they existed): the
 #: constructor's defaults then hold
-STATE_OPTIONAL_PARAMETERS = ("rolling_friction", "rolling_stiffness")
+STATE_OPTIONAL_PARAMETERS = ("rolling_friction", "rolling_stiffness", "onset_correction", "lever_arm")
+#: parameters that state_dict() leaves out while they hold these defaults, so that a state with
+#: the defaults is the one earlier versions wrote
+STATE_OMITTED_DEFAULTS = {"onset_correction": True, "lever_arm": "contact_point"}
+#: the values of ``Simulation.lever_arm``: the contact point of Eq. 3 (PFC) or the radius (LAMMPS)
+LEVER_ARMS = ("contact_point", "radius")
 
 
 class Simulation:
@@ -99,12 +104,18 @@ class Simulation:
     rolling_friction : rolling resistance coefficient mu_r (limit moment mu_r R_r Fn); 0 (the
         default) switches rolling resistance off and its kernels are not run.
     rolling_stiffness : beta_r in the rolling stiffness k_r = beta_r ks R_r^2 (Iwashita & Oda 1998).
+    onset_correction : True (the default) corrects the normal force of a contact that opens or
+        closes within the step (kernels.onset_overlap); False gives plain central differences,
+        Fn = Kn max(U, 0), as PFC and LAMMPS do, and the kernels are compiled without it.
+    lever_arm : where the shear force acts: "contact_point" (the default; r - U/2 from the
+        centre, Eq. 3, as in PFC) or "radius" (r, as LAMMPS's gran/hooke/history).
     """
 
     def __init__(self, particles: Particles, walls: Walls | None = None, *, local_damping: float = 0.7,
                  viscous_damping: float = 0.0, gravity=(0.0, 0.0), timestep_factor: float = 0.3,
                  timestep: float | None = None, skin: float | None = None, thickness: float = 1.0,
-                 rolling_friction: float = 0.0, rolling_stiffness: float = 1.0):
+                 rolling_friction: float = 0.0, rolling_stiffness: float = 1.0, onset_correction: bool = True,
+                 lever_arm: str = "contact_point"):
         self.particles = particles
         self.walls = walls if walls is not None else Walls()
         self.local_damping = float(local_damping)
@@ -120,6 +131,10 @@ class Simulation:
         self.thickness = float(thickness)
         self.rolling_friction = float(rolling_friction)
         self.rolling_stiffness = float(rolling_stiffness)
+        self.onset_correction = bool(onset_correction)
+        if lever_arm not in LEVER_ARMS:
+            raise ValueError(f"lever_arm must be one of {', '.join(LEVER_ARMS)}, got {lever_arm!r}")
+        self.lever_arm = str(lever_arm)
         self.step_count = 0
         self.time = 0.0
         self.rebuilds = 0
@@ -142,17 +157,21 @@ class Simulation:
 
         ``{"scalars": {name: numpy scalar or [2] array}, "energy": [4], "particles": {field: array},
         "walls": {field: array, "names": list of str}, "contacts": {field: array}}`` with the
-        scalars of ``STATE_COUNTERS + STATE_PARAMETERS`` (int64 / float64; ``fixed_timestep`` nan
-        for none, ``gravity`` [2]) and the groups of :meth:`state_layout`.  The arrays are the
+        scalars of ``STATE_COUNTERS + STATE_PARAMETERS`` (int64 / float64 / bool / str; ``fixed_timestep``
+        nan for none, ``gravity`` [2]; those of ``STATE_OMITTED_DEFAULTS`` only when not at the default) and the groups of :meth:`state_layout`.  The arrays are the
         simulation's own (not copies).  The damping frame is not part of it: stages set it.
         """
         scalars = {}
         for name in STATE_COUNTERS + STATE_PARAMETERS:
             value = getattr(self, name)
+            if name in STATE_OMITTED_DEFAULTS and value == STATE_OMITTED_DEFAULTS[name]:
+                continue
             if name == "gravity":
                 value = np.asarray(value, dtype=np.float64).reshape(2)
             elif name == "fixed_timestep":
                 value = np.float64(math.nan if value is None else value)
+            elif isinstance(value, (bool, str)):
+                value = np.bool_(value) if isinstance(value, bool) else value
             else:
                 value = np.int64(value) if isinstance(value, (int, np.integer)) else np.float64(value)
             scalars[name] = value
@@ -235,7 +254,9 @@ class Simulation:
             par = kernels.StepParameters(self.gravity[0], self.gravity[1], self.local_damping, self.dt, self.skin,
                                          self.rolling_friction, self.rolling_stiffness)
             done, stale = kernels.run_steps(left, p.arrays(), c.arrays(), w.arrays(), par, self.energy,
-                                            self.damping_frame, self.viscous_damping or None, shear, c.par_uniform)
+                                            self.damping_frame, self.viscous_damping or None, shear, c.par_uniform,
+                                            True if self.onset_correction else None,
+                                            True if self.lever_arm == "radius" else None)
             self.step_count += done
             self.time += done * self.dt
             left -= done
