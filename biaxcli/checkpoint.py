@@ -9,7 +9,9 @@ Layout (schema 1)::
       /<NNNN>_<stage>_<tag> one checkpoint, <tag> = "end" or "step<step_count:09d>"
         attrs: stage, label ("end" | "partial"), step_count, time, dt, rebuilds, local_damping,
                viscous_damping, gravity [2], timestep_factor, fixed_timestep (nan = none), skin,
-               thickness, saved, rng_state (JSON, optional), sha256
+               thickness, rolling_friction, rolling_stiffness, onset_correction and lever_arm (optional,
+               written only when not the default), saved, rng_state (JSON, optional), sha256
+               (the simulation's part is engine.Simulation.state_dict())
         energy [4]
         particles/<field>   every field of Particles
         walls/<field>       every array field of Walls, plus names (variable-length str)
