@@ -13,13 +13,14 @@ Example::
 from __future__ import annotations
 
 import math
+from dataclasses import fields
 
 import numpy as np
 from numba import njit
 
 from . import kernels, measure
-from .neighbors import build_contacts, pair_parameters
-from .state import Contacts, Particles, Walls
+from .neighbors import OPTIONAL_FIELDS, PRIMARY_FIELDS, build_contacts, contacts_from_arrays, pair_parameters
+from .state import PARTICLE_OPTIONAL_FIELDS, Contacts, Particles, Walls
 
 # the per-particle arrays of Particles, in its field order
 _PARTICLE_FIELDS = ("positions", "velocities", "omega", "theta", "radius", "mass", "inertia", "kn", "ks", "mu",
@@ -72,6 +73,21 @@ def critical_timestep(particles: Particles, contacts: Contacts, rolling_stiffnes
                                     c.wall_p, c.wall_par, float(rolling_stiffness)))
 
 
+#: the scalars of Simulation.state_dict(), in the order they are stored: counters, then the
+#: parameters (attribute names; ``fixed_timestep`` is the ``timestep`` keyword, nan = none)
+STATE_COUNTERS = ("step_count", "time", "dt", "rebuilds")
+STATE_PARAMETERS = ("local_damping", "viscous_damping", "gravity", "timestep_factor", "fixed_timestep", "skin",
+                    "thickness", "rolling_friction", "rolling_stiffness", "onset_correction", "lever_arm")
+#: parameters a stored state may lack (written by biax versions before they existed): the
+#: constructor's defaults then hold
+STATE_OPTIONAL_PARAMETERS = ("rolling_friction", "rolling_stiffness", "onset_correction", "lever_arm")
+#: parameters that state_dict() leaves out while they hold these defaults, so that a state with
+#: the defaults is the one earlier versions wrote
+STATE_OMITTED_DEFAULTS = {"onset_correction": True, "lever_arm": "contact_point"}
+#: the values of ``Simulation.lever_arm``: the contact point of Eq. 3 (PFC) or the radius (LAMMPS)
+LEVER_ARMS = ("contact_point", "radius")
+
+
 class Simulation:
     """Steps an assembly of disks with walls (Eqs. 1-13).
 
@@ -88,12 +104,18 @@ class Simulation:
     rolling_friction : rolling resistance coefficient mu_r (limit moment mu_r R_r Fn); 0 (the
         default) switches rolling resistance off and its kernels are not run.
     rolling_stiffness : beta_r in the rolling stiffness k_r = beta_r ks R_r^2 (Iwashita & Oda 1998).
+    onset_correction : True (the default) corrects the normal force of a contact that opens or
+        closes within the step (kernels.onset_overlap); False gives plain central differences,
+        Fn = Kn max(U, 0), as PFC and LAMMPS do, and the kernels are compiled without it.
+    lever_arm : where the shear force acts: "contact_point" (the default; r - U/2 from the
+        centre, Eq. 3, as in PFC) or "radius" (r, as LAMMPS's gran/hooke/history).
     """
 
     def __init__(self, particles: Particles, walls: Walls | None = None, *, local_damping: float = 0.7,
                  viscous_damping: float = 0.0, gravity=(0.0, 0.0), timestep_factor: float = 0.3,
                  timestep: float | None = None, skin: float | None = None, thickness: float = 1.0,
-                 rolling_friction: float = 0.0, rolling_stiffness: float = 1.0):
+                 rolling_friction: float = 0.0, rolling_stiffness: float = 1.0, onset_correction: bool = True,
+                 lever_arm: str = "contact_point"):
         self.particles = particles
         self.walls = walls if walls is not None else Walls()
         self.local_damping = float(local_damping)
@@ -109,6 +131,10 @@ class Simulation:
         self.thickness = float(thickness)
         self.rolling_friction = float(rolling_friction)
         self.rolling_stiffness = float(rolling_stiffness)
+        self.onset_correction = bool(onset_correction)
+        if lever_arm not in LEVER_ARMS:
+            raise ValueError(f"lever_arm must be one of {', '.join(LEVER_ARMS)}, got {lever_arm!r}")
+        self.lever_arm = str(lever_arm)
         self.step_count = 0
         self.time = 0.0
         self.rebuilds = 0
@@ -117,6 +143,73 @@ class Simulation:
         self.contacts: Contacts | None = None
         self.dt = math.nan
         self.rebuild()
+
+    # -- state -----------------------------------------------------------------------------
+    @staticmethod
+    def state_layout() -> dict:
+        """The array groups of :meth:`state_dict`: group -> (its fields, those a stored state may lack)."""
+        return {"particles": (tuple(f.name for f in fields(Particles)), PARTICLE_OPTIONAL_FIELDS),
+                "walls": (tuple(f.name for f in fields(Walls)), ()),
+                "contacts": (PRIMARY_FIELDS, OPTIONAL_FIELDS)}
+
+    def state_dict(self) -> dict:
+        """Everything needed to continue this simulation bit for bit (the checkpoint's content).
+
+        ``{"scalars": {name: numpy scalar or [2] array}, "energy": [4], "particles": {field: array},
+        "walls": {field: array, "names": list of str}, "contacts": {field: array}}`` with the
+        scalars of ``STATE_COUNTERS + STATE_PARAMETERS`` (int64 / float64 / bool / str; ``fixed_timestep``
+        nan for none, ``gravity`` [2]; those of ``STATE_OMITTED_DEFAULTS`` only when not at the default) and the groups of :meth:`state_layout`.  The arrays are the
+        simulation's own (not copies).  The damping frame is not part of it: stages set it.
+        """
+        scalars = {}
+        for name in STATE_COUNTERS + STATE_PARAMETERS:
+            value = getattr(self, name)
+            if name in STATE_OMITTED_DEFAULTS and value == STATE_OMITTED_DEFAULTS[name]:
+                continue
+            if name == "gravity":
+                value = np.asarray(value, dtype=np.float64).reshape(2)
+            elif name == "fixed_timestep":
+                value = np.float64(math.nan if value is None else value)
+            elif isinstance(value, (bool, str)):
+                value = np.bool_(value) if isinstance(value, bool) else value
+            else:
+                value = np.int64(value) if isinstance(value, (int, np.integer)) else np.float64(value)
+            scalars[name] = value
+        state = {"scalars": scalars, "energy": np.asarray(self.energy, dtype=np.float64)}
+        owners = {"particles": self.particles, "walls": self.walls, "contacts": self.contacts}
+        for group, (names, _) in self.state_layout().items():
+            state[group] = {name: (list(getattr(owners[group], name)) if name == "names"
+                                   else np.ascontiguousarray(getattr(owners[group], name))) for name in names}
+        return state
+
+    @classmethod
+    def from_state_dict(cls, state: dict) -> "Simulation":
+        """The simulation :meth:`state_dict` describes; continuing it gives bit-identical results.
+
+        Accepts a state that lacks ``STATE_OPTIONAL_PARAMETERS`` (constructor defaults) or the
+        optional fields of :meth:`state_layout` (zeros).  Raises ``KeyError`` naming what else is missing.
+        """
+        sc = state["scalars"]
+        missing = [n for n in STATE_COUNTERS + STATE_PARAMETERS if n not in sc and n not in STATE_OPTIONAL_PARAMETERS]
+        if missing:
+            raise KeyError(f"the state lacks {', '.join(missing)}")
+        pdata = dict(state["particles"])
+        for name in PARTICLE_OPTIONAL_FIELDS:
+            if name not in pdata:  # for the accelerations: the first step's onset correction then
+                pdata[name] = np.zeros_like(pdata["force"])  # works from the half-step velocity alone
+        particles = Particles(**pdata)
+        walls = Walls(**{**state["walls"], "names": [str(s) for s in state["walls"]["names"]]})
+        fixed = float(sc["fixed_timestep"])
+        keywords = {n: sc[n] for n in STATE_PARAMETERS if n in sc and n != "fixed_timestep"}
+        sim = cls(particles, walls, timestep=None if math.isnan(fixed) else fixed, **keywords)
+        # the constructor rebuilt the neighbour list: restore the stored one and the counters
+        sim.contacts = contacts_from_arrays(particles, walls, state["contacts"])
+        sim.dt = float(sc["dt"])
+        sim.step_count = int(sc["step_count"])
+        sim.time = float(sc["time"])
+        sim.rebuilds = int(sc["rebuilds"])
+        sim.energy = np.array(state["energy"], dtype=np.float64)
+        return sim
 
     # -- neighbour list and time step -------------------------------------------------------
     def rebuild(self) -> None:
@@ -158,16 +251,12 @@ class Simulation:
         shear = self.shear_active()
         while left > 0:
             c = self.contacts
-            done, stale = kernels.run_steps(
-                left, p.positions, p.velocities, p.omega, p.theta, p.radius, p.mass, p.inertia,
-                p.force, p.acceleration, p.moment, p.external_force, p.fixed,
-                c.row_ptr, c.pair_i, c.pair_j, c.col_ptr, c.col_pair, c.pair_par, c.fs, c.pair_out,
-                c.pair_fn,
-                c.wall_p, c.wall_w, c.wall_ptr, c.wall_par, c.wall_fs, c.wall_out,
-                w.point, w.normal, w.velocity, w.force, c.ref_positions, c.ref_wall_points,
-                self.gravity[0], self.gravity[1], self.local_damping, self.viscous_damping or None,
-                self.dt, self.skin, self.energy, self.damping_frame, c.pair_mr, c.wall_mr,
-                self.rolling_friction, self.rolling_stiffness, shear, c.par_uniform)
+            par = kernels.StepParameters(self.gravity[0], self.gravity[1], self.local_damping, self.dt, self.skin,
+                                         self.rolling_friction, self.rolling_stiffness)
+            done, stale = kernels.run_steps(left, p.arrays(), c.arrays(), w.arrays(), par, self.energy,
+                                            self.damping_frame, self.viscous_damping or None, shear, c.par_uniform,
+                                            True if self.onset_correction else None,
+                                            True if self.lever_arm == "radius" else None)
             self.step_count += done
             self.time += done * self.dt
             left -= done
