@@ -51,9 +51,9 @@ def test_biax_half_writes_both_codes_files_and_the_tables(cl, tmp_path, capsys):
     contrast = [ln for ln in lines if "defaults vs LAMMPS conventions" in ln]
     assert [ln.split("|")[2].strip() for ln in floor] == ["1", "10"] and len(contrast) == 2
     assert all(len(ln.split("|")) == 7 for ln in floor + contrast)
-    # table (b): the two biax settings at four strains, mean and standard deviation of 2 runs
+    # table (b): the three biax variants at four strains, mean and standard deviation of 2 runs
     comp = [ln for ln in text.splitlines() if ln.startswith("| biax (")]
-    assert len(comp) == 2 and all(ln.count("±") == 4 for ln in comp)
+    assert len(comp) == 3 and all(ln.count("±") == 4 for ln in comp)
     assert np.load(out / "biax_walls.npy").shape == (11, 4, 2)
 
 
@@ -71,23 +71,24 @@ def test_the_initial_velocity_gives_leapfrog_positions(cl, scene):
 
 @pytest.mark.skipif(shutil.which("lmp") is None, reason="LAMMPS (lmp) is not installed")
 def test_short_trajectory_matches_lammps_to_rounding(cl, scene, tmp_path):
-    """20 steps of the 60-disk frictional box.  Tolerance from rounding: biax run against itself
-    with every coordinate moved by one ulp gives the floor (how far rounding alone takes the
-    trajectory in 20 steps); LAMMPS, whose sums round differently at every step, must be within
-    100 times that floor and at least 1,000 ulps of the largest coordinate.  biax's own defaults
-    differ by orders of magnitude more, so the test tells the conventions apart."""
+    """10 steps of the 60-disk frictional box, biax with LAMMPS's conventions and its shear
+    projection (done by the script).  Tolerance from rounding: biax against itself with every
+    coordinate moved by one ulp gives the floor, how far rounding alone takes the trajectory in
+    10 steps; LAMMPS, whose sums round differently at every step, must be within 100 times that
+    floor (positions and wall forces).  biax's defaults differ by far more, so the test tells
+    the conventions apart."""
     pos, radius, box = scene
-    steps, report = 20, (1, 20)
-    mine, f_mine = cl.biax_trajectory(pos, radius, box, cl.LAMMPS_CONVENTIONS, steps, report=report)
-    floor, _ = cl.biax_trajectory(cl.ulp_perturbed(pos), radius, box, cl.LAMMPS_CONVENTIONS, steps, report=report)
+    steps, report = 10, (1, 10)
+    run = lambda x, opts, project: cl.biax_trajectory(x, radius, box, opts, steps, report=report, project=project)
+    mine, f_mine, _ = run(pos, cl.LAMMPS_CONVENTIONS, True)
+    floor, f_floor, _ = run(cl.ulp_perturbed(pos), cl.LAMMPS_CONVENTIONS, True)
+    defaults, _, _ = run(pos, cl.BIAX_DEFAULTS, False)
     theirs, f_theirs, _ = cl.lammps_trajectory("lmp", tmp_path, pos, radius, box, steps)
-    defaults, _ = cl.biax_trajectory(pos, radius, box, cl.BIAX_DEFAULTS, steps, report=report)
-    ulp = float(np.spacing(np.abs(pos).max()))
     dist = lambda a, b: float(np.abs(a - b).max())
-    tol = max(100.0 * dist(mine[steps], floor[steps]), 1000.0 * ulp)
+    ulp = float(np.spacing(np.abs(pos).max()))
+    tol = 100.0 * max(dist(mine[steps], floor[steps]), ulp)
     assert dist(mine[1], theirs[1]) <= 4 * ulp
     assert dist(mine[steps], theirs[steps]) <= tol
     assert dist(mine[steps], defaults[steps]) > 100.0 * tol
-    # the wall forces at the positions of step 20 agree to the same relative order
-    scale = np.abs(f_mine[steps]).max()
-    assert np.abs(f_mine[steps] - f_theirs[steps]).max() <= scale * tol / cl.R_MEAN * 10.0
+    rel = lambda f, g: float(np.abs(f[steps] - g[steps]).max() / np.abs(f[steps]).max())
+    assert rel(f_mine, f_theirs) <= 100.0 * max(rel(f_mine, f_floor), np.finfo(float).eps)
