@@ -42,6 +42,7 @@ from pathlib import Path
 import numpy as np
 
 from biaxcli.engine import Particles, Simulation, Walls
+from biaxcli.stages import base
 from biaxcli.stages.generate import _random_placement, scale_radii
 
 RHO = 2630.0  # kg/m^3
@@ -62,14 +63,9 @@ BIAX_DEFAULTS = {"onset_correction": True, "lever_arm": "contact_point"}
 
 
 def box_walls(box, mu: float) -> Walls:
-    """Four walls on ``box`` = (x0, x1, y0, y1) m, normals inwards, particle-level stiffness
-    K_PARTICLE (so a ball-wall contact is K_CONTACT, as LAMMPS's wall kn)."""
-    x0, x1, y0, y1 = box
-    w = Walls()
-    for name, point, normal in zip(WALLS, [(0.0, y0), (0.0, y1), (x0, 0.0), (x1, 0.0)],
-                                   [(0.0, 1.0), (0.0, -1.0), (1.0, 0.0), (-1.0, 0.0)]):
-        w.add(name, point, normal, kn=K_PARTICLE, ks=K_PARTICLE, mu=mu)
-    return w
+    """Four walls on ``box`` = (0, side, 0, side) m (stages.base.box_walls, WALLS' names), at
+    particle-level stiffness K_PARTICLE, so a ball-wall contact is K_CONTACT, LAMMPS's wall kn."""
+    return base.box_walls(box[1], box[3], K_PARTICLE, K_PARTICLE, K_PARTICLE, K_PARTICLE, mu)
 
 
 def make_packing(n: int, seed: int) -> tuple[np.ndarray, np.ndarray, tuple]:
