@@ -12,11 +12,13 @@
    nve/sphere disc, fix enforce2d), and the biax Simulation built here.
 3. (a) Trajectories, walls fixed, no damping: the largest and mean position difference (in mean
    radii) at steps 1, 10, 100, 1000 and the largest relative difference of the four wall
-   forces, with the LAMMPS conventions (onset_correction=False, lever_arm="radius") and with
-   biax's defaults for contrast.  (b) A compression: the top wall moves in at constant speed
-   (``--strain`` in ``--compress-steps`` steps); the stress on the platens at four strains, for
-   each code's base run and ``--replicas`` copies with positions perturbed by 1e-9 mean radii;
-   the spread of the replicas is the floor the difference of the two codes is compared with.
+   forces, for biax with the LAMMPS conventions (onset_correction=False, lever_arm="radius"),
+   with them and LAMMPS's shear-history projection (done here, :func:`project_shear_springs`),
+   and with biax's defaults for contrast; and the rounding floor, biax against itself with the
+   positions one ulp apart.  (b) A compression: the top wall moves in at constant speed
+   (``--strain`` in ``--compress-steps`` steps); the platen stress at four strains for each code
+   (and biax variant): the base run and ``--replicas`` copies with positions perturbed by 1e-9
+   mean radii, whose spread is the floor the difference of the codes is compared with.
 
 Conventions matched (docs/validation.md explains each): contact stiffness = biax's particle
 stiffnesses in series (particle 2e6 N/m is contact 1e6), masses rho pi r^2 t with t = 1
