@@ -57,6 +57,7 @@ import h5py
 import numpy as np
 
 from . import __version__
+from .engine import Simulation
 from .errors import CheckpointError  # defined in errors, importable here
 
 SCHEMA_VERSION = 1
@@ -509,8 +510,6 @@ def load_checkpoint(path, name: str | None = None, stage: str | None = None):
     name, stage, label, step_count, time, dt, rebuilds, saved.  Continuing the returned
     simulation gives bit-identical results to continuing the one that was saved.
     """
-    from .engine import Simulation
-
     path = Path(path)
     with _reading(path) as f:
         chosen = _select(f, path, name, stage)

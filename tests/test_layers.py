@@ -34,10 +34,7 @@ LAZY = ("matplotlib", "distributed", "dask", "rich", "numpy")
 
 #: function-local imports still to be moved by the owners of those files (issue 15, point 1);
 #: (module, imported module) pairs.  Empty this as they go.
-PENDING = {
-    ("biaxcli.checkpoint", "biaxcli.engine"), ("biaxcli.checkpoint", "biaxcli.engine.neighbors"),
-    ("biaxcli.checkpoint", "biaxcli.engine.state"),
-}
+PENDING: set = set()
 
 
 def _modules() -> dict[str, Path]:

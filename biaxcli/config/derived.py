@@ -114,4 +114,5 @@ def engine_options(cfg: Config, radius: np.ndarray) -> dict:
             "gravity": tuple(e.gravity), "timestep_factor": e.timestep_factor, "timestep": e.timestep,
             "skin": e.skin_factor * float(np.mean(radius)), "thickness": cfg.specimen.thickness,
             # rolling resistance starts off: generate assigns it with friction (assign_friction)
-            "rolling_friction": 0.0, "rolling_stiffness": cfg.particles.rolling_stiffness}
+            "rolling_friction": 0.0, "rolling_stiffness": cfg.particles.rolling_stiffness,
+            "onset_correction": e.onset_correction, "lever_arm": e.lever_arm}

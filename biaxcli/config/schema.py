@@ -191,6 +191,13 @@ class EngineConfig(Section):
     skin_factor: PosFloat = param(0.2, desc="Verlet skin as a fraction of the mean radius", unit="1")
     gravity: Annotated[tuple[float, float], BeforeValidator(as_tuple)] = param(
         (0.0, 0.0), desc="Gravitational acceleration (x, y)", unit="m/s^2", symbol="g_i")
+    onset_correction: bool = param(
+        True, desc="Correct the normal force of a contact that opens or closes within a step (the exact "
+                   "window mean of max(U, 0)); false: plain central differences, Fn = Kn max(U, 0), as in "
+                   "PFC and LAMMPS", unit="-")
+    lever_arm: Literal["contact_point", "radius"] = param(
+        "contact_point", desc="Where the shear force acts: the contact point of Eq. 3 (r - U/2, PFC) or the "
+                              "radius r (LAMMPS)", unit="-")
 
 
 class GenerateConfig(Section):

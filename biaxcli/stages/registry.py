@@ -73,7 +73,7 @@ GENERATE = StageSpec(
            "particles.r_min", "particles.r_ratio", "particles.rolling_friction", "particles.rolling_stiffness",
            "walls.lateral_stiffness_factor", "walls.vertical_stiffness_factor", "walls.friction",
            "engine.gravity", "engine.local_damping", "engine.viscous_damping", "engine.skin_factor",
-           "engine.timestep", "engine.timestep_factor",
+           "engine.timestep", "engine.timestep_factor", "engine.onset_correction", "engine.lever_arm",
            # generate.seed: the driver seeds the run's generator with it for the first stage
            "generate.seed", "generate.equilibrium_ratio", "generate.initial_size_factor", "generate.max_cycles",
            "generate.max_expansions", "generate.seating_stress", "loading.history_interval"),
