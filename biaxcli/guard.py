@@ -18,9 +18,8 @@ What counts as blown up (each a symptom no valid state of the model shows):
   starts from deeper overlaps is held to :data:`ENGULFED` instead (:func:`overlap_limit`): an
   overlap of the smaller disk's whole diameter, one disk inside the other, where the normal of
   Eq. (1) loses its meaning.  That is generate, whose Eq. (14) expansion of a placement at half
-  size overlaps neighbours by up to ~1.2 of the smaller radius.  Measured on quick.toml at
-  porosities 0.10-0.30: with the default damping the deepest overlap never grew past its initial
-  value and fell below 0.25 within 2000 cycles; undamped, the energy sloshes and it reached 1.83;
+  size overlaps neighbours by up to ~1.2 of the smaller radius (``2 (1 - f)`` at size factor f),
+  and damped the deepest overlap only shrinks from there (docs/robustness.md, "Blow-up detection");
 * **outside**: a particle centre beyond the box of the four walls (``bottom``, ``top``, ``left``,
   ``right``; active or not, so the membrane modes are covered) by more than
   :data:`OUTSIDE_FRACTION` of the box's size in that direction; or the box turned inside out.
@@ -29,9 +28,9 @@ Soft walls are a penalty method and may legitimately take overlaps of a radius o
 quick config's soft lateral walls do at 1 MPa), so ball-wall overlaps are not limited here;
 a particle pushed through a wall is caught by "outside".
 
-Cost: a serial numba pass over the particles and one over the candidate pairs, no allocation;
-~10 ns a disk, 4e-5 of a 2000-cycle chunk (``python3 scripts/hard_cases.py guard-cost``,
-docs/robustness.md).
+Cost: a serial numba pass over the particles and one over the candidate pairs, no allocation: a
+negligible part of a chunk (``python3 scripts/hard_cases.py guard-cost``; figures in
+docs/robustness.md, "Blow-up detection").
 """
 
 from __future__ import annotations
@@ -192,8 +191,7 @@ def check(sim, max_overlap: float = MAX_OVERLAP_FRACTION) -> Problem | None:
     """Scan ``sim`` for a blow-up (module docstring); None when all is well.  ``max_overlap`` is
     the ball-ball overlap limit (a fraction of the smaller radius; see :func:`overlap_limit`).
 
-    Cost: O(n + pairs), serial, no allocation beyond a few scalars (about 10 ns per particle at
-    200,000 disks, docs/robustness.md)."""
+    Cost: O(n + pairs), serial, no allocation beyond a few scalars (docs/robustness.md)."""
     dt = float(sim.dt)
     if not (math.isfinite(dt) and dt > 0.0):
         return Problem("non-finite", "time step", -1, -1, dt, math.inf, 1,

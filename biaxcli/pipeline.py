@@ -42,11 +42,11 @@ CHUNK_CYCLES = 2000
 #: a chunk is also cut to about this many seconds (from the pace of the last one), so that on
 #: large specimens a signal, the blow-up check and a progress update come at least this often:
 #: a SIGTERM's checkpoint then lands within a batch scheduler's usual 30 s grace (Slurm's KillWait
-#: default), while the history append after each chunk (a rewrite of the run file, ~0.5 s at
-#: 200,000 disks) stays a few per cent of the time
+#: default), while the history append after each chunk (a rewrite of the run file) stays a few
+#: per cent of the time (docs/stages.md, "pipeline: chunks")
 CHUNK_SECONDS = 15.0
-#: first guess of the seconds per cycle and particle, before a chunk has been timed (~2x the
-#: engine's one-thread cost with the stages' per-interval Python work)
+#: first guess of the seconds per cycle and particle, before a chunk has been timed: the engine's
+#: one-thread cost (docs/engine.md, "Cost") with room for the stages' per-interval Python work
 PACE_GUESS = 2e-7
 RUN_FILE = ck.RUN_FILE
 #: signals that stop a run with a checkpoint of the current step (SIGHUP: the terminal closed)
@@ -284,10 +284,9 @@ def _stop(run_dir: Path, signals: _Signals, stage: str, step: int, name: str | N
                        f"`biax resume {run_dir}`", signals.received, name)
 
 
-#: particles per numba thread: below ~1,000 disks per thread a stage's 10-step engine calls are too
-#: short for a second thread to pay for its start-up.  Measured, one machine, one run after the
-#: other: Table 2 (563 disks) end to end 25.4 s on one thread, 30.1 s on two; Table 2 with
-#: r_min halved (~2,250 disks), 150,000 cycles: 20.6 s on one, 17.9 s on two.
+#: particles per numba thread: below about this many disks per thread a stage's 10-step engine
+#: calls are too short for a second thread to pay for its start-up (docs/stages.md, "pipeline:
+#: threads per stage")
 PARTICLES_PER_THREAD = 1000
 
 

@@ -14,7 +14,8 @@ import numpy as np
 import pytest
 from numba import njit
 
-from biaxcli.engine.membrane import membrane, membrane_forces, probe_stops, slice_grid
+from biaxcli.config import BoundaryConfig
+from biaxcli.engine.membrane import SLICE_FACTOR, membrane, membrane_forces, probe_stops, slice_grid
 
 R = 1.0e-3  # m
 SIGMA = 1.0e6  # Pa
@@ -400,8 +401,23 @@ def test_slice_grid_and_arguments():
         membrane(pos, rad, -1, 8 * R, 0.0)
     with pytest.raises(ValueError):
         membrane(pos[:, :1], rad, -1, 0.0, 8 * R)
-    index, height, normal = membrane(pos, rad, -1, 0.0, 8 * R)  # defaults: rp = mean r, dy = r_min / 4
+    index, height, normal = membrane(pos, rad, -1, 0.0, 8 * R)  # defaults: rp = mean r, dy = SLICE_FACTOR r_min
     np.testing.assert_array_equal(index, np.arange(4))
     assert abs(height.sum() - 8 * R) < 1e-12
     empty = membrane(np.empty((0, 2)), np.empty(0), 1, 0.0, 1.0, 0.1, 0.1)
     assert empty[0].shape == (0,) and empty[1].shape == (0,) and empty[2].shape == (0, 2)
+
+
+def test_default_slice_height_is_the_configs(rough):
+    """A caller that passes no slice height gets what a run gets: the config's
+    ``boundary.slice_factor`` times r_min (r_min / 16), not the coarser r_min / 4 under which
+    frictionless specimens never settle (docs/config.md, slice_factor)."""
+    assert SLICE_FACTOR == BoundaryConfig().slice_factor == 1.0 / 16.0
+    pos, rad, yb, yt = rough
+    rp = float(rad.mean())
+    default = membrane(pos, rad, -1, yb, yt, rp)
+    explicit = membrane(pos, rad, -1, yb, yt, rp, BoundaryConfig().slice_factor * float(rad.min()))
+    coarse = membrane(pos, rad, -1, yb, yt, rp, 0.25 * float(rad.min()))
+    for a, b in zip(default, explicit):
+        np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(default[1], coarse[1])

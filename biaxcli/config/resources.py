@@ -17,13 +17,13 @@ if TYPE_CHECKING:  # hints only
 
 __all__ = ["BYTES_PER_PARTICLE", "BASE_MEMORY", "machine_memory", "estimated_memory", "check_resources"]
 
-#: bytes of memory per particle at the peak of a run.  Measured (scripts/hard_cases.py large,
-#: 201,307 disks): 1.5 kB a disk for the state, the contact list and its rebuild temporaries;
-#: plus the run file, which every write holds in memory once (checkpoint.py, "Atomic writes"):
-#: 0.3 kB a disk per checkpoint, and a finished run keeps up to two per stage (its end and its
-#: last partial), 3 kB.  Rounded up.
+#: bytes of memory per particle at the peak of a run: the state, the contact list and its rebuild
+#: temporaries, plus the run file, which every write holds in memory once (checkpoint.py, "Atomic
+#: writes") with up to two checkpoints per stage (its end and its last partial); rounded up from
+#: ``scripts/hard_cases.py large`` (docs/robustness.md, "The long ones")
 BYTES_PER_PARTICLE = 5000
-#: memory of the interpreter, numpy, h5py and the compiled kernels, bytes (measured ~0.13 GB)
+#: memory of the interpreter, numpy, h5py and the compiled kernels, bytes (rounded up from the
+#: same measurement)
 BASE_MEMORY = 200e6
 
 

@@ -28,7 +28,10 @@ nothing behind it is reached ("no particle leaks through"); a notch or hole wide
 lets the probe reach the disks behind it, over the height where it fits (gap - 2 rp).  A
 slice no disk reaches (above a short column, say) has no winner and carries no force; the
 caller can compare ``height.sum()`` with ``y_top - y_bottom``.  Features thinner than ``dy``
-can fall between two slice centres: use ``dy`` of about ``r_min / 4`` (the default).
+can fall between two slice centres, and a particle's force changes in steps of ``sigma t dy``
+as the winners change, so ``dy`` is a small fraction of ``r_min``: the default is the config's
+``boundary.slice_factor`` (r_min / 16, :data:`SLICE_FACTOR`), fine enough that frictionless
+specimens settle under the membranes (docs/config.md, ``slice_factor``).
 
 What each boundary particle gets
 --------------------------------
@@ -95,17 +98,8 @@ O(n + ns) per call, serial, no sort (:func:`_membrane_kernel`):
 The pruning is exact (a bound is never below the true answer; a 1e-9 R slack covers rounding),
 so the result equals the brute-force O(n ns) search bit for bit (tests/test_membrane.py).
 
-Measured (dev container, one core of a shared 2-core Intel Xeon VM on which a bare numba sum
-of 10,000 doubles takes 6 us), dense random packing of polydisperse disks (r_max / r_min =
-1.66, aspect 2), rp = mean radius, dy = r_min / 4, one side per call, best of 5 x 200 calls:
-
-    n        ns     boundary disks   membrane()   kernel    brute force (numpy)
-    1,000    465         42            18 us       13 us
-    10,000   1,472      ~135           65 us       60 us       106 ms
-    100,000  4,649       425          450 us      434 us
-
-About 150 of the 10,000 disks pass the candidate test and ~4,000 (slice, disk) pairs are
-evaluated; the rest is the two O(n) passes (~45 us) and the O(ns) bounds (~15 us).
+Timings against the brute-force search, and the script that reproduces them: docs/engine.md,
+section "Membrane detection".
 """
 
 from __future__ import annotations
@@ -115,7 +109,14 @@ import math
 import numpy as np
 from numba import njit
 
-__all__ = ["slice_grid", "membrane", "membrane_forces", "probe_stops"]
+from ..config.schema import BoundaryConfig
+
+__all__ = ["SLICE_FACTOR", "slice_grid", "membrane", "membrane_forces", "probe_stops"]
+
+#: default slice height over the smallest radius: the config's ``boundary.slice_factor``, so that a
+#: caller that passes no height gets what a run gets (coarser slices keep frictionless specimens
+#: from settling: their forces jump in steps of sigma t dy)
+SLICE_FACTOR: float = BoundaryConfig.model_fields["slice_factor"].default
 
 #: fraction of (rp + r_min) that the bound of step 2 may reach from a slice centre
 _REACH = 0.75
@@ -137,7 +138,8 @@ def slice_grid(y_bottom: float, y_top: float, slice_height: float) -> tuple[int,
 
 @njit(cache=True)
 def _min_max(a):
-    """(min, max) of a non-empty 1-D array; four independent chains (3x the one-chain loop)."""
+    """(min, max) of a non-empty 1-D array; four independent chains, so
+    that the comparisons need not wait on each other (docs/engine.md, "Membrane detection")."""
     n = a.shape[0]
     l0 = l1 = l2 = l3 = a[0]
     h0 = h1 = h2 = h3 = a[0]
@@ -316,7 +318,7 @@ def membrane(positions, radius, side: int, y_bottom: float, y_top: float,
     side : -1 for the left membrane (probe from x = -inf), +1 for the right one.
     y_bottom, y_top : m, the platens; the membrane spans this height.
     probe_radius : m, default the mean radius; gaps narrower than twice this are bridged.
-    slice_height : m, default r_min / 4; the slices are made to tile the height exactly
+    slice_height : m, default ``SLICE_FACTOR * r_min`` (r_min / 16, the config's default); the slices are made to tile the height exactly
         (:func:`slice_grid`).
 
     Returns
@@ -335,7 +337,7 @@ def membrane(positions, radius, side: int, y_bottom: float, y_top: float,
     if probe_radius is None:
         probe_radius = float(rad.mean()) if n else 0.0
     if slice_height is None:
-        slice_height = 0.25 * float(rad.min()) if n else float(y_top) - float(y_bottom)
+        slice_height = SLICE_FACTOR * float(rad.min()) if n else float(y_top) - float(y_bottom)
     if not probe_radius >= 0.0:
         raise ValueError(f"probe_radius must be >= 0, got {probe_radius}")
     ns, dy = slice_grid(y_bottom, y_top, slice_height)

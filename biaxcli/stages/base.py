@@ -191,7 +191,7 @@ def servo_velocities(sim: Simulation, targets: dict, gain: float, max_velocity: 
     alpha is per interval: were the touching particles fixed, one interval would remove the
     fraction ``gain`` of the error (monotone for gain <= 1, stable below 2).  PFC updates every
     step with the per-step alpha; that is ``interval`` times stronger on a compliant specimen but
-    costs a Python call per step here (measured ~3x the time per cycle on Table 2), and was not
+    costs a Python call per step here (docs/config.md, ``[servo]``, for its cost), and was not
     needed once the specimen is seated from a jammed packing: see docs/config.md, ``[servo]``,
     for the measurements behind keeping gain = 0.5, max_velocity = 1 m/s.  ``width``: as in
     :func:`wall_stresses`.

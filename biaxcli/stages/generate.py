@@ -7,9 +7,8 @@
 3. Radii multiplied by Eq. (14), m = sqrt((1 - n_desired) / (1 - n_measured)); the box is fixed,
    so one multiplication meets the target areal porosity exactly.  "Fixed" is meant literally:
    during generation every wall is at least as stiff as the balls (wall kn = max(beta, 1) x ball
-   kn); with Table 2's soft lateral walls (beta_x = 0.01) the expanded disks would sink about
-   half a radius into them (0.46 mm at the ~330 MPa the expansion leaves) instead of filling the
-   box.
+   kn); with soft lateral walls (Table 2's beta_x = 0.01) the expanded disks would sink about
+   half a radius into them instead of filling the box.
 4. Equilibrate with zero friction and zero shear stiffness (phase ``frictionless``).
 5. Install the isotropic seating stress (phase ``isotropic``, PFC's material-genesis step
    "install isotropic stress", Potyondy & Cundall 2004): all radii are multiplied by one factor,
@@ -23,17 +22,15 @@
    stiffness and friction, and re-equilibrate (phase ``frictional``; equilibrium: unbalanced-force
    ratio below ``generate.equilibrium_ratio``).
 
-Why step 5: Eq. (14) at Table 2's n = 0.14 overlaps the disks by ~4 % of their area, a stress of
-~1.3 GPa in the rigid box (~330 MPa with soft lateral walls), while seating asks for 1 MPa.  Letting
-the seat servo remove that by moving walls, with friction already on, unloads the packing to a
-marginal state (coordination ~3.0 on non-rattlers, ~100 of 563 rattlers) that creeps under the
-platens: measured, the platens then sat 10-25 % below target for ~6e5 cycles whatever the servo
-gain, cap or ramp (see docs/config.md, ``[servo]``).  Reducing the stress with the friction off, by
-shrinking every radius by the same factor, keeps the jammed frictionless structure (coordination
-~3.9, ~27 rattlers); after friction is assigned, seat converges in a few thousand cycles.  The
-price is the porosity: the seated specimen's gross porosity is what 1 MPa allows (~0.17 for
-Table 2, reported as ``porosity_final``; ``porosity`` stays the paper's 0.14 of step 3) -- the
-old route reached ~0.18 by letting the box grow from 32 x 64.01 mm to 33.2 x 64.9 mm instead.
+Why step 5: Eq. (14) at the paper's porosities leaves a stress orders of magnitude above the
+seating stress in the box.  Letting the seat servo remove it by moving walls, with friction already
+on, unloads the packing to a marginal state (near-isostatic coordination, many rattlers) that
+creeps under the platens for far longer than any servo setting can cure.  Reducing the stress with
+the friction off, by shrinking every radius by the same factor, keeps the jammed frictionless
+structure, and seat then only trims.  The price is the porosity: the seated specimen's gross
+porosity is what the seating stress allows (reported as ``porosity_final``; ``porosity`` stays the
+paper's n of step 3).  The measurements behind this: docs/config.md, ``[servo]`` ("Why gain = 0.5
+...") and ``[generate]``.
 
 sigma_0 comes from ``[servo]``, so the generated specimen depends on the servo targets: a
 ``biax branch --from generate`` to other targets seats the same specimen (installed at the
@@ -220,7 +217,7 @@ def isotropic_step(sim: Simulation, state: dict) -> None:
     # d sigma / d shrink: first the affine estimate for linear contacts, sigma / mean relative
     # overlap (too stiff -- the packing relaxes non-affinely -- so it undershoots, the safe side);
     # then the secant of the last multiplication (sigma is close to linear in the shrink above
-    # jamming, ~5.7e10 Pa per unit shrink for Table 2 from 500 MPa down to 1 MPa)
+    # jamming: docs/config.md, [generate])
     sens = sigma / rel
     last, before = state["last_shrink"], state["last_stress"]
     if last != 0.0 and (before - sigma) / last > 0.0:

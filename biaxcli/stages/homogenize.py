@@ -25,9 +25,9 @@ changed),
 while the platens' servo holds the vertical stress (over the membranes' width) at
 ``servo.vertical_stress``, until the unbalanced-force ratio is below ``servo.equilibrium_ratio``
 and the mean platen stress within ``servo.tolerance`` (at most ``boundary.settle_cycles``).  With
-the platens fixed instead, the lateral creep under the new boundary relaxed the vertical
-stress: measured on quick.toml, a deviator of -0.07 MPa at the start of loading under 1 MPa and
--0.34 MPa under 2 MPa.  The load stage starts from that equilibrium rather than from the
+the platens fixed instead, the lateral creep under the new boundary relaxes the vertical
+stress, and loading would start from a negative deviator (docs/stages.md, "homogenize: the
+platens' servo").  The load stage starts from that equilibrium rather than from the
 jolt of releasing held particles.  The paper's loading rule of zeroing the boundary particles'
 velocity every cycle is not used: it is an unphysical damping of the boundary.
 """

@@ -35,16 +35,13 @@ to the lateral traction exactly, however heterogeneous the stress, so the strip 
 the boundary confines the specimen; what is left is inertia and local damping's forces.  The
 whole-particle Love-Weber estimate of the same strip (particles whose centres are inside, area
 from the strip's solid fraction) adds an edge error of the order of a diameter over the strip's
-width: measured on configs/table2.toml (563 disks, stress mode) over 4,477 samples, mean +2.23 %,
-largest 7.05 % whole-particle, against +1.84 % and 6.64 % branch-weighted.  A region of partial height
+width (docs/engine.md, section "Stress inside the specimen").  A region of partial height
 measures the heterogeneity as well: ``sigma_x_core`` (the central 80 % x 80 %) is recorded beside
 it.  ``sigma_x_boundary`` + ``sigma_x_damping`` + ``sigma_x_inertia`` = ``sigma_x_measured`` exactly
 (:func:`biaxcli.engine.measure.strip_force_balance`): the strip's horizontal force balance, which
 tells a boundary that confines wrongly (the boundary part off the target) from a specimen that is
 not in equilibrium (the inertia part) and from local damping's body forces (the damping part).
-Measured on configs/shear-band.toml at -1.2 % strain, after the peak: strip +0.4 %, central
-80 % x 80 % +1.4 %, its lower half +3.0 %, its upper half -0.3 % (Table 2's 563 disks: halves at
-+10 % and -13 %).
+How far the strip and the partial regions read apart: docs/engine.md, "Stress inside the specimen".
 
 Strains follow the paper and PFC, negative in compression: eps_y = (H - H0) / H0 with H the
 platen distance and H0 the seated height; eps_x = (W - W0) / W0 with W the specimen width (wall
@@ -99,9 +96,8 @@ def inner_span(sim: Simulation, specimen: np.ndarray | None = None) -> tuple[flo
     """(x0, x1), m: the horizontal span inside the specimen at every height, the largest of the
     leftmost centres and the smallest of the rightmost centres over bands 4 R_max high between
     the platens.  A specimen that has bulged or sheared is no rectangle: the extent of all its
-    particles then covers void at some heights (measured on configs/shear-band.toml at -12 %
-    strain: a strip over the central 80 % of the whole extent read the confining stress 4.9 %
-    low, one over the inner span 0.4 % high)."""
+    particles then covers void at some heights, and a strip over a fraction of the whole extent
+    reads the confining stress low (docs/engine.md, "Stress inside the specimen")."""
     y0, y1 = base.platens(sim)
     pos = sim.particles.positions if specimen is None else sim.particles.positions[specimen]
     r = sim.particles.radius if specimen is None else sim.particles.radius[specimen]
@@ -269,9 +265,8 @@ def _damping_frame(sim: Simulation, speed: float, rate_x: float, x_mid: float) -
     the imposed vertical strain-rate field v_y = -(2 speed / H) (y - y_mid) and the specimen's
     lateral strain rate of the last control interval, v_x = rate_x (x - x_mid).  PFC's local
     damping opposes every velocity, the imposed motion included, and so acts as extra confinement
-    while straining: measured on Table 2 (stress mode, v_p = 0.05 m/s, to -0.5 %), the confining
-    stress inside ran +10.8 % over the membrane's with plain damping, +10.6 % with only the
-    vertical field removed, +0.7 % with both."""
+    while straining; measured against both imposed fields it no longer does (docs/stages.md,
+    "load: local damping against the imposed strain rate")."""
     y0, y1 = base.platens(sim)
     sim.damping_frame[:] = (rate_x, 0.0, 0.0, -2.0 * speed / (y1 - y0), x_mid, 0.5 * (y0 + y1))
 

@@ -8,12 +8,10 @@ and the unbalanced-force ratio is below ``servo.equilibrium_ratio``, both for
 width and height become the reference dimensions of the loading stage.
 
 The servo only trims: the generate stage hands over a jammed specimen already at the isotropic
-seating stress (its step 5).  Seating Table 2 then takes ~2.5e3 cycles.  When seat itself had to
-unload the ~330 MPa that Eq. (14) leaves, the walls reached the targets within ~3e4 cycles, but
-the unloaded frictional packing was marginal (coordination ~3.0, ~100 rattlers of 563) and crept
-under the platens, which sat 10-25 % below target while moving in at 0.01-0.02 m/s -- the steady
-lag v / G of a proportional servo, not an oscillation -- for 6.6e5 cycles.  No servo setting
-cured that (docs/config.md, ``[servo]``).
+seating stress (its step 5).  When seat itself had to unload the stress Eq. (14) leaves, the
+unloaded frictional packing was marginal and crept under the platens, which then lagged their
+target by the steady error v / G of a proportional servo (not an oscillation) for far longer
+than any servo setting could shorten: docs/config.md, ``[servo]``, for the measurements.
 """
 
 from __future__ import annotations
