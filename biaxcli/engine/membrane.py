@@ -98,8 +98,8 @@ O(n + ns) per call, serial, no sort (:func:`_membrane_kernel`):
 The pruning is exact (a bound is never below the true answer; a 1e-9 R slack covers rounding),
 so the result equals the brute-force O(n ns) search bit for bit (tests/test_membrane.py).
 
-Timings against the brute-force search, and the script that reproduces them: docs/engine.md,
-section "Membrane detection".
+Timings against the brute-force search (measured once, no script): docs/engine.md, section
+"Membrane detection".
 """
 
 from __future__ import annotations
@@ -318,8 +318,8 @@ def membrane(positions, radius, side: int, y_bottom: float, y_top: float,
     side : -1 for the left membrane (probe from x = -inf), +1 for the right one.
     y_bottom, y_top : m, the platens; the membrane spans this height.
     probe_radius : m, default the mean radius; gaps narrower than twice this are bridged.
-    slice_height : m, default ``SLICE_FACTOR * r_min`` (r_min / 16, the config's default); the slices are made to tile the height exactly
-        (:func:`slice_grid`).
+    slice_height : m, default ``SLICE_FACTOR * r_min`` (r_min / 16, the config's
+        ``boundary.slice_factor``); the slices are made to tile the height exactly (:func:`slice_grid`).
 
     Returns
     -------
