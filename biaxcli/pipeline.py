@@ -420,9 +420,13 @@ def branch(run_dir: Path, from_stage: str, overrides: list[str], new_dir: Path) 
         key = item.split("=", 1)[0].strip()
         first, subject, why = first_use(cfg, key)
         if first is not None and first in ORDER and ORDER.index(first) <= ORDER.index(from_stage):
+            before = [s for s in cfg.stages if ORDER.index(s) < ORDER.index(first)]
+            # generate comes first: no branch can change what it reads, only a new run
+            advice = (f"branch from a stage before {first} (--from {before[-1]}) or start a new run" if before else
+                      f"no stage runs before {first}, so start a new run with this change "
+                      f"(`biax run CONFIG -o DIR --set {item}`)")
             raise RunError(f"--set {item}: `{subject}` is first used by stage {first}{why}, which the branch "
-                           f"reuses from {run_dir} (it ran up to {from_stage}); branch from an earlier stage "
-                           f"or start a new run")
+                           f"reuses from {run_dir} (it ran up to {from_stage}); {advice}")
     new_cfg = C.config_with_overrides(cfg, overrides)
     path = create(new_dir, new_cfg)
     ck.copy_checkpoints(run_file(run_dir), path, cfg.stages[: upto + 1])

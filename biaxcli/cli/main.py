@@ -2,10 +2,27 @@
 
 from __future__ import annotations
 
+from typing import Annotated
+
+import typer
+
+from .. import __version__
 from .app import App
 
-app = App(add_completion=False, no_args_is_help=True,
-                  help="biax: DEM biaxial compression test with flexible membranes.")
+app = App(add_completion=False, no_args_is_help=True)
+
+
+def _print_version(asked: bool) -> None:
+    if asked:
+        typer.echo(f"biax {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def main(version: Annotated[bool, typer.Option(
+        "--version", callback=_print_version, is_eager=True, help="print biax's version and exit")] = False) -> None:
+    """biax: DEM biaxial compression test with flexible membranes."""
+
 
 from . import bench_cmd, run_cmd  # noqa: E402
 from . import config_cmd  # noqa: E402

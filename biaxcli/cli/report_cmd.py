@@ -23,7 +23,7 @@ def register(app: typer.Typer) -> None:
                kernel: Annotated[Optional[str], typer.Option(
                    help="coarse-graining kernel: gaussian or lucy  [default: gaussian]")] = None,
                with_: Annotated[Optional[List[Path]], typer.Option(
-                   "--with", help="another run whose curves join the stress-strain figure (repeatable)")] = None,
+                   "--with", metavar="DIR", help="another run whose curves join the stress-strain figure (repeatable)")] = None,
                family: Annotated[bool, typer.Option(
                    help="all runs of the branch family (beside DIR) on the stress-strain figure")] = False,
                figures: Annotated[bool, typer.Option(help="draw the PNG figures")] = True,
@@ -85,7 +85,7 @@ def register(app: typer.Typer) -> None:
             typer.echo(f"ensemble: {result['dir']} ({len(result['members'])} runs; {', '.join(result['files'])})")
 
     @app.command()
-    def export(run_dir: Annotated[Path, typer.Argument(help="run directory")],
+    def export(run_dir: Annotated[Path, typer.Argument(metavar="RUN_DIR", help="run directory")],
                stage: Annotated[str, typer.Option(help="stage whose end state is written")],
                output: Annotated[Path, typer.Option("-o", "--output", help="directory to write into")],
                format_: Annotated[str, typer.Option("--format", help="vtk (ParaView) or csv")] = "vtk",

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import time
 from pathlib import Path
 from typing import Annotated, List, Optional
 
@@ -10,10 +11,11 @@ import typer
 
 from ..errors import CheckpointError, RunError
 from .app import bad_input, fail
+from .config_cmd import SetOption as Sets
 
-Quiet = Annotated[bool, typer.Option("--quiet", "-q", help="no progress bar (batch use)")]
-MaxCycles = Annotated[Optional[int], typer.Option(help="stop after about this many cycles, with a checkpoint")]
-Sets = Annotated[Optional[List[str]], typer.Option("--set", help="override a config key: key=value (TOML value)")]
+Quiet = Annotated[bool, typer.Option("--quiet", "-q", help="no progress display (batch use)")]
+MaxCycles = Annotated[Optional[int], typer.Option(metavar="N", help="stop after about N cycles, with a checkpoint")]
+RunDir = Annotated[Path, typer.Argument(metavar="RUN_DIR", help="run directory")]
 
 
 def require_run(run_dir: Path) -> None:
@@ -25,33 +27,69 @@ def require_run(run_dir: Path) -> None:
 
 
 class _Progress:
-    """A rich progress bar per stage, showing the stage's own convergence measure."""
+    """Progress of the stages, as the pipeline's ``progress(stage, report, sim)`` callback.
+
+    On a terminal: a rich bar per stage with the stage's ``fraction`` as percent and its ETA
+    (the load's strain towards its limit, seat's time within the servo tolerance, generate's
+    unbalanced ratio towards its target on a log scale), the step and the stage's own measure.
+    Redirected (a log file, a batch job): one plain line per stage when it ends (or when the run
+    stops inside it), with its steps, wall time and final measure, instead of bars that a file
+    shows as 0:00:00 frames.  Both go to stderr, which leaves stdout to the command's result."""
 
     def __init__(self, quiet: bool):
         self.quiet = quiet
         self.bar = None
         self.tasks = {}
+        self.console = None
+        self.since = time.perf_counter()  # the redirected form: when the stage in progress started
+        self.open = None  # the redirected form: the stage in progress (name, steps, last figures)
 
     def __enter__(self):
-        if not self.quiet:
-            from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+        if self.quiet:
+            return self
+        from rich.console import Console  # rich only once a run starts (biax --help stays light)
 
-            self.bar = Progress(TextColumn("{task.description:<10}"), BarColumn(), TextColumn("{task.fields[info]}"),
-                                TimeElapsedColumn())
+        self.console = Console(stderr=True)
+        if self.console.is_terminal:
+            from rich.progress import (BarColumn, Progress, TaskProgressColumn, TextColumn, TimeElapsedColumn,
+                                       TimeRemainingColumn)
+
+            self.bar = Progress(TextColumn("{task.description:<13}"), BarColumn(), TaskProgressColumn(),
+                                TimeRemainingColumn(), TimeElapsedColumn(), TextColumn("{task.fields[info]}"),
+                                console=self.console)
             self.bar.__enter__()
+        self.since = time.perf_counter()
         return self
 
     def __exit__(self, *exc):
         if self.bar is not None:
             self.bar.__exit__(*exc)
+        elif self.open is not None:
+            self._line("stopped")
 
     def __call__(self, stage, report, sim):
-        if self.bar is None:
+        if self.quiet:
             return
-        if stage not in self.tasks:
-            self.tasks[stage] = self.bar.add_task(stage, total=1.0, info="")
-        info = f"step {sim.step_count:,}  {report.label} {report.measure:.3g}"
-        self.bar.update(self.tasks[stage], completed=report.fraction, info=info)
+        if self.bar is not None:
+            if stage not in self.tasks:
+                self.tasks[stage] = self.bar.add_task(stage, total=1.0, info="")
+            self.bar.update(self.tasks[stage], completed=report.fraction,
+                            info=f"step {sim.step_count:,}  {report.label} {report.measure:.3g}")
+            return
+        if self.open is None or self.open["stage"] != stage:
+            self.open = {"stage": stage, "first": sim.step_count - report.cycles}
+        self.open.update(last=sim.step_count, figures=f"{report.label} {report.measure:.3g}",
+                         fraction=report.fraction)
+        if report.done:
+            self._line("done")
+
+    def _line(self, what: str) -> None:
+        o, now = self.open, time.perf_counter()
+        share = "" if what == "done" else f" ({100 * o['fraction']:.0f} % of the stage)"
+        self.console.print(f"{o['stage']}: {what}{share}, steps {o['first']:,} to {o['last']:,} "
+                           f"({o['last'] - o['first']:,}) in {now - self.since:.1f} s; {o['figures']}",
+                           highlight=False, soft_wrap=True)
+        self.open, self.since = None, now
 
 
 def _execute(run_dir: Path, quiet: bool, max_cycles: Optional[int]) -> None:
@@ -87,7 +125,7 @@ def _print_status(rows):
 
 def register(app: typer.Typer) -> None:
     @app.command()
-    def run(config: Annotated[Path, typer.Argument(help="TOML spec")],
+    def run(config: Annotated[Path, typer.Argument(metavar="CONFIG.toml", help="run configuration")],
             output: Annotated[Path, typer.Option("-o", "--output", help="run directory to create")],
             set_: Sets = None, quiet: Quiet = False, max_cycles: MaxCycles = None,
             overwrite: Annotated[bool, typer.Option(help="replace a run already in the directory")] = False) -> None:
@@ -101,15 +139,16 @@ def register(app: typer.Typer) -> None:
         _execute(output, quiet, max_cycles)
 
     @app.command()
-    def resume(run_dir: Annotated[Path, typer.Argument(help="run directory")], quiet: Quiet = False,
+    def resume(run_dir: RunDir, quiet: Quiet = False,
                max_cycles: MaxCycles = None) -> None:
         """Continue a run from its last checkpoint (mid-stage included)."""
         require_run(run_dir)
         _execute(run_dir, quiet, max_cycles)
 
     @app.command()
-    def branch(run_dir: Annotated[Path, typer.Argument(help="run directory to branch from")],
-               from_stage: Annotated[str, typer.Option("--from", help="stage whose end checkpoint the branch starts at")],
+    def branch(run_dir: Annotated[Path, typer.Argument(metavar="RUN_DIR", help="run directory to branch from")],
+               from_stage: Annotated[str, typer.Option("--from", metavar="STAGE",
+                                                       help="stage whose end checkpoint the branch starts at")],
                output: Annotated[Path, typer.Option("-o", "--output", help="new run directory")],
                set_: Sets = None, quiet: Quiet = False, max_cycles: MaxCycles = None) -> None:
         """Start a new run from a stage's checkpoint with changed parameters for the later stages."""
@@ -120,7 +159,7 @@ def register(app: typer.Typer) -> None:
         _execute(output, quiet, max_cycles)
 
     @app.command()
-    def status(run_dir: Annotated[Path, typer.Argument(help="run directory")],
+    def status(run_dir: RunDir,
                as_json: Annotated[bool, typer.Option("--json", help="print JSON")] = False) -> None:
         """Each stage of a run: completed or not, steps and wall time."""
         from .. import pipeline

@@ -2,12 +2,31 @@
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 from typing import Annotated, Optional
 
 import typer
 
 from .app import fail
+
+
+class _TaskLines:
+    """One line per finished task of a sweep: its count of the total with percent and an ETA
+    (the mean wall time per finished task so far, times the tasks left), its name, what it did."""
+
+    def __init__(self, total: int, quiet: bool):
+        self.total, self.quiet, self.done, self.start = total, quiet, 0, time.perf_counter()
+
+    def __call__(self, name: str, res: dict) -> None:
+        self.done += 1
+        if self.quiet:
+            return
+        what = res["action"] if res["status"] == "done" else f"{res['status'].upper()}: {res['error']}"
+        left = (time.perf_counter() - self.start) / self.done * (self.total - self.done)
+        eta = f", ETA {left:.0f} s" if self.done < self.total else ""
+        typer.echo(f"[{self.done}/{self.total} {100 * self.done / max(self.total, 1):.0f} %{eta}] {name}: {what} "
+                   f"({res['wall_s']:.1f} s)")
 
 
 def register(app: typer.Typer) -> None:
@@ -33,13 +52,7 @@ def register(app: typer.Typer) -> None:
                 return
             if output is None:
                 fail("-o/--output: the study directory is required (or pass --dry-run)")
-            count = {"n": 0}
-
-            def progress(name, res):
-                count["n"] += 1
-                if not quiet:
-                    what = res["action"] if res["status"] == "done" else f"{res['status'].upper()}: {res['error']}"
-                    typer.echo(f"[{count['n']}] {name}: {what} ({res['wall_s']:.1f} s)")
+            progress = _TaskLines(len(S.plan_sweep(spec).tasks), quiet)
 
             result = S.run_sweep(spec, output, scheduler=scheduler, workers=workers, threads=threads,
                                  retry_failed=retry_failed, on_result=progress)
