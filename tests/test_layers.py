@@ -25,7 +25,7 @@ LAYERS = (
     ("stages", ("biaxcli.stages",)),
     ("pipeline", ("biaxcli.pipeline",)),
     ("report", ("biaxcli.report",)),
-    ("sweep, study", ("biaxcli.sweep", "biaxcli.study")),
+    ("sweep, study, api", ("biaxcli.sweep", "biaxcli.study", "biaxcli.api")),
     ("cli", ("biaxcli.cli",)),
 )
 
