@@ -7,7 +7,7 @@ is taken as given.  Each ``biax ...`` line is
 * parsed: its options and arguments go through typer's parser for that command, so an option
   that does not exist, a missing required one or a value of the wrong type fails here; and
 * run in full, in document order in one scratch directory (README's runs are what docs/report.md
-  then reports on), unless :func:`how` says why not.  Runs use configs/quick.toml where the page
+  then reports on; a line shown twice runs once), unless :func:`how` says why not.  Runs use configs/quick.toml where the page
   shows configs/table2.toml: the same pipeline and the same keys with 120 disks instead of 563.
 
 A line that is not ``biax``: the install and the test command are CI's own (``.ci/run``; checked
@@ -123,14 +123,14 @@ def test_run_in_full(tmp_path, monkeypatch):
     shutil.copytree(ROOT / "configs", tmp_path / "configs")
     monkeypatch.chdir(tmp_path)
     runner = CliRunner()
-    ran = 0
+    ran: set[tuple[str, ...]] = set()
     for page, line in BIAX:
         args = biax_args(line)
-        if how(args) is not None:
+        if how(args) is not None or tuple(args) in ran:  # a line shown twice runs once
             continue
+        ran.add(tuple(args))
         args = [a.replace("configs/table2.toml", "configs/quick.toml") for a in args]
         res = runner.invoke(app, args)
         assert res.exit_code == 0, f"{page}: {line}: exit {res.exit_code}\n{res.output}"
-        ran += 1
-    assert ran >= 15
+    assert len(ran) >= 15
     assert (tmp_path / "runs" / "t2-200k" / "report" / "summary.json").is_file()

@@ -36,11 +36,11 @@ class _Progress:
     stops inside it), with its steps, wall time and final measure, instead of bars that a file
     shows as 0:00:00 frames.  Both go to stderr, which leaves stdout to the command's result."""
 
-    def __init__(self, quiet: bool):
+    def __init__(self, quiet: bool, console=None):
         self.quiet = quiet
         self.bar = None
         self.tasks = {}
-        self.console = None
+        self.console = console  # a rich Console (default: stderr's)
         self.since = time.perf_counter()  # the redirected form: when the stage in progress started
         self.open = None  # the redirected form: the stage in progress (name, steps, last figures)
 
@@ -49,7 +49,7 @@ class _Progress:
             return self
         from rich.console import Console  # rich only once a run starts (biax --help stays light)
 
-        self.console = Console(stderr=True)
+        self.console = self.console or Console(stderr=True)
         if self.console.is_terminal:
             from rich.progress import (BarColumn, Progress, TaskProgressColumn, TextColumn, TimeElapsedColumn,
                                        TimeRemainingColumn)

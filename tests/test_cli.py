@@ -1,0 +1,127 @@
+"""The CLI's conventions (issue 22, item 7): -h and --version; help that shows no type label on a
+flag and no list[...] type, with paragraphs that the terminal wraps, not the source; progress as
+bars with percent and ETA on a terminal, one line per stage when redirected; a sweep's task count."""
+
+from __future__ import annotations
+
+import io
+import re
+import tomllib
+from pathlib import Path
+from types import SimpleNamespace
+
+import pytest
+import typer
+from typer.testing import CliRunner
+
+import biaxcli
+from biaxcli.cli import run_cmd, sweep_cmd
+from biaxcli.cli.main import app
+
+ROOT = Path(__file__).resolve().parents[1]
+runner = CliRunner()
+WIDE = {"COLUMNS": "250", "TERM": "dumb"}
+
+
+def commands() -> list[list[str]]:
+    """Every command path of the app: [], ["run"], ..., ["config", "show"]."""
+    out = []
+
+    def walk(cmd, path):
+        out.append(path)
+        for name, sub in getattr(cmd, "commands", {}).items():
+            walk(sub, [*path, name])
+
+    walk(typer.main.get_command(app), [])
+    return out
+
+
+@pytest.mark.parametrize("path", commands(), ids=lambda p: " ".join(p) or "biax")
+def test_help(path):
+    long = runner.invoke(app, [*path, "--help"], env=WIDE)
+    short = runner.invoke(app, [*path, "-h"], env=WIDE)
+    assert long.exit_code == short.exit_code == 0
+    assert short.output == long.output
+    assert "Usage:" in long.output
+    assert "<bool>" not in long.output, long.output
+    assert "list[" not in long.output, long.output
+
+
+def test_help_rows():
+    """A flag's row has its names and help and nothing between; a repeatable option its metavar."""
+    out = runner.invoke(app, ["run", "--help"], env=WIDE).output
+    row = next(line for line in out.splitlines() if "--quiet" in line)
+    assert re.search(r"--quiet\s+-q\s+no progress display", row), row
+    row = next(line for line in out.splitlines() if "--set" in line)
+    assert "KEY=VALUE" in row, row
+
+
+def test_command_list_keeps_each_help_on_one_line():
+    """The command list shows each command's first paragraph whole on its line at a wide terminal
+    (the source's line breaks inside a docstring are not kept)."""
+    out = runner.invoke(app, ["--help"], env=WIDE).output
+    group = typer.main.get_command(app)
+    for name, cmd in group.commands.items():
+        first = cmd.help.split("\n\n")[0]
+        assert "\n" not in first, (name, cmd.help)
+        row = next(line for line in out.splitlines() if re.search(rf"\s{re.escape(name)}\s", line))
+        assert first[:60] in row, (name, row)
+
+
+def test_version():
+    res = runner.invoke(app, ["--version"])
+    assert res.exit_code == 0
+    assert res.output.strip() == f"biax {biaxcli.__version__}"
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
+    assert project["version"] == biaxcli.__version__
+
+
+def test_redirected_progress_is_one_line_per_stage(tmp_path):
+    """Not a terminal: one line per stage on stderr, no bar frames; a run paused inside a stage
+    ends with a line for it."""
+    res = runner.invoke(app, ["run", str(ROOT / "configs/quick.toml"), "-o", str(tmp_path / "q")])
+    assert res.exit_code == 0, res.output
+    lines = res.stderr.splitlines()
+    stages = ["generate", "seat", "membrane-init", "homogenize", "load"]
+    assert [line.split(":")[0] for line in lines] == stages, res.stderr
+    pattern = r"(\S+): done, steps ([\d,]+) to ([\d,]+) \(([\d,]+)\) in [\d.]+ s; .+ \S+$"
+    previous_end = 0
+    for line in lines:
+        m = re.fullmatch(pattern, line)
+        assert m, line
+        first, last, count = (int(g.replace(",", "")) for g in m.groups()[1:])
+        assert first == previous_end and last - first == count
+        previous_end = last
+    assert "0:00:00" not in res.stderr and "━" not in res.stderr
+    assert "vertical strain -0.01" in lines[-1]
+
+    res = runner.invoke(app, ["run", str(ROOT / "configs/quick.toml"), "-o", str(tmp_path / "p"),
+                              "--max-cycles", "2000"])
+    assert res.exit_code == 0, res.output
+    assert re.fullmatch(r"generate: stopped \(\d+ % of the stage\), steps 0 to [\d,]+ .*", res.stderr.strip())
+
+
+def test_terminal_progress_shows_percent_and_eta():
+    from rich.console import Console
+
+    out = io.StringIO()
+    console = Console(file=out, force_terminal=True, width=160)
+    sim = SimpleNamespace(step_count=0)
+    with run_cmd._Progress(False, console=console) as progress:
+        assert progress.bar is not None
+        for k, frac in enumerate((0.25, 0.5)):
+            sim.step_count = 1000 * (k + 1)
+            progress("load", SimpleNamespace(cycles=1000, done=False, label="vertical strain",
+                                              measure=-0.005 * (k + 1), fraction=frac), sim)
+    text = out.getvalue()
+    assert "50%" in text and "vertical strain -0.01" in text
+    assert re.search(r"\d:\d\d:\d\d", text)  # the remaining time (and the elapsed)
+
+
+def test_sweep_lines_count_the_tasks(capsys):
+    lines = sweep_cmd._TaskLines(3, quiet=False)
+    for name in ("shared/generate-1", "a", "b"):
+        lines(name, {"status": "done", "action": "ran", "wall_s": 1.0, "error": None})
+    out = capsys.readouterr().out.splitlines()
+    assert re.match(r"\[1/3 33 %, ETA \d+ s\] shared/generate-1: ran", out[0])
+    assert out[2].startswith("[3/3 100 %] b: ran")
