@@ -125,3 +125,22 @@ def test_sweep_lines_count_the_tasks(capsys):
     out = capsys.readouterr().out.splitlines()
     assert re.match(r"\[1/3 33 %, ETA \d+ s\] shared/generate-1: ran", out[0])
     assert out[2].startswith("[3/3 100 %] b: ran")
+
+
+def test_branch_refusal_says_what_works(tmp_path):
+    """Issue 22, item 6: a change generate reads cannot be branched from generate, the first stage;
+    the message says to start a new run (and why generate reads the key), not "an earlier stage"."""
+    base = tmp_path / "base"
+    res = runner.invoke(app, ["run", str(ROOT / "configs/quick.toml"), "-o", str(base), "--quiet",
+                              "--set", 'stages=["generate", "seat"]'])
+    assert res.exit_code == 0, res.output
+    res = runner.invoke(app, ["branch", str(base), "--from", "generate", "--set", "servo.confining_stress=2e5",
+                              "-o", str(tmp_path / "b")])
+    assert res.exit_code == 2
+    text = " ".join(res.stderr.split())
+    assert "generate.seating_stress is unset" in text
+    assert "no stage runs before generate, so start a new run" in text and "earlier stage" not in text
+    res = runner.invoke(app, ["branch", str(base), "--from", "seat", "--set", "servo.sustain_cycles=50",
+                              "-o", str(tmp_path / "c")])
+    assert res.exit_code == 2
+    assert "branch from a stage before seat (--from generate)" in " ".join(res.stderr.split())
