@@ -113,9 +113,9 @@ def test_terminal_progress_shows_percent_and_eta():
             sim.step_count = 1000 * (k + 1)
             progress("load", SimpleNamespace(cycles=1000, done=False, label="vertical strain",
                                               measure=-0.005 * (k + 1), fraction=frac), sim)
-    text = out.getvalue()
+    text = re.sub(r"\x1b\[[0-9;?]*[A-Za-z]", "", out.getvalue())  # the terminal's colour and cursor codes out
     assert "50%" in text and "vertical strain -0.01" in text
-    assert re.search(r"\d:\d\d:\d\d", text)  # the remaining time (and the elapsed)
+    assert re.search(r"ETA \S*\d:\d\d:\d\d \d\d:\d\d:\d\d", text)  # the remaining time, the elapsed
 
 
 def test_sweep_lines_count_the_tasks(capsys):

@@ -41,8 +41,8 @@ class _Progress:
         self.bar = None
         self.tasks = {}
         self.console = console  # a rich Console (default: stderr's)
-        self.since = time.perf_counter()  # the redirected form: when the stage in progress started
-        self.open = None  # the redirected form: the stage in progress (name, steps, last figures)
+        self.since = time.perf_counter()  # when the stage in progress started
+        self.open = None  # redirected: the stage in progress (name, steps, last figures)
 
     def __enter__(self):
         if self.quiet:
@@ -51,12 +51,11 @@ class _Progress:
 
         self.console = self.console or Console(stderr=True)
         if self.console.is_terminal:
-            from rich.progress import (BarColumn, Progress, TaskProgressColumn, TextColumn, TimeElapsedColumn,
-                                       TimeRemainingColumn)
+            from rich.progress import BarColumn, Progress, TaskProgressColumn, TextColumn, TimeRemainingColumn
 
             self.bar = Progress(TextColumn("{task.description:<13}"), BarColumn(), TaskProgressColumn(),
-                                TimeRemainingColumn(), TimeElapsedColumn(), TextColumn("{task.fields[info]}"),
-                                console=self.console)
+                                TextColumn("ETA"), TimeRemainingColumn(), TextColumn("{task.fields[elapsed]}"),
+                                TextColumn("{task.fields[info]}"), console=self.console)
             self.bar.__enter__()
         self.since = time.perf_counter()
         return self
@@ -72,9 +71,13 @@ class _Progress:
             return
         if self.bar is not None:
             if stage not in self.tasks:
-                self.tasks[stage] = self.bar.add_task(stage, total=1.0, info="")
-            self.bar.update(self.tasks[stage], completed=report.fraction,
+                self.tasks[stage] = self.bar.add_task(stage, total=1.0, info="", elapsed="")
+            # the stage's own wall time, from the end of the stage before (rich's clock starts at the first report)
+            elapsed = time.strftime("%H:%M:%S", time.gmtime(time.perf_counter() - self.since))
+            self.bar.update(self.tasks[stage], completed=report.fraction, elapsed=elapsed,
                             info=f"step {sim.step_count:,}  {report.label} {report.measure:.3g}")
+            if report.done:
+                self.since = time.perf_counter()
             return
         if self.open is None or self.open["stage"] != stage:
             self.open = {"stage": stage, "first": sim.step_count - report.cycles}
