@@ -111,6 +111,10 @@ class Settings:
     max_repeats: int = 11
     #: floor runs (the default run with TIMESTEP_PERTURBATIONS[:floor_runs])
     floor_runs: int = 4
+    #: ``generate.seed`` of further specimens, built like the base one and loaded with the
+    #: defaults: the floor then also holds the spread between specimens (:func:`scatter_floor`),
+    #: which is what a test's answer scatters by, where one trajectory perturbed shows only part
+    floor_seeds: tuple = ()
     #: the reference run repeated with these local dampings (does the reference depend on alpha?)
     reference_dampings: tuple = (0.0, 0.7, 0.9)
     #: simulated time of the energy case, in steps at the default factor
@@ -121,6 +125,12 @@ class Settings:
 
 
 FULL = Settings()
+#: the per-stage time-step study (docs/speed-vs-error.md, "Per-stage time-step factor"): the load
+#: stage's factor alone on a representative specimen, against the default factor's run, the
+#: floor from specimens of other seeds and one perturbed trajectory
+TIMESTEP = Settings(timestep_factors=(0.3, 0.5, 0.7, 1.0), inertial_numbers=(), local_dampings=(), skin_factors=(),
+                    size_scales=(), repeats=1, timed_total=0.0, floor_runs=1, floor_seeds=(2, 3, 4),
+                    reference_dampings=(), label="timestep")
 FAST = Settings(timestep_factors=(0.15, 0.3, 0.6, 1.0), inertial_numbers=(1e-4, 1e-3, 1e-2),
                 local_dampings=(0.0, 0.4, 0.7, 0.9), skin_factors=(0.1, 0.2, 0.4), size_scales=(1.0, 2.0),
                 repeats=1, timed_total=0.0, floor_runs=2, reference_dampings=(0.0,), energy_steps=20_000,
@@ -138,8 +148,9 @@ class Defaults:
 
     @classmethod
     def of(cls, cfg) -> "Defaults":
-        e = C.EngineConfig()
-        return cls(e.timestep_factor, cfg.loading.local_damping, e.skin_factor, cfg.loading.platen_velocity)
+        e, lo = C.EngineConfig(), C.LoadingConfig.model_fields["timestep_factor"].default
+        return cls(e.timestep_factor if lo is None else lo, cfg.loading.local_damping, e.skin_factor,
+                   cfg.loading.platen_velocity)
 
 
 # ------------------------------------------------------------------------------------------------
@@ -403,11 +414,10 @@ def run_load(spec: Specimen, *, timestep_factor: float, skin_factor: float, loca
     stopped it, "steps", "dt" (s, at the start), "wall_time" and "cpu_time" (s, the load stage
     alone)}."""
     cfg = C.config_with_overrides(spec.cfg, [
-        f"engine.timestep_factor={timestep_factor!r}", f"engine.skin_factor={skin_factor!r}",
+        f"loading.timestep_factor={timestep_factor!r}", f"engine.skin_factor={skin_factor!r}",
         f"loading.local_damping={local_damping!r}", f"loading.platen_velocity={platen_velocity!r}",
         "loading.snapshots=0"])
-    sim, state, rng = _load_start(spec.run_dir, cfg)
-    sim.timestep_factor = timestep_factor
+    sim, state, rng = _load_start(spec.run_dir, cfg)  # load.start sets loading.timestep_factor
     sim.skin = skin_factor * spec.skin_per_factor
     sim.rebuild()  # the list for this skin; refreshes dt (Eq. 9)
     cfg = C.config_with_overrides(cfg, [f"loading.history_interval={_history_interval(spec, cfg, history_rows, sim.dt)}"])
@@ -516,25 +526,54 @@ def run_test_part(s: Settings, d: Defaults, spec: Specimen, log=print) -> dict:
     for r in rows:
         r["errors"] = curve_errors(r["quantities"], ref["quantities"], lo.strain_limit, target)
     default = next(r for r in rows if r["default"])
-    floor = dict.fromkeys(TEST_ERRORS, 0.0)
+    copies = []
     for delta in TIMESTEP_PERTURBATIONS[: s.floor_runs]:
         kw = {c: default[c] for c in choices} | {"timestep_factor": default["timestep_factor"] * (1.0 + delta)}
-        res = run_load(spec, history_rows=s.history_rows, **kw)
-        e = curve_errors(curve_quantities(res["history"], lo.strain_limit), default["quantities"], lo.strain_limit,
-                        target)
-        e = e | {k: abs(e[k] - default["errors"][k]) for k in ABSOLUTE_ERRORS}
-        floor = {key: max(floor[key], e[key]) for key in floor}
+        copies.append(curve_quantities(run_load(spec, history_rows=s.history_rows, **kw)["history"], lo.strain_limit))
+    trajectory = scatter_floor(default["quantities"], copies, lo.strain_limit, target)
     log("floor (the default run against copies with f changed by "
         f"{', '.join(f'{x:+g}' for x in TIMESTEP_PERTURBATIONS[: s.floor_runs])}): "
-        + "  ".join(f"{TEST_ERRORS[k][0]}={v:.2e}" for k, v in floor.items()))
+        + "  ".join(f"{TEST_ERRORS[k][0]}={v:.2e}" for k, v in trajectory.items()))
+    seeds = []
+    for seed in s.floor_seeds:
+        other = build_specimen(C.config_with_overrides(spec.cfg, [f"generate.seed={int(seed)}"]),
+                               spec.run_dir.parent / f"seed-{int(seed)}")
+        res = run_load(other, history_rows=s.history_rows, **{c: default[c] for c in choices})
+        seeds.append({"seed": int(seed), "particles": other.particles, "build_time": other.build_time,
+                      "steps": res["steps"], "wall_time": res["wall_time"], "cpu_time": res["cpu_time"],
+                      "status": res["status"], "quantities": curve_quantities(res["history"], lo.strain_limit)})
+        log(f"seed {seed}: {other.particles} disks, built in {other.build_time:.1f} s, load {res['wall_time']:.2f} s "
+            f"{res['status']}")
+    specimens = scatter_floor(default["quantities"], [x["quantities"] for x in seeds], lo.strain_limit, target)
+    if seeds:
+        log("floor (the default run against specimens of seeds "
+            f"{', '.join(str(x['seed']) for x in seeds)}): "
+            + "  ".join(f"{TEST_ERRORS[k][0]}={v:.2e}" for k, v in specimens.items()))
+    floor = {k: max(trajectory[k], specimens[k]) for k in TEST_ERRORS}
     ref_damping = []
     for a in s.reference_dampings:
         res = run_load(spec, history_rows=s.history_rows, **{c: ref[c] for c in choices} | {"local_damping": a})
         e = curve_errors(curve_quantities(res["history"], lo.strain_limit), ref["quantities"], lo.strain_limit, target)
         ref_damping.append({"local_damping": a, "errors": e})
         log(f"reference with alpha = {a:g}: " + "  ".join(f"{TEST_ERRORS[k][0]}={v:.2e}" for k, v in e.items()))
-    return {"rows": rows, "reference": ref, "floor": floor, "target": target, "reference_damping": ref_damping,
+    return {"rows": rows, "reference": ref, "floor": floor, "floor_trajectory": trajectory, "floor_seeds": specimens,
+            "seeds": seeds, "target": target, "reference_damping": ref_damping,
             "acceleration_cycles": lo.acceleration_cycles}
+
+
+def scatter_floor(default: dict, copies: list, strain_limit: float, confining_stress: float) -> dict:
+    """{error kind of :data:`TEST_ERRORS`: the largest difference between the default run and any
+    of ``copies``} from their :func:`curve_quantities`: the copy's error with the default run as
+    the reference, and for :data:`ABSOLUTE_ERRORS` (measured against the target) the difference
+    of the two values.  Zeros without copies.  Copies are the default run with its trajectory
+    perturbed, or the same test on specimens of other seeds (the spread between specimens)."""
+    floor = dict.fromkeys(TEST_ERRORS, 0.0)
+    own = curve_errors(default, default, strain_limit, confining_stress)
+    for q in copies:
+        e = curve_errors(q, default, strain_limit, confining_stress)
+        e = e | {k: abs(e[k] - own[k]) for k in ABSOLUTE_ERRORS}
+        floor = {k: max(floor[k], e[k]) for k in floor}
+    return floor
 
 
 def run_size_part(s: Settings, d: Defaults, base_cfg, workdir: Path, log=print) -> list[dict]:
@@ -542,6 +581,8 @@ def run_size_part(s: Settings, d: Defaults, base_cfg, workdir: Path, log=print) 
     the defaults at the nominal I of the base specimen's default v_p; errors against the
     largest.  Returns one row per scale."""
     rows, i_default = [], None
+    if not s.size_scales:
+        return rows
     for scale in s.size_scales:
         spec = build_specimen(base_cfg, workdir / f"size-{scale:g}", scale)
         if i_default is None:
@@ -586,6 +627,8 @@ class Result:
     wall_time: float = 0.0
     threads: int = 1
     date: str = ""  # local time the study finished, YYYY-MM-DD HH:MM
+    #: the per-stage time-step study (:func:`run_timestep_study`), on its own specimen; empty if not run
+    timestep: dict = field(default_factory=dict)
 
     @property
     def cost(self) -> str:
@@ -673,6 +716,47 @@ def run_study(config_path: str | Path = "configs/quick.toml", settings: Settings
     res.date = time.strftime("%Y-%m-%d %H:%M", time.localtime())
     mark_fronts(res)
     return res
+
+
+def run_timestep_study(config_path: str | Path, settings: Settings = TIMESTEP, workdir: str | Path | None = None,
+                       threads: int = 1, log=print) -> dict:
+    """The load stage's time-step factor (``loading.timestep_factor``) on the specimen of
+    ``config_path``: :func:`run_test_part` with ``settings`` (by default :data:`TIMESTEP`: the
+    factors alone, the reference the smallest, the floor over ``floor_seeds`` specimens and a
+    perturbed trajectory).  The stages before load run once per specimen at their own factor.
+    Returns {"config_path", "particles", "build_time" (s), "strain_limit", "settings", "test"
+    (without its ``reference`` key; the row is marked), "wall_time" (s), "threads", "date"}; each
+    row adds ``ns_per_particle_step``, its CPU time over steps x particles."""
+    numba.set_num_threads(int(threads))
+    base_cfg = C.load_config(config_path)
+    d = Defaults.of(base_cfg)
+    tmp = Path(tempfile.mkdtemp(prefix="biax-timestep-")) if workdir is None else Path(workdir)
+    tmp.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    try:
+        spec = build_specimen(base_cfg, tmp / "specimen")
+        log(f"specimen: {spec.particles} disks, built in {spec.build_time:.1f} s; v_p {d.platen_velocity:g} m/s is "
+            f"I = {spec.inertial_number(d.platen_velocity):.2e}")
+        test = run_test_part(settings, d, spec, log)
+    finally:
+        if workdir is None:
+            shutil.rmtree(tmp, ignore_errors=True)
+    for r in test["rows"]:
+        r["ns_per_particle_step"] = 1e9 * r["cpu_time"] / max(1, r["steps"] * spec.particles)
+    return {"config_path": str(config_path), "particles": spec.particles, "build_time": spec.build_time,
+            "strain_limit": base_cfg.loading.strain_limit, "settings": dataclasses.asdict(settings),
+            "test": {k: v for k, v in test.items() if k != "reference"}, "wall_time": time.perf_counter() - t0,
+            "threads": numba.get_num_threads(), "date": time.strftime("%Y-%m-%d %H:%M", time.localtime())}
+
+
+def add_timestep_study(page: str | Path, config_path: str | Path, settings: Settings = TIMESTEP,
+                       workdir: str | Path | None = None, log=print) -> Path:
+    """Run :func:`run_timestep_study` on ``config_path`` and write the page ``page`` again from its
+    stored results (the .json beside it, :func:`write_doc`) with the time-step section added."""
+    page = Path(page)
+    res = load_result(page.with_suffix(".json"))
+    res.timestep = run_timestep_study(config_path, settings, workdir, log=log)
+    return write_doc(res, page)
 
 
 # ------------------------------------------------------------------------------------------------
@@ -859,6 +943,51 @@ def load_table(res: Result) -> Table:
                    f"{r['platen_velocity']:.3g}", f"{r['inertial_number']:.1e}", f"{r['inertial_measured']:.1e}",
                    f"{r['steps']:,}", f"{r['wall_time']:.3g}", f"{r['cpu_time']:.3g}",
                    *(_e(r["errors"][k]) for k in TEST_ERRORS), _fronts(r, TEST_ERRORS), note], r["default"])
+    return table
+
+
+def within_floor(row: dict, reference: dict, floor: dict) -> bool:
+    """Every whole-test error of ``row`` at most the scatter floor, and the run finished; an error
+    of :data:`ABSOLUTE_ERRORS` (against the target) counts by its difference to the reference's,
+    as its floor does (:func:`scatter_floor`)."""
+    def off(k):
+        e = row["errors"][k]
+        return abs(e - reference["errors"][k]) if k in ABSOLUTE_ERRORS else e
+    return row.get("status", "ok") == "ok" and all(np.isfinite(off(k)) and off(k) <= floor[k] for k in TEST_ERRORS)
+
+
+def recommended_factor(ts: dict) -> float:
+    """The largest load-stage factor of :func:`run_timestep_study`'s result whose whole-test
+    errors are all within the scatter floor, and whose smaller factors are too (a factor beyond
+    the first one outside is not taken, whatever its own errors)."""
+    rows = sorted(ts["test"]["rows"], key=lambda r: r["timestep_factor"])
+    ref = next(r for r in rows if r.get("reference"))
+    best = rows[0]["timestep_factor"]
+    for r in rows:
+        if not within_floor(r, ref, ts["test"]["floor"]):
+            break
+        best = r["timestep_factor"]
+    return best
+
+
+def timestep_table(ts: dict) -> Table:
+    """The load-stage factors of :func:`run_timestep_study`: steps, time, cost per
+    particle-step, errors against the smallest factor, within the floor; then the floor rows."""
+    t = ts["test"]
+    ref = next(r for r in t["rows"] if r.get("reference"))
+    table = Table(["run", "loading.timestep_factor", "steps", "wall (s)", "CPU (s)", "CPU ns per particle-step",
+                   *(title for title, _ in TEST_ERRORS.values()), "within the floor"])
+    for r in sorted(t["rows"], key=lambda r: r["timestep_factor"]):
+        note = "reference" if r.get("reference") else ("yes" if within_floor(r, ref, t["floor"]) else "no")
+        table.add(["load", f"{r['timestep_factor']:g}", f"{r['steps']:,}", f"{r['wall_time']:.3g}",
+                   f"{r['cpu_time']:.3g}", f"{r['ns_per_particle_step']:.0f}",
+                   *(_e(r["errors"][k]) for k in TEST_ERRORS),
+                   note if r["status"] == "ok" else r["status"]], r.get("reference", False))
+    table.add(["floor: one trajectory perturbed", "", "", "", "", "", *(_e(t["floor_trajectory"][k]) for k in TEST_ERRORS),
+               ""])
+    seeds = ", ".join(str(x["seed"]) for x in t.get("seeds", []))
+    table.add([f"floor: specimens of seeds {seeds or '(none)'}", "", "", "", "", "",
+               *(_e(t["floor_seeds"][k]) for k in TEST_ERRORS), ""])
     return table
 
 
@@ -1133,6 +1262,8 @@ def page_values(res: Result, png_name: str, fragments: dict[str, str]) -> dict[s
                  None)
     v["damped_dynamics"] = "" if eng_a is None else fill(fragments["damped_dynamics"], v | {
         "restitution": f"{eng_a['errors']['restitution']:.0%}", "rolling": f"{eng_a['errors']['rolling']:.0%}"})
+    v["timestep_section"] = timestep_section(res.timestep, fragments) if res.timestep else \
+        fill(fragments["timestep_none"], {})
     v["particle_count"] = ""
     sz = res.size
     if len(sz) > 1:
@@ -1147,6 +1278,34 @@ def page_values(res: Result, png_name: str, fragments: dict[str, str]) -> dict[s
             "own_particles": f"{sz[0]['particles']}",
             "size_error_ratio": f"{sz[0]['errors']['peak_deviatoric'] / slow:.0f}", "slow_worst_q": f"{slow:.1e}"})
     return v
+
+
+def timestep_section(ts: dict, fragments: dict[str, str]) -> str:
+    """The page's section on the per-stage factor: the template's ``timestep_section`` filled
+    from :func:`run_timestep_study`'s result."""
+    t = ts["test"]
+    ref = next(r for r in t["rows"] if r.get("reference"))
+    rows = sorted(t["rows"], key=lambda r: r["timestep_factor"])
+    best = recommended_factor(ts)
+    chosen = next(r for r in rows if r["timestep_factor"] == best)
+    seeds = t.get("seeds", [])
+    quantities = [ref["quantities"], *(x["quantities"] for x in seeds)]
+    return fill(fragments["timestep_section"], {
+        "ts_config": ts["config_path"], "ts_particles": f"{ts['particles']:,}", "ts_date": ts["date"],
+        "ts_total": f"{ts['wall_time']:.0f}", "ts_threads": f"{ts['threads']}",
+        "ts_strain_limit": f"{ts['strain_limit']:.2%}", "ts_build": f"{ts['build_time']:.0f}",
+        "ts_reference": f"{ref['timestep_factor']:g}", "ts_factors": ", ".join(f"{r['timestep_factor']:g}" for r in rows),
+        "ts_seeds": ", ".join(str(x["seed"]) for x in seeds) or "none",
+        "ts_seed_count": f"{len(seeds) + 1}",
+        "ts_peaks": ", ".join(f"{q['peak_deviatoric'] / 1e6:.3f}" for q in quantities),
+        "ts_eps_v": ", ".join(f"{q['eps_v_limit']:.4f}" for q in quantities),
+        "ts_table": "\n".join(timestep_table(ts).markdown()),
+        "ts_recommended": f"{best:g}",
+        "ts_saving": f"{ref['steps'] / max(1, chosen['steps']):.2f}",
+        "ts_cost_ratio": f"{chosen['cpu_time'] / ref['cpu_time']:.2f}",
+        "ts_ns_low": f"{min(r['ns_per_particle_step'] for r in rows):.0f}",
+        "ts_ns_high": f"{max(r['ns_per_particle_step'] for r in rows):.0f}",
+    })
 
 
 def render_page(res: Result, png_name: str, template: str | Path = TEMPLATE) -> str:

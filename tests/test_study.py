@@ -360,3 +360,58 @@ def test_results_round_trip_and_cli_writes_into_the_working_directory(tmp_path, 
     assert r.exit_code == 0 and (tmp_path / "out" / "page.md").exists() and (tmp_path / "out" / "page.png").exists()
     r = CliRunner().invoke(app, ["bench", "--study", "--from-results", str(tmp_path / "missing.json")])
     assert r.exit_code == 2 and "missing.json" in r.output
+
+
+def test_scatter_floor_is_the_largest_difference_to_the_default_run():
+    base = study.curve_quantities(_history(), -0.01)
+    copies = [study.curve_quantities(_history(q_max=5.2e5, sigma_x=1.025e6), -0.01),
+              study.curve_quantities(_history(q_max=4.7e5, sigma_x=1.01e6), -0.01)]
+    floor = study.scatter_floor(base, copies, -0.01, 1e6)
+    assert floor["peak_deviatoric"] == pytest.approx(0.06, rel=1e-9)  # 4.7e5 against 5e5
+    assert floor["eps_v_limit"] == pytest.approx(0.0, abs=1e-12)
+    assert floor["confining"] == pytest.approx(0.01, rel=1e-9)  # 1.01e6 against 1.02e6, over the target
+    # against the target: the copies' largest excursions 2.5 % and 1 % against the default's 2 %
+    assert floor["confining_max"] == pytest.approx(0.01, rel=1e-9)
+    assert study.scatter_floor(base, [], -0.01, 1e6) == dict.fromkeys(study.TEST_ERRORS, 0.0)
+
+
+def _fabricated_timestep():
+    """A per-stage time-step result (run_timestep_study's dict): four load factors, the floor
+    from three other seeds wider than that of the perturbed trajectory; f = 1 beyond it in e_q."""
+    rows = []
+    for f, e_q in ((0.3, 0.0), (0.5, 4e-3), (0.7, 9e-3), (1.0, 3e-2)):
+        steps = int(120_000 * 0.3 / f)
+        rows.append({"axis": "timestep_factor x platen_velocity", "timestep_factor": f, "skin_factor": 0.2,
+                     "local_damping": 0.3, "platen_velocity": 0.045, "steps": steps, "wall_time": 3e-7 * 2106 * steps,
+                     "cpu_time": 2e-7 * 2106 * steps, "ns_per_particle_step": 200.0, "status": "ok",
+                     "reference": f == 0.3, "default": f == 0.3,
+                     "quantities": {"peak_deviatoric": 2.6e6 * (1 + e_q), "eps_v_limit": 0.004, "confining": 1e6,
+                                    "confining_low": 0.99e6, "confining_high": 1.01e6},
+                     "errors": {"peak_deviatoric": e_q, "eps_v_limit": 8e-4 if f > 0.3 else 0.0, "confining": 1e-4,
+                                "confining_max": 1e-2}})
+    seeds = [{"seed": k, "quantities": {"peak_deviatoric": 2.6e6 * (1 + 0.01 * k), "eps_v_limit": 0.005}}
+             for k in (2, 3, 4)]
+    trajectory = {"peak_deviatoric": 3e-3, "eps_v_limit": 1e-3, "confining": 5e-5, "confining_max": 1e-3}
+    specimens = {"peak_deviatoric": 1.2e-2, "eps_v_limit": 4e-3, "confining": 2e-4, "confining_max": 2e-3}
+    return {"config_path": "configs/shear-band-2k.toml", "particles": 2106, "build_time": 39.0, "strain_limit": -0.015,
+            "test": {"rows": rows, "floor_trajectory": trajectory, "floor_seeds": specimens, "seeds": seeds,
+                     "floor": {k: max(trajectory[k], specimens[k]) for k in trajectory}},
+            "wall_time": 1400.0, "threads": 1, "date": "2026-12-17 16:05"}
+
+
+def test_timestep_section_recommends_the_largest_factor_within_the_seed_floor(tmp_path):
+    ts = _fabricated_timestep()
+    assert study.recommended_factor(ts) == 0.7  # 1.0 is beyond the floor in e_q (3e-2 > 1.2e-2)
+    ts["test"]["floor"] = dict(ts["test"]["floor_trajectory"])  # with the trajectory's alone, 0.5 is beyond (e_q)
+    assert study.recommended_factor(ts) == 0.3
+    ts = _fabricated_timestep()
+    res = _fabricated_result()
+    assert "Not measured in these results" in study.render_page(res, "fig.png")
+    res.timestep = ts
+    page = study.render_page(res, "fig.png")
+    section = _section(page, "Per-stage time-step factor")
+    assert "$" not in page and "recommended loading.timestep_factor = 0.7" in section
+    assert "| floor: specimens of seeds 2, 3, 4 |" + "  |" * 5 + " 1.2e-02 | 4.0e-03 | 2.0e-04 | 2.0e-03 |  |" in section
+    assert "| load | 1 | 36,000 |" in section and section.count("| no |") == 1
+    again = study.load_result(study.save_result(res, tmp_path / "r.json"))  # the section survives a round trip
+    assert study.render_page(again, "fig.png") == page

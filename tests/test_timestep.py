@@ -1,0 +1,59 @@
+"""The per-stage time-step factor: ``loading.timestep_factor`` validated, set by the load stage
+at its start, and kept by a resume bit for bit."""
+
+from __future__ import annotations
+
+import pytest
+
+from biaxcli import checkpoint as ck
+from biaxcli import config as C
+from biaxcli import pipeline
+from biaxcli.errors import ConfigError
+
+from test_pipeline import QUICK, assert_identical, final_arrays, quick_cfg, run_quick
+
+FACTOR = "loading.timestep_factor=0.5"
+
+
+@pytest.mark.parametrize("value, message", [("0", r"must be in \(0, 1\]"), ("1.5", r"must be in \(0, 1\]"),
+                                            ("-0.3", r"must be in \(0, 1\]"), ('"fast"', "must be a number")])
+def test_load_factor_out_of_range_is_refused_with_its_range(value, message):
+    with pytest.raises(ConfigError, match=rf"loading.timestep_factor = .*{message}"):
+        C.config_with_overrides(C.load_config(QUICK), [f"loading.timestep_factor={value}"])
+
+
+def test_load_factor_unset_by_default_and_accepted_up_to_one():
+    assert C.load_config(QUICK).loading.timestep_factor is None  # the load keeps engine.timestep_factor
+    assert C.config_with_overrides(C.load_config(QUICK), ["loading.timestep_factor=1"]).loading.timestep_factor == 1.0
+
+
+@pytest.fixture(scope="module")
+def whole(tmp_path_factory):
+    d = tmp_path_factory.mktemp("timestep") / "run"
+    assert run_quick(d, FACTOR)
+    return d
+
+
+def test_load_runs_at_its_own_factor_and_the_stages_before_at_the_engine_one(whole):
+    path = pipeline.run_file(whole)
+    before, *_ = ck.load_checkpoint(path, stage="homogenize")
+    after, *_ = ck.load_checkpoint(path, stage="load")
+    assert before.timestep_factor == C.EngineConfig().timestep_factor
+    assert after.timestep_factor == 0.5
+
+
+def test_resume_inside_a_load_with_its_own_factor_is_bit_identical(whole, tmp_path):
+    rows = pipeline.status(whole)
+    before = sum(r["steps"] for r in rows[:-1])
+    d = tmp_path / "cut"
+    pipeline.create(d, quick_cfg(FACTOR))
+    assert pipeline.execute(d, max_cycles=before + rows[-1]["steps"] // 2) is False
+    assert [r["completed"] for r in pipeline.status(d)][-2:] == [True, False]
+    assert any(c["stage"] == "load" and c["label"] != "end" for c in ck.list_checkpoints(pipeline.run_file(d)))
+    assert pipeline.execute(d) is True
+    for stage in pipeline.load_config(d).stages:
+        assert_identical(final_arrays(whole, stage), final_arrays(d, stage))
+    h_ref, h_cut = ck.read_history(pipeline.run_file(whole)), ck.read_history(pipeline.run_file(d))
+    for series in h_ref["load"]:
+        assert h_ref["load"][series].tobytes() == h_cut["load"][series].tobytes(), series
+    assert [r["steps"] for r in pipeline.status(d)] == [r["steps"] for r in rows]
