@@ -1,8 +1,9 @@
 """Speed against error: what each accuracy choice costs in wall time and in error
 (``biax bench --study``, ``scripts/speed_vs_error.sh``, ``docs/speed-vs-error.md``).
 
-Choices varied: the time-step safety factor f (``engine.timestep_factor``, a fraction of the
-critical step of Eq. 9), the local damping coefficient alpha while loading
+Choices varied: the time-step safety factor f (a fraction of the critical step of Eq. 9: in the
+engine cases the simulation's, in the whole test the load stage's ``loading.timestep_factor``,
+the stages before it at ``engine.timestep_factor``), the local damping coefficient alpha while loading
 (``loading.local_damping``; the stages before loading keep ``engine.local_damping``), the
 Verlet skin (``engine.skin_factor``, mean radii), the platen velocity v_p
 (``loading.platen_velocity``, given through the nominal inertial number I) and the number of
@@ -24,6 +25,9 @@ particles (the specimen scaled in width and height).  Three parts:
 * **size**: specimens scaled by s in width and height (~s^2 as many disks), loaded with the
   default choices at the same nominal I; time per percent of strain and the errors against the
   largest specimen.
+* **per-stage time step** (:func:`run_timestep_study`, on a representative specimen of its own):
+  the load stage's factor alone, against the smallest one, with the scatter floor taken over
+  specimens of other seeds (``Settings.floor_seeds``) as well as over one perturbed trajectory.
 
 Trajectories of a granular assembly are chaotic: a change far below any accuracy concern (here
 the time-step factor changed by 0.1 %) gives another sequence of slips and another curve.  The
@@ -1301,6 +1305,8 @@ def timestep_section(ts: dict, fragments: dict[str, str]) -> str:
         "ts_eps_v": ", ".join(f"{q['eps_v_limit']:.4f}" for q in quantities),
         "ts_table": "\n".join(timestep_table(ts).markdown()),
         "ts_recommended": f"{best:g}",
+        "ts_stability": "every run above finished without a blow-up" if all(r["status"] == "ok" for r in rows) else
+        "; ".join(f"at {r['timestep_factor']:g} the run {r['status']}" for r in rows if r["status"] != "ok"),
         "ts_saving": f"{ref['steps'] / max(1, chosen['steps']):.2f}",
         "ts_cost_ratio": f"{chosen['cpu_time'] / ref['cpu_time']:.2f}",
         "ts_ns_low": f"{min(r['ns_per_particle_step'] for r in rows):.0f}",
