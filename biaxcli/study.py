@@ -44,6 +44,7 @@ tables (:func:`page_values`); the figure and the results (JSON, :func:`save_resu
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import math
@@ -694,28 +695,37 @@ def mark_fronts(res: Result) -> None:
                 r.setdefault("front", {})[kind] = bool(flag)
 
 
-def run_study(config_path: str | Path = "configs/quick.toml", settings: Settings = FULL,
-              workdir: str | Path | None = None, threads: int = 1, log=print) -> Result:
-    """The whole study on the specimen of ``config_path``; ``workdir`` keeps the specimens' run
-    directories (default: a temporary directory, removed after)."""
-
+@contextlib.contextmanager
+def _study_specimen(config_path, workdir, threads: int, log):
+    """(the base config, its :class:`Defaults`, the work directory, the specimen built there) for
+    one study on ``threads`` numba threads; a temporary work directory (``workdir`` None) is
+    removed afterwards."""
     numba.set_num_threads(int(threads))
     base_cfg = C.load_config(config_path)
     d = Defaults.of(base_cfg)
     tmp = Path(tempfile.mkdtemp(prefix="biax-study-")) if workdir is None else Path(workdir)
     tmp.mkdir(parents=True, exist_ok=True)
-    t0 = time.perf_counter()
     try:
         spec = build_specimen(base_cfg, tmp / "specimen")
         log(f"specimen: {spec.particles} disks, built in {spec.build_time:.1f} s; default v_p "
             f"{d.platen_velocity:g} m/s is I = {spec.inertial_number(d.platen_velocity):.2e}")
+        yield base_cfg, d, tmp, spec
+    finally:
+        if workdir is None:
+            shutil.rmtree(tmp, ignore_errors=True)
+
+
+def run_study(config_path: str | Path = "configs/quick.toml", settings: Settings = FULL,
+              workdir: str | Path | None = None, threads: int = 1, log=print) -> Result:
+    """The whole study on the specimen of ``config_path``; ``workdir`` keeps the specimens' run
+    directories (default: a temporary directory, removed after)."""
+
+    t0 = time.perf_counter()
+    with _study_specimen(config_path, workdir, threads, log) as (base_cfg, d, tmp, spec):
         res = Result(settings, d, str(config_path), spec.particles, threads=numba.get_num_threads())
         res.engine = run_engine_part(settings, d, log)
         res.test = run_test_part(settings, d, spec, log)
         res.size = run_size_part(settings, d, base_cfg, tmp, log)
-    finally:
-        if workdir is None:
-            shutil.rmtree(tmp, ignore_errors=True)
     res.wall_time = time.perf_counter() - t0
     res.date = time.strftime("%Y-%m-%d %H:%M", time.localtime())
     mark_fronts(res)
@@ -731,20 +741,9 @@ def run_timestep_study(config_path: str | Path, settings: Settings = TIMESTEP, w
     Returns {"config_path", "particles", "build_time" (s), "strain_limit", "settings", "test"
     (without its ``reference`` key; the row is marked), "wall_time" (s), "threads", "date"}; each
     row adds ``ns_per_particle_step``, its CPU time over steps x particles."""
-    numba.set_num_threads(int(threads))
-    base_cfg = C.load_config(config_path)
-    d = Defaults.of(base_cfg)
-    tmp = Path(tempfile.mkdtemp(prefix="biax-timestep-")) if workdir is None else Path(workdir)
-    tmp.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    try:
-        spec = build_specimen(base_cfg, tmp / "specimen")
-        log(f"specimen: {spec.particles} disks, built in {spec.build_time:.1f} s; v_p {d.platen_velocity:g} m/s is "
-            f"I = {spec.inertial_number(d.platen_velocity):.2e}")
+    with _study_specimen(config_path, workdir, threads, log) as (base_cfg, d, _, spec):
         test = run_test_part(settings, d, spec, log)
-    finally:
-        if workdir is None:
-            shutil.rmtree(tmp, ignore_errors=True)
     for r in test["rows"]:
         r["ns_per_particle_step"] = 1e9 * r["cpu_time"] / max(1, r["steps"] * spec.particles)
     return {"config_path": str(config_path), "particles": spec.particles, "build_time": spec.build_time,

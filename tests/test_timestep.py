@@ -57,3 +57,20 @@ def test_resume_inside_a_load_with_its_own_factor_is_bit_identical(whole, tmp_pa
     for series in h_ref["load"]:
         assert h_ref["load"][series].tobytes() == h_cut["load"][series].tobytes(), series
     assert [r["steps"] for r in pipeline.status(d)] == [r["steps"] for r in rows]
+
+
+def test_timestep_study_on_the_quick_specimen_measures_a_floor_over_seeds(tmp_path):
+    from biaxcli import study
+
+    s = study.Settings(timestep_factors=(0.3, 1.0), inertial_numbers=(), local_dampings=(), skin_factors=(),
+                       size_scales=(), repeats=1, timed_total=0.0, floor_runs=1, floor_seeds=(2,),
+                       reference_dampings=(), label="tiny")
+    ts = study.run_timestep_study(QUICK, s, tmp_path, log=lambda m: None)
+    t = ts["test"]
+    assert [r["timestep_factor"] for r in t["rows"]] == [0.3, 1.0] and t["rows"][0]["reference"]
+    assert t["rows"][1]["steps"] < t["rows"][0]["steps"] / 2  # the load's own step, ~1/f as many
+    assert [x["seed"] for x in t["seeds"]] == [2] and (tmp_path / "seed-2").is_dir()
+    # both floors measured (another specimen, one trajectory perturbed); the floor is the larger of each
+    assert t["floor_seeds"]["peak_deviatoric"] > 0.0 and t["floor_trajectory"]["peak_deviatoric"] > 0.0
+    assert t["floor"] == {k: max(t["floor_seeds"][k], t["floor_trajectory"][k]) for k in study.TEST_ERRORS}
+    assert study.recommended_factor(ts) in (0.3, 1.0)
