@@ -752,16 +752,6 @@ def run_timestep_study(config_path: str | Path, settings: Settings = TIMESTEP, w
             "threads": numba.get_num_threads(), "date": time.strftime("%Y-%m-%d %H:%M", time.localtime())}
 
 
-def add_timestep_study(page: str | Path, config_path: str | Path, settings: Settings = TIMESTEP,
-                       workdir: str | Path | None = None, log=print) -> Path:
-    """Run :func:`run_timestep_study` on ``config_path`` and write the page ``page`` again from its
-    stored results (the .json beside it, :func:`write_doc`) with the time-step section added."""
-    page = Path(page)
-    res = load_result(page.with_suffix(".json"))
-    res.timestep = run_timestep_study(config_path, settings, workdir, log=log)
-    return write_doc(res, page)
-
-
 # ------------------------------------------------------------------------------------------------
 # verdicts and tables (data)
 
@@ -1330,6 +1320,47 @@ def write_doc(res: Result, path: str | Path, template: str | Path = TEMPLATE) ->
     save_result(res, path.with_suffix(".json"))
     path.write_text(page)
     return path
+
+
+TIMESTEP_SUFFIX = "-timestep.json"
+
+
+def add_timestep_study(page: str | Path, config_path: str | Path, settings: Settings = TIMESTEP,
+                       workdir: str | Path | None = None, log=print) -> Path:
+    """Run :func:`run_timestep_study` on ``config_path``, store its result beside ``page``
+    (``<page>-timestep.json``) and put its section into the page (:func:`write_timestep`)."""
+    page = Path(page)
+    ts = run_timestep_study(config_path, settings, workdir, log=log)
+    page.with_name(page.stem + TIMESTEP_SUFFIX).write_text(json.dumps(ts, default=_plain, indent=1) + "\n")
+    return write_timestep(page, ts)
+
+
+def write_timestep(page: str | Path, ts: dict, template: str | Path = TEMPLATE) -> Path:
+    """The page ``page`` with the time-step section of ``ts``: rendered whole from the page's
+    stored results when they lie beside it (.json, :func:`write_doc`), else the section put into
+    the page as it is (in place of the one there, or before "## What is measured")."""
+    page = Path(page)
+    stored = page.with_suffix(".json")
+    if stored.exists():
+        res = load_result(stored)
+        res.timestep = ts
+        return write_doc(res, page, template)
+    page.write_text(splice_section(page.read_text(), timestep_section(ts, read_template(template))))
+    return page
+
+
+def splice_section(text: str, section: str, before: str = "## What is measured") -> str:
+    """``text`` (markdown) with the section ``section`` (starting with its "## " title) in place of
+    the section of that title, or inserted before the heading ``before``."""
+    title = section.strip().splitlines()[0]
+    lines = text.splitlines(keepends=True)
+    new = section.strip("\n") + "\n\n"
+    if title + "\n" in lines:
+        i = lines.index(title + "\n")
+        j = next((k for k in range(i + 1, len(lines)) if lines[k].startswith("## ")), len(lines))
+        return "".join(lines[:i]) + new + "".join(lines[j:])
+    i = lines.index(before + "\n")
+    return "".join(lines[:i]) + new + "".join(lines[i:])
 
 
 def _plain(x):

@@ -415,3 +415,18 @@ def test_timestep_section_recommends_the_largest_factor_within_the_seed_floor(tm
     assert "| load | 1 | 36,000 |" in section and section.count("| no |") == 1
     again = study.load_result(study.save_result(res, tmp_path / "r.json"))  # the section survives a round trip
     assert study.render_page(again, "fig.png") == page
+
+
+def test_timestep_section_spliced_into_a_page_without_stored_results(tmp_path):
+    page = tmp_path / "page.md"
+    page.write_text("# T\n\n## Why\n\nw\n\n## What is measured\n\nm\n")
+    ts = _fabricated_timestep()
+    study.write_timestep(page, ts)
+    once = page.read_text()
+    assert once.index("## Per-stage time-step factor") < once.index("## What is measured") and "\nw\n" in once
+    assert "recommended loading.timestep_factor = 0.7" in once
+    ts["test"]["rows"][-1]["errors"]["peak_deviatoric"] = 1e-3  # now 1.0 is within the floor: replaced, not added
+    study.write_timestep(page, ts)
+    twice = page.read_text()
+    assert twice.count("## Per-stage time-step factor") == 1 and "recommended loading.timestep_factor = 1" in twice
+    assert twice.endswith("## What is measured\n\nm\n")
