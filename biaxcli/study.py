@@ -939,28 +939,32 @@ def load_table(res: Result) -> Table:
     return table
 
 
-def within_floor(row: dict, reference: dict, floor: dict) -> bool:
-    """Every whole-test error of ``row`` at most the scatter floor, and the run finished; an error
-    of :data:`ABSOLUTE_ERRORS` (against the target) counts by its difference to the reference's,
-    as its floor does (:func:`scatter_floor`)."""
-    def off(k):
+def floor_excess(row: dict, reference: dict, floor: dict) -> dict:
+    """{error kind: (the row's error, its floor)} for the whole-test errors of ``row`` beyond the
+    scatter floor (a missing value counts as beyond); an error of :data:`ABSOLUTE_ERRORS` (against
+    the target) counts by its difference to the reference's, as its floor does
+    (:func:`scatter_floor`)."""
+    out = {}
+    for k in TEST_ERRORS:
         e = row["errors"][k]
-        return abs(e - reference["errors"][k]) if k in ABSOLUTE_ERRORS else e
-    return row.get("status", "ok") == "ok" and all(np.isfinite(off(k)) and off(k) <= floor[k] for k in TEST_ERRORS)
+        e = abs(e - reference["errors"][k]) if k in ABSOLUTE_ERRORS else e
+        if not (np.isfinite(e) and e <= floor[k]):
+            out[k] = (e, floor[k])
+    return out
+
+
+def within_floor(row: dict, reference: dict, floor: dict) -> bool:
+    """The run finished and every whole-test error is within the floor (:func:`floor_excess`)."""
+    return row.get("status", "ok") == "ok" and not floor_excess(row, reference, floor)
 
 
 def recommended_factor(ts: dict) -> float:
     """The largest load-stage factor of :func:`run_timestep_study`'s result whose whole-test
-    errors are all within the scatter floor, and whose smaller factors are too (a factor beyond
-    the first one outside is not taken, whatever its own errors)."""
-    rows = sorted(ts["test"]["rows"], key=lambda r: r["timestep_factor"])
+    errors are all within the scatter floor (the reference's, the smallest, if none)."""
+    rows = ts["test"]["rows"]
     ref = next(r for r in rows if r.get("reference"))
-    best = rows[0]["timestep_factor"]
-    for r in rows:
-        if not within_floor(r, ref, ts["test"]["floor"]):
-            break
-        best = r["timestep_factor"]
-    return best
+    return max([r["timestep_factor"] for r in rows if within_floor(r, ref, ts["test"]["floor"])] or
+               [ref["timestep_factor"]])
 
 
 def timestep_table(ts: dict) -> Table:
@@ -1294,6 +1298,11 @@ def timestep_section(ts: dict, fragments: dict[str, str]) -> str:
         "ts_eps_v": ", ".join(f"{q['eps_v_limit']:.4f}" for q in quantities),
         "ts_table": "\n".join(timestep_table(ts).markdown()),
         "ts_recommended": f"{best:g}",
+        "ts_outside": "; ".join(f"{r['timestep_factor']:g} (" + ", ".join(
+            f"`{_title(k)}` {e:.2e} against {x:.2e}" for k, (e, x) in floor_excess(r, ref, t["floor"]).items()) + ")"
+            for r in rows if floor_excess(r, ref, t["floor"])) or "none",
+        "ts_factor_peaks": ", ".join(f"{r['quantities']['peak_deviatoric'] / 1e6:.3f} (f = {r['timestep_factor']:g})"
+                                     for r in rows),
         "ts_stability": "every run above finished without a blow-up" if all(r["status"] == "ok" for r in rows) else
         "; ".join(f"at {r['timestep_factor']:g} the run {r['status']}" for r in rows if r["status"] != "ok"),
         "ts_saving": f"{ref['steps'] / max(1, chosen['steps']):.2f}",

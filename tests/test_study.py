@@ -399,11 +399,22 @@ def _fabricated_timestep():
             "wall_time": 1400.0, "threads": 1, "date": "2026-12-17 16:05"}
 
 
+def _with(ts):
+    res = _fabricated_result()
+    res.timestep = ts
+    return res
+
+
 def test_timestep_section_recommends_the_largest_factor_within_the_seed_floor(tmp_path):
     ts = _fabricated_timestep()
     assert study.recommended_factor(ts) == 0.7  # 1.0 is beyond the floor in e_q (3e-2 > 1.2e-2)
     ts["test"]["floor"] = dict(ts["test"]["floor_trajectory"])  # with the trajectory's alone, 0.5 is beyond (e_q)
     assert study.recommended_factor(ts) == 0.3
+    ts = _fabricated_timestep()
+    ts["test"]["rows"][1]["errors"]["peak_deviatoric"] = 2e-2  # 0.5 beyond, 0.7 within: the largest within counts
+    assert study.recommended_factor(ts) == 0.7
+    assert "0.5 (`e_q` 2.00e-02 against 1.20e-02); 1 (`e_q` 3.00e-02 against 1.20e-02)" in \
+        _section(study.render_page(_with(ts), "fig.png"), "Per-stage time-step factor")
     ts = _fabricated_timestep()
     res = _fabricated_result()
     assert "Not measured in these results" in study.render_page(res, "fig.png")
