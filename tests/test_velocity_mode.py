@@ -221,3 +221,34 @@ def test_membrane_init_ends_unsettled_at_the_cycle_cap(tmp_path):
     rec = ck.read_stages(pipeline.run_file(d))["membrane-init"]
     assert rec["settled"] == 0 and rec["settle_cycles"] == 50 and rec["steps"] == 50
     assert "settled" in (d / "log.txt").read_text()
+
+
+# -- the columns' servo holds the confinement against a dilating specimen ------------------------
+# A stiffer, faster quick specimen: the error-only servo's lag, an excess force v k N dt interval /
+# gain per ball, grows with v sqrt(k) (dt ~ sqrt(m / k)), so this set-up makes it large enough to
+# see while staying small enough for a test.
+HARD = ("particles.contact_modulus=1e9", "loading.platen_velocity=0.15")
+#: the issue's bound on the mean confinement over the load (configs/table2.toml: 2 %, 3 % at 2 v_p)
+MEAN_BOUND = 0.03
+
+
+def _mean_confinement_error(tmp_path, feedforward: float) -> float:
+    d = tmp_path / f"ff{feedforward}"
+    pipeline.create(d, quick_cfg(*HARD, f"servo.velocity_feedforward={feedforward}"))
+    assert pipeline.execute(d)
+    h = ck.read_history(pipeline.run_file(d), "load")
+    target = C.load_config(QUICK).servo.confining_stress
+    return float(np.mean(h["sigma_x_measured"]) / target - 1.0)
+
+
+def test_feedforward_servo_holds_the_mean_confinement(tmp_path):
+    err = _mean_confinement_error(tmp_path, 1.0)
+    print(f"feed-forward servo: mean sigma_x inside / target - 1 = {err:+.4f}")
+    assert abs(err) <= MEAN_BOUND
+
+
+def test_error_only_servo_misses_the_mean_confinement(tmp_path):
+    """The servo of the paper (error term only) lags the dilating specimen and over-confines it."""
+    err = _mean_confinement_error(tmp_path, 0.0)
+    print(f"error-only servo: mean sigma_x inside / target - 1 = {err:+.4f}")
+    assert err > MEAN_BOUND

@@ -89,6 +89,10 @@ class ServoConfig(Section):
                   "(k_w N_c dt 10) (PFC's G = alpha A / (k_n N_c dt) held for the interval)",
         unit="1", symbol="alpha_servo")
     max_velocity: PosFloat = param(1.0, desc="Cap on the servo wall speed", unit="m/s", symbol="v_max")
+    velocity_feedforward: bounded(float, 0.0, 1.0, lo_closed=True, hi_closed=True) = param(
+        1.0, desc="'velocity' mode: the fraction of the touched specimen surface's speed each boundary "
+                  "ball moves with on top of its servo's error term (0: the error-only servo, which lags "
+                  "a dilating specimen)", unit="1", symbol="f_ff")
     sustain_cycles: PosInt = param(200, desc="Cycles all servo walls must stay within tolerance, with the "
                                              "assembly in equilibrium, before seating ends", unit="cycles")
     equilibrium_ratio: UnitOpen = param(

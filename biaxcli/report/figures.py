@@ -131,7 +131,8 @@ def stress_strain(curves: list, path: Path, title: str = "Macro response") -> Pa
 def confinement(h: dict, target: float, path: Path, bound: float = 0.02,
                 title: str = "Confining stress inside the specimen") -> Path:
     """Top: the central strip's sigma_x against the target, sigma_x / sigma_x^t - 1 (%), with the
-    +-``bound`` band and the boundary's part.  Bottom: the parts of that excess from the strip's
+    +-``bound`` band, the boundary's part and the stress the boundary applies (``sigma_x_applied``:
+    the walls', membranes' or columns' force over H t).  Bottom: the parts of that excess from the strip's
     horizontal force balance (``sigma_x_boundary`` - target, ``sigma_x_damping``,
     ``sigma_x_inertia``; they sum to the measured line), each as a moving average over 2 % of the
     test (labelled by the strain it spans), with the standard deviation of its raw rows in the
@@ -145,6 +146,9 @@ def confinement(h: dict, target: float, path: Path, bound: float = 0.02,
              ("boundary − target", pct(np.asarray(h["sigma_x_boundary"]) - target), "C2")]
     a1.plot(x, measured, lw=0.6, color="k", label="measured inside − target")
     a1.plot(x, parts[2][1], lw=1.0, color="C2", label="its boundary part − target")
+    if "sigma_x_applied" in h:  # what the boundary pushes with (the columns' contact forces)
+        a1.plot(x, pct(np.asarray(h["sigma_x_applied"]) - target), lw=0.8, color="C3",
+                label="applied by the boundary − target")
     for a in (a1, a2):
         for sgn in (-1.0, 1.0):
             a.axhline(sgn * 100.0 * bound, color="0.5", ls="--", lw=0.8)

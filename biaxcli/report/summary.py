@@ -176,7 +176,7 @@ def macro(history: dict, confining_target: float | None) -> dict:
             "phi_max_deg", "peak_deviatoric_stress", "eps_y_at_peak", "eps_v_at_peak",
             "phi_peak_deg", "phi_residual_deg", "residual_reason", "dilatancy_angle_deg",
             "dilatancy_angle_at_peak_deg", "E50", "confining_stress_error_max", "confining_stress_error_mean",
-            "confining_stress_target", "inertial_number_mean", "inertial_number_max", "inertial_number_limit",
+            "confining_stress_bias", "confining_stress_applied_bias", "confining_stress_target", "inertial_number_mean", "inertial_number_max", "inertial_number_limit",
             "quasi_static", "quasi_static_note")
     out: dict = dict.fromkeys(keys)
     out["confining_stress_target"] = _finite(confining_target)
@@ -217,6 +217,25 @@ def macro(history: dict, confining_target: float | None) -> dict:
         err = np.abs(h["sigma_x_measured"] - confining_target) / confining_target
         out["confining_stress_error_max"] = _finite(np.max(err))
         out["confining_stress_error_mean"] = _finite(np.mean(err))
+        # signed: how far the mean confinement over the load is off (a servo that lags is biased)
+        out["confining_stress_bias"] = _finite(np.mean(h["sigma_x_measured"]) / confining_target - 1.0)
+        out["confining_stress_applied_bias"] = _finite(np.mean(h["sigma_x_applied"]) / confining_target - 1.0)
+    return out
+
+
+def indentation(cfg, records: dict) -> dict:
+    """``velocity`` mode: the boundary balls' indentation into the specimen (mean and largest,
+    :meth:`biaxcli.stages.columns.Columns.indentation`) at the end of membrane-init and of load,
+    in boundary-ball radii R_b: ``indentation_<stage>_mean_rb`` / ``_max_rb`` (stage
+    ``membrane_init`` or ``load``); None in the other modes or before the stage ended."""
+    out = {}
+    rb = cfg.boundary.boundary_radius
+    for stage in ("membrane-init", "load"):
+        rec = records.get(stage, {})
+        velocity = cfg.boundary.mode == "velocity" and rec.get("completed")
+        for stat in ("mean", "max"):
+            v = rec.get(f"indentation_{stat}") if velocity else None
+            out[f"indentation_{stage.replace('-', '_')}_{stat}_rb"] = None if v is None else _finite(v / rb)
     return out
 
 
@@ -297,6 +316,7 @@ def summarize(run_dir: Path, *, band: dict | None = None) -> dict:
         "load_completed": "load" in completed,
     }
     out.update(macro(history.get("load", {}), cfg.servo.confining_stress))
+    out.update(indentation(cfg, records))
     if band is None:
 
         band = band_from_run(run_dir)

@@ -4,23 +4,22 @@ paper's VELOCITY-CONTROLLED BOUNDARY, its first approximation of a soft boundary
 "After initial stress application with walls, behind of each wall a column was constructed with
 mono-sized particles.  Particles in these columns were controlled with velocities of a similar
 procedure of wall servo-control."  The paper gives the radius (Table 2: R_b = 2.5e-4 m) and the
-count (260 for its 64.01 mm specimen); the rest is chosen here, with the reasons:
+count (260 for its 64.01 mm specimen); the rest is chosen here, with the reasons (the figures
+measured on configs/table2.toml are in docs/velocity-mode.md):
 
 * **Count and spacing.**  n = floor(H (1 + eps_lim) / (2 R_b)) balls per column, centres evenly
   spaced between y0 + R_b and y1 - R_b (the end balls are tangent to the platens).  The columns
   follow the platens (below), so the spacing shrinks with the specimen's height; with this count
   neighbours are 2 R_b apart (touching) when the platens reach the strain limit
-  ``loading.strain_limit`` and a few micrometres apart before (Table 2: 8 um, 1.6 % of a ball
-  diameter, far below any particle's size, so nothing passes between them).  Touching from the
-  start (floor(H / 2 R_b)) would make neighbours overlap more and more during loading: large
-  forces between held balls that do nothing but pollute the contact-force measurements.
-  Table 2: 126 per column, 252 in all (the paper: 260).
+  ``loading.strain_limit`` and a small fraction of a ball diameter apart before, far below any
+  particle's size, so nothing passes between them.  Touching from the start (floor(H / 2 R_b))
+  would make neighbours overlap more and more during loading: large forces between held balls
+  that do nothing but pollute the contact-force measurements.
 * **Horizontal position: in contact with the specimen.**  Each ball sits at the x where a disk of
   radius R_b coming in horizontally at its height first touches a specimen particle (zero
   overlap).  That is where the servo would bring each ball of a straight column built at the wall
-  line, x = wall -/+ R_b: a ball with no contact advances at the servo's speed for N_c = 1 until it
-  touches (Table 2: ~3.6 cm/s, so a ball in front of a 0.5 mm surface pocket would need ~2e6
-  cycles).
+  line, x = wall -/+ R_b, but a ball without contact advances only at the servo's speed for
+  N_c = 1, so a ball in front of a surface pocket would need millions of cycles to get there.
   A straight column at the wall line itself is not usable: particles overlap the soft lateral
   wall (beta_x = 0.01) by ~F / (0.01 k), and a ball meeting such a particle takes that overlap
   with the ~50x stiffer ball-ball contact (k / 2), a force ~50x the particle's wall force.
@@ -34,26 +33,31 @@ count (260 for its 64.01 mm specimen); the rest is chosen here, with the reasons
 * **Per-ball servo (a flexible boundary), not one common vx per column.**  With one vx the
   column is a rigid rough wall: the specimen cannot bulge, which is what a soft boundary is
   for, and the paper's Fig. 3 shows balls that moved individually (indentation).  Each ball i
-  has the wall servo of :func:`base.servo_velocities` over its own tributary height h = H / n:
-  v_i = gain (sigma_t h t - P_i) / (k_i N_i dt interval), capped at ``servo.max_velocity``,
-  along the inward normal; P_i is the horizontal force ball i exerts on the specimen (from its
-  ball-specimen contacts only), N_i their count (at least 1), k_i their mean normal stiffness.
-  A column then carries sigma_t H t when every ball carries its share.
+  has the wall servo of :func:`base.servo_velocities` over its own tributary height h = H / n,
+  v_i = gain (sigma_t h t - P_i) / (k_i N_i dt interval), along the inward normal; P_i is the
+  horizontal force ball i exerts on the specimen (from its ball-specimen contacts only), N_i
+  their count (at least 1), k_i their mean normal stiffness.  A column then carries sigma_t H t
+  when every ball carries its share.
+* **Feed-forward of the surface's speed** (``servo.velocity_feedforward``).  The paper's servo is
+  the error term alone, and the seed reports that it could not hold the confinement.  The cause:
+  a ball moving out with a dilating specimen at speed u needs an error u k N dt interval / gain
+  to produce that speed, and k is the stiff ball-ball contact (K^n = kn / 2, ~50x the
+  beta_x = 0.01 lateral wall's), so the excess force is of the order of the ball's whole share
+  at Table 2's platen speed.  The force rate of ball i is dP_i/dt = sum_j k_j (v_i - u_j) over
+  the particles j it touches, so adding u_i = sum_j k_j u_j / sum_j k_j to the error term (the
+  ball moves with the surface it touches, :meth:`Columns.surface_velocity`) leaves the error
+  term only the error to correct.  The force on each held ball is not undetermined here: the
+  engine knows every ball-specimen contact force, and :meth:`Columns.contacts` reads it.
 
-The paper's difficulties follow from this and are measured, not hidden:
+What is left of the paper's difficulties is measured, not hidden:
 
 * indentation: balls in front of surface pockets sit in them, touching two particles
-  (:meth:`Columns.indentation`; Table 2: mean 0.16 mm = 0.63 R_b, max 0.86 mm after
-  membrane-init, max 1.29 mm at the end of loading);
-* undetermined force: a held ball applies whatever force its prescribed motion needs; the
-  stress on the specimen is only known afterwards, from the contact forces, and a ball moving
-  out with a dilating specimen at speed v over-pushes by v k N dt interval / gain, k being the
-  stiff ball-ball contact (K^n = kn / 2, ~50x the beta_x = 0.01 lateral wall's).  Table 2, v ~
-  0.04 m/s per side: ~540 N per contact against a share of 508 N, and the columns confined the
-  specimen at ~2.1 MPa instead of 1 MPa (the rigid walls: 1.01 MPa; with servo.gain = 1 instead
-  of 0.5, 1.53 MPa: the excess halves, as the lag says);
-* cost: the small balls shorten the time step of Eq. 9 (Table 2: 2.13e-8 s -> 8.1e-9 s) and add
-  45 % more disks (815 instead of 563): ~4x the computing time per simulated second.
+  (:meth:`Columns.indentation`, reported at the end of membrane-init and of load);
+* undetermined force: a held ball applies whatever force its prescribed motion needs; the stress
+  on the specimen is known only afterwards, from the contact forces (``sigma_x_applied`` of the
+  load series);
+* cost: the small balls shorten the time step of Eq. 9 and add disks, so a simulated second
+  costs several times what it costs in the other modes.
 """
 
 from __future__ import annotations
@@ -144,12 +148,12 @@ class Columns:
                          np.concatenate([kn[as_j], kn[as_i]]))
         return out
 
-    def contacts(self, sim: Simulation) -> dict:
+    def contacts(self, sim: Simulation, pairs: dict | None = None) -> dict:
         """Per side: (P [b] N, the horizontal force each ball exerts on the specimen, inwards
         positive; N_c [b], its ball-specimen contacts; k [b] N/m, their mean normal stiffness,
-        nan without contact)."""
+        nan without contact).  ``pairs``: :meth:`pairs` when already taken."""
         out = {}
-        pr = self.pairs(sim)
+        pr = self.pairs(sim) if pairs is None else pairs
         for name, side in SIDES:
             nb = self.index[name].size
             ball, _, on_ball, kk = pr[name]
@@ -214,16 +218,48 @@ class Columns:
         return {"indentation_mean": 0.5 * (ind["left"][0] + ind["right"][0]),
                 "indentation_max": max(ind["left"][1], ind["right"][1])}
 
+    def surface_velocity(self, sim: Simulation, pairs: dict | None = None) -> dict:
+        """Per side, the inward x-velocity of the specimen surface each ball touches, [b] m/s
+        (inwards positive): the stiffness-weighted mean of its touched particles' x-velocities,
+        sum_j k_j v_j / sum_j k_j, 0 for a ball without contact.  With the ball moving at this
+        speed its contact forces stay constant (dF/dt = sum_j k_j (v_ball - v_j)), so it is the
+        feed-forward that lets the error term correct only the error (:meth:`servo`)."""
+        pr = self.pairs(sim) if pairs is None else pairs
+        vx = sim.particles.velocities[:, 0]
+        out = {}
+        for name, side in SIDES:
+            nb = self.index[name].size
+            ball, part, _, kk = pr[name]
+            num = np.bincount(ball, weights=kk * (-side * vx[part]), minlength=nb)
+            den = np.bincount(ball, weights=kk, minlength=nb)
+            out[name] = np.where(den > 0, num / np.where(den > 0, den, 1.0), 0.0)
+        return out
+
     def servo(self, sim: Simulation, sigma: float, gain: float, max_velocity: float,
-              interval: int = base.CONTROL_INTERVAL) -> dict:
-        """Set every ball's velocity for the next ``interval`` steps: vx from its own servo (module
-        docstring), vy stretching the column affinely between the platens, omega = 0.  Returns
-        the contacts used (:meth:`contacts`)."""
+              interval: int = base.CONTROL_INTERVAL, feedforward: float = 0.0) -> dict:
+        """Set every ball's velocity for the next ``interval`` steps: vx from its own servo, vy
+        stretching the column affinely between the platens, omega = 0.  Returns the contacts used
+        (:meth:`contacts`).
+
+        The inward speed of ball i is
+
+            v_i = feedforward * u_i + gain (sigma h t - P_i) / (k_i N_i dt interval),
+
+        capped at ``max_velocity``: the wall servo of :func:`base.servo_velocities` (PFC's G =
+        alpha A / (k_n N_c dt), with k_i the stiffness ball i's own contacts have) plus, weighted
+        by ``feedforward`` in [0, 1], the speed u_i of the specimen surface it touches
+        (:meth:`surface_velocity`).  The error-only servo (feedforward 0) assumes the touched
+        particles fixed: against a surface moving at u it settles where the error term supplies
+        u, an excess force u k N dt interval / gain per ball.  With feedforward 1 the error term
+        only corrects the force (a first-order relaxation of rate gain / (dt interval)), and the
+        excess is left to the velocity change within one interval."""
         p, w = sim.particles, sim.walls
         y0, y1 = platens(sim)
         vb, vt = float(w.velocity[w.index("bottom"), 1]), float(w.velocity[w.index("top"), 1])
         lo, span = y0 + self.radius, (y1 - y0) - 2.0 * self.radius
-        f = self.contacts(sim)
+        pr = self.pairs(sim)
+        f = self.contacts(sim, pr)
+        u = self.surface_velocity(sim, pr) if feedforward else None
         kdefault = 0.5 * float(np.mean(p.kn[self.index["left"]]))  # ball-ball series stiffness
         for name, side in SIDES:
             idx = self.index[name]
@@ -231,6 +267,8 @@ class Columns:
             target = sigma * (y1 - y0) / idx.size * sim.thickness
             k = np.where(np.isfinite(k), k, kdefault)
             v = gain * (target - push) / (k * np.maximum(count, 1) * sim.dt * interval)
+            if feedforward:
+                v = v + feedforward * u[name]
             v = np.clip(v, -max_velocity, max_velocity)
             p.velocities[idx, 0] = -side * v
             p.velocities[idx, 1] = vb + (vt - vb) * (p.positions[idx, 1] - lo) / span

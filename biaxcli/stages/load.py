@@ -14,9 +14,10 @@ The lateral boundary during loading:
   particles (set up by the membrane-init and homogenize stages).
 * ``velocity``: the paper's first algorithm, columns of boundary balls behind the lateral
   walls (set up by membrane-init, :mod:`biaxcli.stages.columns`).  Every control interval each
-  ball gets the x-velocity of its own wall servo, v = gain (sigma_t h t - P) / (k N_c dt
+  ball gets the x-velocity of its own wall servo, v = f_ff u + gain (sigma_t h t - P) / (k N_c dt
   interval) with h = H / n its share of the height, P the horizontal force it exerts on the
-  specimen (from its contacts), k and N_c its contacts' stiffness and count; capped at
+  specimen (from its contacts), k and N_c its contacts' stiffness and count, u the speed of the
+  specimen surface it touches and f_ff = ``servo.velocity_feedforward``; capped at
   ``servo.max_velocity``.  Per ball, not one vx per column: one vx would make the column a rigid
   rough wall.  vy stretches the column between the moving platens, omega = 0 (all held).  The
   width is that between the columns' mean inner ball edges; ``sigma_x_applied`` is what the
@@ -213,7 +214,8 @@ class VelocityBoundary:
 
     def control(self, sim: Simulation) -> None:
         s = self.cfg.servo
-        self.columns.servo(sim, s.confining_stress, s.gain, s.max_velocity, base.CONTROL_INTERVAL)
+        self.columns.servo(sim, s.confining_stress, s.gain, s.max_velocity, base.CONTROL_INTERVAL,
+                           s.velocity_feedforward)
 
     def width(self, sim: Simulation) -> float:
         return self.columns.width(sim)

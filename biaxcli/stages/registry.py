@@ -91,7 +91,7 @@ MEMBRANE_INIT = StageSpec(
     reads=("boundary.mode",),
     reads_if=tuple(ReadIf(key, _mode("velocity"), _VELOCITY) for key in (
         *_MATERIAL, "specimen.thickness", *_SERVO, "servo.sustain_cycles", "servo.confining_stress",
-        "boundary.boundary_radius", "boundary.settle_cycles", "loading.history_interval")) + (
+        "servo.velocity_feedforward", "boundary.boundary_radius", "boundary.settle_cycles", "loading.history_interval")) + (
         ReadIf("loading.strain_limit", _mode("velocity"),
                "membrane-init sizes the boundary-ball columns of the velocity mode so that neighbours touch "
                "at the strain limit"),))
@@ -114,6 +114,7 @@ LOAD = StageSpec(
                 ("boundary.probe_radius_factor", "boundary.slice_factor", "boundary.redetect_fraction")),
               *(ReadIf(k, _mode("rigid", "velocity"), "the load stage servoes the lateral walls or the columns")
                 for k in ("servo.gain", "servo.max_velocity")),
+              ReadIf("servo.velocity_feedforward", _mode("velocity"), "the load stage servoes the columns"),
               *(ReadIf(k, lambda cfg: cfg.loading.weak_zone_friction != 1.0, _WEAK) for k in
                 ("loading.weak_zone_radius", "loading.weak_zone_x", "loading.weak_zone_y"))))
 
