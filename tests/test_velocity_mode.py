@@ -1,9 +1,9 @@
 """``boundary.mode = "velocity"``: the engine's add-particles helper, the boundary-ball columns of
-membrane-init, and a quick.toml test loaded with velocity-controlled columns.
+membrane-init, a quick.toml test loaded with velocity-controlled columns, and the columns' servo
+against a dilating specimen (feed-forward against the error-only servo).
 
-The figures the loading test checks (confinement within 5 % of the target) were set before the
-run, as "holds it roughly"; measured on this machine: column stress 0.998 MPa after
-membrane-init, 0.998-1.009 MPa during loading, the Love-Weber sigma_xx inside 1.05-1.07 MPa.
+The bound of the loading test (confinement within 5 % of the target) was set before the run, as
+"holds it roughly"; the servo tests use the issue's bound on the mean (docs/velocity-mode.md).
 """
 
 from __future__ import annotations
