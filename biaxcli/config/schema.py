@@ -93,6 +93,10 @@ class ServoConfig(Section):
         1.0, desc="'velocity' mode: the fraction of the touched specimen surface's speed each boundary "
                   "ball moves with on top of its servo's error term (0: the error-only servo, which lags "
                   "a dilating specimen)", unit="1", symbol="f_ff")
+    velocity_integral_intervals: bounded(int, 0, None, lo_closed=True) = param(
+        100, desc="'velocity' mode, load stage: the columns' integral term adds each column's mean force "
+                  "shortfall over this many control intervals to every ball's share (0: off)",
+        unit="intervals", symbol="N_I")
     sustain_cycles: PosInt = param(200, desc="Cycles all servo walls must stay within tolerance, with the "
                                              "assembly in equilibrium, before seating ends", unit="cycles")
     equilibrium_ratio: UnitOpen = param(

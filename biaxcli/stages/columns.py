@@ -236,7 +236,8 @@ class Columns:
         return out
 
     def servo(self, sim: Simulation, sigma: float, gain: float, max_velocity: float,
-              interval: int = base.CONTROL_INTERVAL, feedforward: float = 0.0) -> dict:
+              interval: int = base.CONTROL_INTERVAL, feedforward: float = 0.0,
+              bias: dict | None = None) -> dict:
         """Set every ball's velocity for the next ``interval`` steps: vx from its own servo, vy
         stretching the column affinely between the platens, omega = 0.  Returns the contacts used
         (:meth:`contacts`).
@@ -252,7 +253,9 @@ class Columns:
         particles fixed: against a surface moving at u it settles where the error term supplies
         u, an excess force u k N dt interval / gain per ball.  With feedforward 1 the error term
         only corrects the force (a first-order relaxation of rate gain / (dt interval)), and the
-        excess is left to the velocity change within one interval."""
+        excess is left to the velocity change within one interval.  ``bias`` (per side, N) is added
+        to every ball's share sigma h t: the integral term of the load stage
+        (:func:`integrate`)."""
         p, w = sim.particles, sim.walls
         y0, y1 = platens(sim)
         vb, vt = float(w.velocity[w.index("bottom"), 1]), float(w.velocity[w.index("top"), 1])
@@ -264,7 +267,7 @@ class Columns:
         for name, side in SIDES:
             idx = self.index[name]
             push, count, k = f[name]
-            target = sigma * (y1 - y0) / idx.size * sim.thickness
+            target = sigma * (y1 - y0) / idx.size * sim.thickness + (bias[name] if bias else 0.0)
             k = np.where(np.isfinite(k), k, kdefault)
             v = gain * (target - push) / (k * np.maximum(count, 1) * sim.dt * interval)
             if feedforward:
@@ -274,3 +277,18 @@ class Columns:
             p.velocities[idx, 1] = vb + (vt - vb) * (p.positions[idx, 1] - lo) / span
             p.omega[idx] = 0.0
         return f
+
+
+def integrate(bias: dict, contacts: dict, share: float, intervals: int, limit: float) -> dict:
+    """One control interval of the columns' integral term: per side, the extra force per ball
+    (N) grows by the column's mean shortfall (share - mean P_i) / ``intervals``, clipped to
+    +-``limit``.  ``share``: sigma h t, N; ``contacts``: :meth:`Columns.contacts`.  The error
+    term relaxes a ball's force error at the rate gain per interval, so ``intervals`` well above
+    1 / gain leaves that loop alone and removes only what stays: a column whose total is off the
+    target on average (a lag the feed-forward does not cover)."""
+    out = {}
+    for name, _ in SIDES:
+        push = contacts[name][0]
+        b = bias.get(name, 0.0) + (share - float(np.mean(push))) / intervals
+        out[name] = float(np.clip(b, -limit, limit))
+    return out

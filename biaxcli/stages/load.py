@@ -208,14 +208,22 @@ class VelocityBoundary:
             raise base.StageError("load with boundary.mode = 'velocity' needs the boundary-ball columns of "
                                   "the membrane-init stage (run it first)")
         self.cfg = cfg
+        self.state = state  # the integral term lives in it (checkpointed, so a resume continues it)
         given = BallColumns.of(state)
         self.columns = columns.Columns(sim, given.left_index, given.right_index)
         self.specimen = self.columns.specimen
 
     def control(self, sim: Simulation) -> None:
         s = self.cfg.servo
-        self.columns.servo(sim, s.confining_stress, s.gain, s.max_velocity, base.CONTROL_INTERVAL,
-                           s.velocity_feedforward)
+        n_i = s.velocity_integral_intervals
+        bias = {name: float(self.state.get(f"column_bias_{name}", 0.0)) for name, _ in base.SIDES} if n_i else None
+        f = self.columns.servo(sim, s.confining_stress, s.gain, s.max_velocity, base.CONTROL_INTERVAL,
+                               s.velocity_feedforward, bias)
+        if n_i:
+            y0, y1 = base.platens(sim)
+            share = s.confining_stress * (y1 - y0) / self.columns.index["left"].size * sim.thickness
+            for name, b in columns.integrate(bias, f, share, n_i, share).items():
+                self.state[f"column_bias_{name}"] = b
 
     def width(self, sim: Simulation) -> float:
         return self.columns.width(sim)

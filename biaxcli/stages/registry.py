@@ -114,7 +114,8 @@ LOAD = StageSpec(
                 ("boundary.probe_radius_factor", "boundary.slice_factor", "boundary.redetect_fraction")),
               *(ReadIf(k, _mode("rigid", "velocity"), "the load stage servoes the lateral walls or the columns")
                 for k in ("servo.gain", "servo.max_velocity")),
-              ReadIf("servo.velocity_feedforward", _mode("velocity"), "the load stage servoes the columns"),
+              *(ReadIf(k, _mode("velocity"), "the load stage servoes the columns")
+                for k in ("servo.velocity_feedforward", "servo.velocity_integral_intervals")),
               *(ReadIf(k, lambda cfg: cfg.loading.weak_zone_friction != 1.0, _WEAK) for k in
                 ("loading.weak_zone_radius", "loading.weak_zone_x", "loading.weak_zone_y"))))
 
