@@ -177,6 +177,9 @@ def test_load_with_velocity_columns_reaches_the_strain_limit(velocity_run):
     np.testing.assert_allclose(0.5 * (h["force_left"] + h["force_right"]) / (y * cfg.specimen.thickness), applied,
                                rtol=1e-12)
     assert np.all(np.abs(h["force_left"] - h["force_right"]) <= 0.05 * np.abs(h["force_left"]))
+    # the strip's force balance books the held balls' force as the boundary's: the left column's
+    # push (the strip's weights are 1 left of it and 0 right of it)
+    np.testing.assert_allclose(h["sigma_x_boundary"], h["force_left"] / (y * cfg.specimen.thickness), rtol=1e-9)
     # the specimen was loaded: deviator grows
     assert h["deviatoric"][-1] > 0.3 * target
     sim, state, _, _ = ck.load_checkpoint(path, stage="load")

@@ -48,6 +48,11 @@ measured on configs/table2.toml are in docs/velocity-mode.md):
   ball moves with the surface it touches, :meth:`Columns.surface_velocity`) leaves the error
   term only the error to correct.  The force on each held ball is not undetermined here: the
   engine knows every ball-specimen contact force, and :meth:`Columns.contacts` reads it.
+* **Integral term** (``servo.velocity_integral_intervals``, load stage).  What the feed-forward
+  leaves (its speeds are one interval old, a ball that loses contact has none) is a small bias of
+  each column's total; :func:`integrate` adds the column's mean shortfall, accumulated slowly
+  against the error term's own rate, to every ball's share, so the column's mean force comes to
+  the target while each ball keeps its own servo (the boundary stays flexible).
 
 What is left of the paper's difficulties is measured, not hidden:
 
@@ -187,6 +192,18 @@ class Columns:
         left, m."""
         e = self.inner_edges(sim)
         return float(e["right"].mean() - e["left"].mean())
+
+    def strip_part(self, sim: Simulation, strip) -> float:
+        """The held balls' share, Pa, of the strip's force balance
+        (:func:`biaxcli.engine.measure.strip_force_balance`, strip ``(x0, x1, y0, y1)`` m): the
+        engine books the force that holds a prescribed velocity, m a - F, as damping; for the
+        columns that force is the boundary's, so the load stage moves it to the boundary part."""
+        p = sim.particles
+        idx = np.concatenate([self.index[name] for name, _ in SIDES])
+        x0, x1 = strip[0], strip[1]
+        w = (x1 - np.clip(p.positions[idx, 0], x0, x1)) / (x1 - x0)
+        held = p.mass[idx] * p.acceleration[idx, 0] - p.force[idx, 0]
+        return float(w @ held) / ((strip[3] - strip[2]) * sim.thickness)
 
     def indentation(self, sim: Simulation) -> dict:
         """How deep the balls reach into the specimen, m, per side (mean, max) over the balls that

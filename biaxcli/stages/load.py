@@ -301,6 +301,9 @@ def _sample(sim: Simulation, cfg, boundary, w0: float, h0: float, speed: float) 
     strip = central_region(sim, height_fraction=1.0, span=span)
     inside, core = sim.branch_stresses([strip, central_region(sim, span=span)])
     boundary_part, damping_part, inertia_part = sim.strip_force_balance(strip)
+    if isinstance(boundary, VelocityBoundary):  # the held balls' force is the boundary's, not damping
+        held = boundary.columns.strip_part(sim, strip)
+        boundary_part, damping_part = boundary_part + held, damping_part - held
     left, right = boundary.lateral_forces(sim)
     applied = boundary.applied_stress(sim)
     d_mean = 2.0 * float(np.mean(r))
