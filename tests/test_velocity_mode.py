@@ -1,9 +1,9 @@
 """``boundary.mode = "velocity"``: the engine's add-particles helper, the boundary-ball columns of
-membrane-init, and a quick.toml test loaded with velocity-controlled columns.
+membrane-init, a quick.toml test loaded with velocity-controlled columns, and the columns' servo
+against a dilating specimen (feed-forward against the error-only servo).
 
-The figures the loading test checks (confinement within 5 % of the target) were set before the
-run, as "holds it roughly"; measured on this machine: column stress 0.998 MPa after
-membrane-init, 0.998-1.009 MPa during loading, the Love-Weber sigma_xx inside 1.05-1.07 MPa.
+The bound of the loading test (confinement within 5 % of the target) was set before the run, as
+"holds it roughly"; the servo tests use the issue's bound on the mean (docs/velocity-mode.md).
 """
 
 from __future__ import annotations
@@ -177,6 +177,9 @@ def test_load_with_velocity_columns_reaches_the_strain_limit(velocity_run):
     np.testing.assert_allclose(0.5 * (h["force_left"] + h["force_right"]) / (y * cfg.specimen.thickness), applied,
                                rtol=1e-12)
     assert np.all(np.abs(h["force_left"] - h["force_right"]) <= 0.05 * np.abs(h["force_left"]))
+    # the strip's force balance books the held balls' force as the boundary's: the left column's
+    # push (the strip's weights are 1 left of it and 0 right of it)
+    np.testing.assert_allclose(h["sigma_x_boundary"], h["force_left"] / (y * cfg.specimen.thickness), rtol=1e-9)
     # the specimen was loaded: deviator grows
     assert h["deviatoric"][-1] > 0.3 * target
     sim, state, _, _ = ck.load_checkpoint(path, stage="load")
@@ -221,3 +224,34 @@ def test_membrane_init_ends_unsettled_at_the_cycle_cap(tmp_path):
     rec = ck.read_stages(pipeline.run_file(d))["membrane-init"]
     assert rec["settled"] == 0 and rec["settle_cycles"] == 50 and rec["steps"] == 50
     assert "settled" in (d / "log.txt").read_text()
+
+
+# -- the columns' servo holds the confinement against a dilating specimen ------------------------
+# A stiffer, faster quick specimen: the error-only servo's lag, an excess force v k N dt interval /
+# gain per ball, grows with v sqrt(k) (dt ~ sqrt(m / k)), so this set-up makes it large enough to
+# see while staying small enough for a test.
+HARD = ("particles.contact_modulus=1e9", "loading.platen_velocity=0.15")
+#: the issue's bound on the mean confinement over the load (configs/table2.toml: 2 %, 3 % at 2 v_p)
+MEAN_BOUND = 0.03
+
+
+def _mean_confinement_error(tmp_path, feedforward: float) -> float:
+    d = tmp_path / f"ff{feedforward}"
+    pipeline.create(d, quick_cfg(*HARD, f"servo.velocity_feedforward={feedforward}"))
+    assert pipeline.execute(d)
+    h = ck.read_history(pipeline.run_file(d), "load")
+    target = C.load_config(QUICK).servo.confining_stress
+    return float(np.mean(h["sigma_x_measured"]) / target - 1.0)
+
+
+def test_feedforward_servo_holds_the_mean_confinement(tmp_path):
+    err = _mean_confinement_error(tmp_path, 1.0)
+    print(f"feed-forward servo: mean sigma_x inside / target - 1 = {err:+.4f}")
+    assert abs(err) <= MEAN_BOUND
+
+
+def test_error_only_servo_misses_the_mean_confinement(tmp_path):
+    """The servo of the paper (error term only) lags the dilating specimen and over-confines it."""
+    err = _mean_confinement_error(tmp_path, 0.0)
+    print(f"error-only servo: mean sigma_x inside / target - 1 = {err:+.4f}")
+    assert err > MEAN_BOUND

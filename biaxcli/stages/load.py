@@ -14,9 +14,10 @@ The lateral boundary during loading:
   particles (set up by the membrane-init and homogenize stages).
 * ``velocity``: the paper's first algorithm, columns of boundary balls behind the lateral
   walls (set up by membrane-init, :mod:`biaxcli.stages.columns`).  Every control interval each
-  ball gets the x-velocity of its own wall servo, v = gain (sigma_t h t - P) / (k N_c dt
+  ball gets the x-velocity of its own wall servo, v = f_ff u + gain (sigma_t h t - P) / (k N_c dt
   interval) with h = H / n its share of the height, P the horizontal force it exerts on the
-  specimen (from its contacts), k and N_c its contacts' stiffness and count; capped at
+  specimen (from its contacts), k and N_c its contacts' stiffness and count, u the speed of the
+  specimen surface it touches and f_ff = ``servo.velocity_feedforward``; capped at
   ``servo.max_velocity``.  Per ball, not one vx per column: one vx would make the column a rigid
   rough wall.  vy stretches the column between the moving platens, omega = 0 (all held).  The
   width is that between the columns' mean inner ball edges; ``sigma_x_applied`` is what the
@@ -203,13 +204,22 @@ class VelocityBoundary:
             raise base.StageError("load with boundary.mode = 'velocity' needs the boundary-ball columns of "
                                   "the membrane-init stage (run it first)")
         self.cfg = cfg
+        self.state = state  # the integral term lives in it (checkpointed, so a resume continues it)
         given = BallColumns.of(state)
         self.columns = columns.Columns(sim, given.left_index, given.right_index)
         self.specimen = self.columns.specimen
 
     def control(self, sim: Simulation) -> None:
         s = self.cfg.servo
-        self.columns.servo(sim, s.confining_stress, s.gain, s.max_velocity, base.CONTROL_INTERVAL)
+        n_i = s.velocity_integral_intervals
+        bias = {name: float(self.state.get(f"column_bias_{name}", 0.0)) for name, _ in base.SIDES} if n_i else None
+        f = self.columns.servo(sim, s.confining_stress, s.gain, s.max_velocity, base.CONTROL_INTERVAL,
+                               s.velocity_feedforward, bias)
+        if n_i:
+            y0, y1 = base.platens(sim)
+            share = s.confining_stress * (y1 - y0) / self.columns.index["left"].size * sim.thickness
+            for name, b in columns.integrate(bias, f, share, n_i, share).items():
+                self.state[f"column_bias_{name}"] = b
 
     def width(self, sim: Simulation) -> float:
         return self.columns.width(sim)
@@ -292,6 +302,9 @@ def _sample(sim: Simulation, cfg, boundary, w0: float, h0: float, speed: float) 
     strip = central_region(sim, height_fraction=1.0, span=span)
     inside, core = sim.branch_stresses([strip, central_region(sim, span=span)])
     boundary_part, damping_part, inertia_part = sim.strip_force_balance(strip)
+    if isinstance(boundary, VelocityBoundary):  # the held balls' force is the boundary's, not damping
+        held = boundary.columns.strip_part(sim, strip)
+        boundary_part, damping_part = boundary_part + held, damping_part - held
     left, right = boundary.lateral_forces(sim)
     applied = boundary.applied_stress(sim)
     d_mean = 2.0 * float(np.mean(r))
