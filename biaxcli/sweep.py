@@ -33,6 +33,7 @@ figures (peak friction angle against each varied parameter; the family's stress-
 
 from __future__ import annotations
 
+import concurrent.futures as cf
 import csv
 import difflib
 import hashlib
@@ -40,11 +41,12 @@ import io
 import itertools
 import json
 import math
+import multiprocessing
 import os
 import shutil
+import signal
 import threading
 import time
-import tomllib
 import traceback
 import uuid
 from collections import defaultdict
@@ -52,12 +54,18 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Annotated, Any, Callable, Literal, Optional, TypeVar
 
+import numba
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, model_validator
 
+from . import checkpoint as ck
 from . import config as C
 from . import lock, pipeline
+from .config.fields import as_tuple
+from .config.messages import dotted, error_text, show, unique
+from .errors import SweepError
+from .report.summary import summarize
 
-SPEC_TEXT_LIMIT = 10**9          # C._show's limit when a value becomes TOML override text
+SPEC_TEXT_LIMIT = 10**9          # show()'s limit when a value becomes TOML override text
 TABLE_FILE = "results.csv"
 SWEEP_FILE = "sweep.json"
 FAILED_FILE = "failed.json"
@@ -69,23 +77,13 @@ TABLE_EXCLUDED = ("run_dir", "wall_time_s")
 PEAK_FRICTION_KEY = "phi_peak_deg"
 
 
-class SweepError(Exception):
-    """A sweep spec that cannot be used; ``problems`` holds one message per problem."""
-
-    def __init__(self, problems, source: str | None = None):
-        self.problems = list(problems)
-        head = f"{source}: " if source else ""
-        self.problems = [p if p.startswith(head) else head + p for p in self.problems]
-        super().__init__("; ".join(self.problems))
-
-
 # --------------------------------------------------------------------------------------------------
 # the spec
 
 _SPEC = ConfigDict(extra="forbid", frozen=True, strict=True, allow_inf_nan=False, populate_by_name=True)
 T = TypeVar("T")
 Number = int | float
-Array = Annotated[tuple[T, ...], BeforeValidator(C._as_tuple)]   # a TOML array, kept as a tuple
+Array = Annotated[tuple[T, ...], BeforeValidator(as_tuple)]   # a TOML array, kept as a tuple
 
 
 class Parameter(BaseModel):
@@ -197,40 +195,33 @@ class SweepSpec(BaseModel):
 
 def _spec_problems(exc: ValidationError) -> list[str]:
     """One plain message per pydantic error, ``<where> = <value>: <what is allowed>``."""
-    out = []
-    models = {(): SweepSpec}
-    for err in exc.errors(include_url=False):
-        loc = tuple(err["loc"])
-        where = C._dotted(loc) or "<top level>"
-        typ = err["type"]
-        if typ == "missing":
-            msg = f"{where}: required key is missing"
-        elif typ == "extra_forbidden":
-            model = Parameter if loc and loc[0] == "vary" else models[()]
-            allowed = [f.alias or n for n, f in model.model_fields.items()]
-            msg = f"{where}: unknown key (allowed: {', '.join(allowed)})"
-        elif typ == "value_error" and isinstance(err.get("input"), dict):
-            msg = f"{where}: {err['ctx']['error'] if 'ctx' in err else err['msg']}"
-        else:
-            text = str(err["ctx"]["error"]) if typ == "value_error" and "ctx" in err else err["msg"]
-            text = C._TYPE_TEXT.get(typ, text[0].lower() + text[1:])
-            msg = f"{where} = {C._show(err.get('input'))}: {text}"
-        if msg not in out:
-            out.append(msg)
-    return out
+    return unique(_spec_message(err) for err in exc.errors(include_url=False))
+
+
+def _spec_message(err: dict) -> str:
+    """The message of one pydantic error of a sweep spec (worded as the config's,
+    :mod:`biaxcli.config.messages`)."""
+    loc = tuple(err["loc"])
+    at = dotted(loc) or "<top level>"
+    typ = err["type"]
+    if typ == "missing":
+        return f"{at}: required key is missing"
+    if typ == "extra_forbidden":
+        model = Parameter if loc and loc[0] == "vary" else SweepSpec
+        allowed = [f.alias or n for n, f in model.model_fields.items()]
+        return f"{at}: unknown key (allowed: {', '.join(allowed)})"
+    if typ == "value_error" and isinstance(err.get("input"), dict):
+        return f"{at}: {error_text(err)}"
+    return f"{at} = {show(err.get('input'))}: {error_text(err)}"
 
 
 def load_spec(path: str | Path) -> SweepSpec:
     """Read and validate a sweep spec; :class:`SweepError` lists every problem."""
     src = str(path)
     try:
-        data = tomllib.loads(Path(path).read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise SweepError([f"{src}: no such file"]) from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise SweepError([f"{src}: cannot read: {exc}"]) from None
-    except tomllib.TOMLDecodeError as exc:
-        raise SweepError([f"{src}: TOML syntax error: {exc}"]) from None
+        data = C.read_toml(path)
+    except C.ConfigError as exc:   # the file cannot be read or parsed: the config's messages
+        raise SweepError(exc.problems) from None
     try:
         return SweepSpec.model_validate(data)
     except ValidationError as exc:
@@ -296,7 +287,7 @@ class Plan:
 
 
 def _toml_value(v) -> str:
-    return C._show(v, SPEC_TEXT_LIMIT)
+    return show(v, SPEC_TEXT_LIMIT)
 
 
 def _slug_value(v) -> str:
@@ -495,8 +486,6 @@ def run_task(job: dict) -> dict:
     lock); action "created", "branched", "resumed" or "skipped".
     """
     with _RUN_LOCK:
-        import numba
-
         numba.set_num_threads(max(1, min(int(job.get("threads", 1)), numba.config.NUMBA_NUM_THREADS)))
         t0 = time.perf_counter()
         d = Path(job["dir"])
@@ -518,8 +507,6 @@ def run_task(job: dict) -> dict:
             (d / FAILED_FILE).write_text(json.dumps(record, indent=1))
         if out["status"] == "done" and job.get("summarize"):
             try:
-                from .report.summary import summarize
-
                 out["summary"] = summarize(d)
             except Exception as exc:
                 out["error"] = f"summary: {type(exc).__name__}: {exc}"
@@ -653,9 +640,6 @@ def _drive(plan: Plan, jobs: dict, submit: Callable, wait_first: Callable, on_re
 
 
 def _run_local(plan, jobs, workers, on_result) -> dict:
-    import concurrent.futures as cf
-    import multiprocessing
-
     n = max(1, min(workers or default_workers(), len(jobs)))
     # spawn: fresh interpreters (numba's threads do not survive a fork)
     pool = cf.ProcessPoolExecutor(max_workers=n, mp_context=multiprocessing.get_context("spawn"),
@@ -671,15 +655,13 @@ def _run_local(plan, jobs, workers, on_result) -> dict:
 def _worker_init() -> None:
     """A local worker lets Ctrl-C (sent to the whole process group) reach only the running
     run, whose driver checkpoints and stops; an idle worker waits for the pool to close."""
-    import signal
-
     signal.signal(signal.SIGINT, lambda signum, frame: None)
 
 
 def _connect(scheduler: str):
     """A ``distributed.Client`` of the scheduler at ``scheduler``; SweepError if there is none."""
     try:
-        import distributed
+        import distributed  # optional (biax[dask]); only a --scheduler run needs it
     except ImportError:
         raise SweepError([f"--scheduler {scheduler}: dask.distributed is not installed; "
                           f"python3 -m pip install 'biax[dask]'"]) from None
@@ -690,7 +672,7 @@ def _connect(scheduler: str):
 
 
 def _run_dask(plan, jobs, client, on_result) -> dict:
-    import distributed
+    import distributed  # optional (biax[dask]), present once _connect succeeded
 
     token = uuid.uuid4().hex[:8]
     submitted = []
@@ -861,13 +843,24 @@ def _number(v) -> float | None:
 
 def comparison_figures(plan: Plan, rows: list[dict], out_dir: Path) -> list[Path]:
     """``phi_peak-vs-<parameter>.png`` for each numeric varied parameter (one line per value of
-    the others) and ``stress_strain.png`` (the report's stress-strain figure with every finished
-    run's load history).  Returns the files written; none when no run has finished."""
+    the others; a run that reached no peak drawn as an open circle at its largest mobilised
+    friction angle, ``phi_max_deg``; the x axis labelled with the parameter's unit from the
+    config schema) and ``stress_strain.png`` (the report's stress-strain figure with every
+    finished run's load history).  Returns the files written; none when no run has finished."""
     done = [r for r in rows if r["status"] == "done"]
     if not done:
         return []
-    from . import checkpoint as ck
-    from .report import figures
+    from .report import figures  # matplotlib: only the figures need it
+
+    def unit(key: str) -> str | None:
+        """The unit of a dotted config key from the schema's field metadata (None if unknown)."""
+        cls, f = C.Config, None
+        for part in key.split("."):
+            f = getattr(cls, "model_fields", {}).get(part)
+            if f is None:
+                return None
+            cls = f.annotation
+        return (f.json_schema_extra or {}).get("unit") if isinstance(f.json_schema_extra, dict) else None
 
     plt = figures.plt
     written = []
@@ -879,21 +872,30 @@ def comparison_figures(plan: Plan, rows: list[dict], out_dir: Path) -> list[Path
         others = [n for n in names if n != p.name]
         lines = defaultdict(list)
         for r, x in zip(done, xs):
-            y = _number(r.get(PEAK_FRICTION_KEY))
+            y, peak = _number(r.get(PEAK_FRICTION_KEY)), True
+            if y is None:  # no peak reached: its largest mobilised angle, marked as such
+                y, peak = _number(r.get("phi_max_deg")), False
             if y is not None:
-                lines[tuple(r[o] for o in others)].append((x, y))
+                lines[tuple(r[o] for o in others)].append((x, y, peak))
         if not lines:
             continue
-        fig, ax = plt.subplots(figsize=(5.5, 4))
+        fig, ax = plt.subplots(figsize=(5.5, 4), layout="constrained")
+        open_drawn = False
         for key, pts in lines.items():
             pts.sort()
             label = ", ".join(f"{o} = {v:g}" if isinstance(v, float) else f"{o} = {v}" for o, v in zip(others, key))
-            ax.plot([a for a, _ in pts], [b for _, b in pts], "o-", label=label or None)
-        ax.set_xlabel(p.name)
+            (ln,) = ax.plot([a for a, _, _ in pts], [b for _, b, _ in pts], "-", label=label or None)
+            for a, b, peak in pts:
+                ax.plot(a, b, "o", color=ln.get_color(), mfc=ln.get_color() if peak else "none")
+                open_drawn |= not peak
+        if open_drawn:
+            ax.plot([], [], "o", color="0.4", mfc="none", label="no peak reached: largest φ of the test")
+        u = {unit(k) for k in p.keys} - {"-"}   # "-": no unit (a seed, a name)
+        ax.set_xlabel(p.name + (f" ({u.pop()})" if len(u) == 1 and None not in u else ""))
         ax.set_ylabel("peak friction angle φ_peak (deg)")
         if all(x > 0 for x in xs) and max(xs) / min(xs) > 50:
             ax.set_xscale("log")
-        if others:
+        if others or open_drawn:
             ax.legend(fontsize=7)
         ax.grid(alpha=0.3)
         written.append(figures._save(fig, out_dir / f"phi_peak-vs-{p.name}.png"))

@@ -60,7 +60,14 @@ def no_band(reason: str) -> dict:
     """The ``shear_band`` of a run that has no load to look at: detected None, with the reason."""
     return {"detected": None, "count": None, "inclination_deg": None, "direction_deg": None,
             "thickness_m": None, "thickness_d": None, "position": None, "offset_m": None, "contrast": None,
-            "line": None, "bands": [], "reason": reason}
+            "line": None, "bands": [], "left_out_contrast_ratio": None, "pattern": None, "conjugate": None, "cross": None, "intersection": None,
+            "angle_between_deg": None, "reason": reason}
+
+
+def _no_load(fr: RunFrames) -> dict:
+    """The band of a run without the load's two states, with the reason."""
+    return no_band("no load stage state in the run" if fr.end is None else
+                   "no end checkpoint of the stage before load")
 
 
 def _load_fields(fr: RunFrames, start: Frame, end: Frame, opt: Options, a: Analysis) -> None:
@@ -78,7 +85,8 @@ def _load_fields(fr: RunFrames, start: Frame, end: Frame, opt: Options, a: Analy
                        reference=start.particles.positions, reference_theta=start.particles.theta,
                        kind=opt.kernel, width=width)
     a.band = B.detect(a.cg_grid, a.cg["shear"], a.cg["inside"], d, width)
-    a.band["field"] = f"coarse-grained max shear strain over the load ({opt.kernel}, w = {opt.cg_width:g} d)"
+    a.band["field"] = (f"coarse-grained max shear strain (Biot, lambda_1 - lambda_2) over the load ({opt.kernel}, "
+                       f"w = {opt.cg_width:g} d)")
 
 
 def band_membership(grid: F.Grid, band: dict) -> np.ndarray:
@@ -101,8 +109,7 @@ def analyse(run_dir: Path, options: Options | None = None, frames: RunFrames | N
     fr = frames if frames is not None else load_frames(run_dir)
     a = Analysis(fr, opt)
     if fr.start is None or fr.end is None:
-        a.band = no_band("no load stage state in the run" if fr.end is None else
-                         "no end checkpoint of the stage before load")
+        a.band = _no_load(fr)
         return a
     _load_fields(fr, fr.start, fr.end, opt, a)
     a.in_band = band_membership(a.cell_grid, a.band)
@@ -117,13 +124,19 @@ def analyse(run_dir: Path, options: Options | None = None, frames: RunFrames | N
     return a
 
 
-def band_from_run(run_dir: Path, options: Options | None = None) -> dict:
-    """The ``shear_band`` section of the summary for the run in ``run_dir`` (no cell history)."""
+def end_analysis(run_dir: Path, options: Options | None = None) -> Analysis:
+    """The fields and shear band over the load of the run in ``run_dir`` (no snapshots, no cell
+    history); its ``band`` says why there is none in a run without the load's states."""
     opt = options or Options()
     fr = load_frames(run_dir, snapshots=False)
-    if fr.start is None or fr.end is None:
-        return no_band("no load stage state in the run" if fr.end is None else
-                       "no end checkpoint of the stage before load")
     a = Analysis(fr, opt)
+    if fr.start is None or fr.end is None:
+        a.band = _no_load(fr)
+        return a
     _load_fields(fr, fr.start, fr.end, opt, a)
-    return a.band
+    return a
+
+
+def band_from_run(run_dir: Path, options: Options | None = None) -> dict:
+    """The ``shear_band`` section of the summary for the run in ``run_dir`` (no cell history)."""
+    return end_analysis(run_dir, options).band

@@ -62,9 +62,10 @@ import math
 
 import numpy as np
 
+from ..config import ball_stiffness
 from ..engine import FIX_ROT, FIX_VX, FIX_VY, Simulation, add_particles
 from ..engine.membrane import probe_stops
-from . import base, materials
+from . import base
 
 from .base import SIDES, platens
 
@@ -88,7 +89,7 @@ def build(sim: Simulation, cfg) -> dict:
     # the heights exactly as the probe search takes its slice centres (engine.membrane)
     y = (y0 + rb - 0.5 * spacing) + (np.arange(n_col) + 0.5) * spacing
     p, w = sim.particles, sim.walls
-    kn, ks = materials.ball_stiffness(cfg)
+    kn, ks = ball_stiffness(cfg)
     out = {"balls_per_column": n_col, "column_spacing": float(y[1] - y[0])}
     placed = {}
     for name, side in SIDES:
@@ -111,8 +112,8 @@ def build(sim: Simulation, cfg) -> dict:
 class Columns:
     """The two columns of a simulation, from the state of :func:`build`: measurement and servo."""
 
-    def __init__(self, sim: Simulation, state: dict, prefix: str = ""):
-        self.index = {name: np.asarray(state[f"{prefix}{name}_index"], dtype=np.int64) for name, _ in SIDES}
+    def __init__(self, sim: Simulation, left_index: np.ndarray, right_index: np.ndarray):
+        self.index = {"left": np.asarray(left_index, dtype=np.int64), "right": np.asarray(right_index, dtype=np.int64)}
         n = sim.particles.n
         self.side_of = np.zeros(n, dtype=np.int8)  # 0 specimen, -1 left ball, +1 right ball
         self.local = np.full(n, -1, dtype=np.int64)
