@@ -56,10 +56,12 @@ from typing import Any, Iterator
 import h5py
 import numpy as np
 
-from . import __version__
+from . import __version__, safefile
 from .errors import CheckpointError  # defined in errors, importable here
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
+#: the first schema whose history datasets and snapshots carry checksums (older ones read unverified)
+SEALED_SCHEMA = 2
 FORMAT = "biax-run"
 
 #: label of the checkpoint written when a stage ends / mid-stage
@@ -198,6 +200,71 @@ def checkpoint_digest(group: h5py.Group) -> str:
     return h.hexdigest()
 
 
+def _refuse_link(path: Path) -> None:
+    """A run file that is a symbolic link is refused: replacing it would either break the link or
+    write outside the run directory."""
+    if safefile.is_link(path):
+        raise CheckpointError(f"{path}: is a symbolic link; biax reads and writes run files only as regular "
+                              f"files (copy the file into place instead of linking it)")
+
+
+def object_digest(obj) -> str:
+    """SHA-256 (hex) of one history dataset, snapshot dataset or snapshot group, as stored in its
+    ``sha256`` attr: for a dataset the same bytes as in :func:`checkpoint_digest` (path ""), then
+    its attrs (all but ``sha256``) in the same form; for a group its attrs only (its datasets
+    carry their own)."""
+    h = hashlib.sha256()
+    if isinstance(obj, h5py.Dataset):
+        dtype, data = _dataset_bytes(obj)
+        h.update(b"D\0\0" + dtype.encode() + b"\0" + repr(tuple(obj.shape)).encode() + b"\0")
+        h.update(data)
+    for name in sorted(obj.attrs.keys()):
+        if name != "sha256":
+            h.update(b"A\0\0" + name.encode("utf-8") + b"\0" + _canon_attr(obj.attrs[name]).encode("utf-8") + b"\0")
+    return h.hexdigest()
+
+
+def _seal(obj) -> None:
+    obj.attrs["sha256"] = object_digest(obj)
+
+
+def _sealable(f: h5py.File) -> list:
+    """Every object that carries its own checksum: history datasets, snapshot groups and their datasets."""
+    out = []
+    for top in ("history", "snapshots"):
+        if top in f:
+            f[top].visititems(lambda n, o: out.append(o) if isinstance(o, h5py.Dataset) or n.count("/") == 1
+                              and top == "snapshots" else None)
+    return out
+
+
+def _sealed(f: h5py.File) -> bool:
+    """The file's history and snapshots must carry checksums (schema >= SEALED_SCHEMA)."""
+    return int(_py(f.attrs.get("schema_version", 1))) >= SEALED_SCHEMA
+
+
+def _check_object(obj, path: Path, required: bool) -> None:
+    """CheckpointError naming the dataset (or snapshot) whose stored checksum does not match."""
+    stored = obj.attrs.get("sha256")
+    what = obj.name.lstrip("/")
+    if stored is None:
+        if required:
+            raise CheckpointError(f"{path}: {what}: no sha256 attr (checksum missing; the file is corrupted)")
+        return
+    if _py(stored) != object_digest(obj):
+        raise CheckpointError(f"{path}: {what}: checksum mismatch (the file is corrupted)")
+
+
+def _upgrade(f: h5py.File) -> None:
+    """A file of an older schema, written to by this biax: seal what it holds and mark it
+    current, so that every later read verifies it."""
+    if "format" in f.attrs and not _sealed(f):
+        for obj in _sealable(f):
+            if "sha256" not in obj.attrs:
+                _seal(obj)
+        f.attrs["schema_version"] = np.int64(SCHEMA_VERSION)
+
+
 def _verify(group: h5py.Group, path: Path) -> None:
     stored = group.attrs.get("sha256")
     name = group.name.rsplit("/", 1)[-1]
@@ -228,6 +295,7 @@ def _validate_root(f: h5py.File, path: Path) -> None:
 def _reading(path) -> Iterator[h5py.File]:
     """Open a run file read-only, validated; file errors inside become CheckpointError."""
     path = Path(path)
+    _refuse_link(path)
     if not path.exists():
         raise CheckpointError(f"{path}: no such run file")
     if not path.is_file():
@@ -281,7 +349,9 @@ def _fsync_dir(directory: Path) -> None:
 def _write_image(tmp: Path, data) -> None:
     """Write ``data`` (bytes-like) to ``tmp`` and fsync it; OSError (ENOSPC, EFBIG, EACCES...) as
     the system reports it."""
-    with open(tmp, "wb") as fh:
+    with contextlib.suppress(FileNotFoundError):
+        os.unlink(tmp)  # a killed write's leftover, or a planted link: unlink removes the name only
+    with os.fdopen(safefile.create_fd(tmp), "wb") as fh:  # O_EXCL | O_NOFOLLOW: never through a link
         fh.write(data)
         fh.flush()
         os.fsync(fh.fileno())
@@ -297,6 +367,7 @@ def _rewrite(path, *, drop: tuple[str, ...] = (), new: bool = False) -> Iterator
     """
     path = Path(path)
     tmp = _tmp_path(path)
+    _refuse_link(path)
     if not new:
         with _reading(path):  # validates; raises CheckpointError for bad files
             pass
@@ -316,6 +387,7 @@ def _rewrite(path, *, drop: tuple[str, ...] = (), new: bool = False) -> Iterator
                 image = io.BytesIO(path.read_bytes())
                 f = h5py.File(image, "r+")
             yield f
+            _upgrade(f)
             f.close()
             f = None
             _write_image(tmp, image.getbuffer())
@@ -629,17 +701,24 @@ def copy_checkpoints(src, dst, stages, *, history: bool = True, stage_records: b
                 if stage in parent:
                     del parent[stage]
                 f.copy(f[group][stage], parent, name=stage)
+                if group == "history" and not _sealed(f):  # from an older file: sealed as copied
+                    for ds in parent[stage].values():
+                        _seal(ds)
     return new_names
 
 
-def verify_run(path) -> list[str]:
-    """Verify the checksum of every checkpoint; returns their names, raises CheckpointError on
-    the first mismatch."""
+def verify_run(path, stages=None) -> list[str]:
+    """Verify the checksum of every checkpoint (or, with ``stages``, of those stages' checkpoints)
+    and of every history dataset and snapshot; returns the checkpoints' names, raises
+    CheckpointError naming the first checkpoint or dataset that does not match."""
     path = Path(path)
     with _reading(path) as f:
-        names = [c["name"] for c in _list(f)]
+        names = [c["name"] for c in _list(f) if stages is None or c["stage"] in stages]
         for n in names:
             _verify(f["checkpoints"][n], path)
+        required = _sealed(f)
+        for obj in _sealable(f):
+            _check_object(obj, path, required)
     return names
 
 
@@ -686,6 +765,7 @@ def append_history(path, stage: str, data: dict) -> int:
             old = n0
             ds.resize((n0 + rows,))
             ds[n0:] = arr
+            _seal(ds)
         return int(old + rows)
 
 
@@ -693,12 +773,19 @@ def read_history(path, stage: str | None = None) -> dict:
     """``{series: array}`` of one stage, or ``{stage: {series: array}}`` of all stages."""
     with _reading(path) as f:
         hist = f["history"] if "history" in f else {}
+        required = _sealed(f)
+
+        def series(group) -> dict:
+            for ds in group.values():
+                _check_object(ds, Path(path), required)
+            return {k: group[k][()] for k in group}
+
         if stage is not None:
             if stage not in hist:
                 have = ", ".join(hist.keys()) or "none"
                 raise CheckpointError(f"{path}: no history for stage {stage!r} (stages with history: {have})")
-            return {k: hist[stage][k][()] for k in hist[stage]}
-        return {s: {k: hist[s][k][()] for k in hist[s]} for s in hist}
+            return series(hist[stage])
+        return {s: series(hist[s]) for s in hist}
 
 
 def truncate_history(path, stage: str, last_cycle: int, *, series: str = "cycle") -> int:
@@ -720,6 +807,7 @@ def truncate_history(path, stage: str, last_cycle: int, *, series: str = "cycle"
     with _rewrite(path) as f:
         for ds in f["history"][stage].values():
             ds.resize((keep,))
+            _seal(ds)
     return int(steps.shape[0] - keep)
 
 
@@ -792,7 +880,8 @@ def append_snapshots(path, stage: str, snapshots: list) -> int:
                 if kind == "attr":
                     g.attrs[key] = value
                 else:
-                    g.create_dataset(key, data=value)
+                    _seal(g.create_dataset(key, data=value))
+            _seal(g)
         return len(group)
 
 
@@ -802,4 +891,14 @@ def read_snapshots(path, stage: str) -> list[dict]:
         if "snapshots" not in f or stage not in f["snapshots"]:
             return []
         group = f["snapshots"][stage]
-        return [_read_stage_state(group[name]) for name in sorted(group)]
+        out = []
+        for name in sorted(group):
+            _check_snapshot(group[name], Path(path), _sealed(f))
+            out.append(_read_stage_state(group[name]))
+        return out
+
+
+def _check_snapshot(g: h5py.Group, path: Path, required: bool) -> None:
+    _check_object(g, path, required)
+    for ds in g.values():
+        _check_object(ds, path, required)

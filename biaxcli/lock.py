@@ -33,6 +33,8 @@ from pathlib import Path
 from .errors import LockError  # defined in errors, importable here
 
 LOCK_FILE = "run.lock"
+#: never open the lock file through a symbolic link (it would truncate the link's target)
+_NOFOLLOW = getattr(os, "O_NOFOLLOW", 0)
 
 #: held locks of this process: resolved directory -> [fd, depth]
 _HELD: dict[str, list] = {}
@@ -119,9 +121,12 @@ def acquire(run_dir) -> str | None:
         _HELD[key][1] += 1
         return None
     path = lock_path(run_dir)
+    if os.path.islink(path):
+        raise LockError(f"{run_dir}: the lock file {path.name} is a symbolic link; biax does not write through "
+                        f"links: remove {path} if no biax process runs there")
     for _ in range(5):
         try:
-            fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_RDWR, 0o644)
+            fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_RDWR | _NOFOLLOW, 0o644)
         except FileExistsError:
             pass
         except OSError as exc:
@@ -141,7 +146,7 @@ def acquire(run_dir) -> str | None:
             return None
         # the lock file exists: held, or stale?
         try:
-            fd = os.open(path, os.O_RDWR)
+            fd = os.open(path, os.O_RDWR | _NOFOLLOW)
         except FileNotFoundError:
             continue  # released meanwhile: try to create it again
         except OSError as exc:

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import datetime as _dt
 import json
+import shutil
 import signal
 import threading
 import time
@@ -26,7 +27,7 @@ import numpy as np
 
 from . import checkpoint as ck
 from . import config as C
-from . import guard, lock
+from . import guard, lock, safefile
 from .errors import Interrupted, RunError, RunFailure  # defined in errors, importable here
 from .stages import base, generate, homogenize, load, membrane_init, registry, seat
 
@@ -42,13 +43,18 @@ CHUNK_CYCLES = 2000
 #: a chunk is also cut to about this many seconds (from the pace of the last one), so that on
 #: large specimens a signal, the blow-up check and a progress update come at least this often:
 #: a SIGTERM's checkpoint then lands within a batch scheduler's usual 30 s grace (Slurm's KillWait
-#: default), while the history append after each chunk (a rewrite of the run file, ~0.5 s at
-#: 200,000 disks) stays a few per cent of the time
+#: default); a chunk's history rows stay in memory until the next checkpoint (:class:`_Pending`),
+#: so a short chunk costs no file write
 CHUNK_SECONDS = 15.0
 #: first guess of the seconds per cycle and particle, before a chunk has been timed (~2x the
 #: engine's one-thread cost with the stages' per-interval Python work)
 PACE_GUESS = 2e-7
 RUN_FILE = ck.RUN_FILE
+LOG_FILE = "log.txt"
+CONFIG_FILE = "config.toml"
+#: what a run directory holds that biax wrote (``--overwrite`` removes these and nothing else):
+#: the run file and its temporary, the config and log, the report, diagnostic checkpoints
+WRITTEN = (RUN_FILE, RUN_FILE + ".tmp", CONFIG_FILE, LOG_FILE, "report", "diagnostic_*.h5")
 #: signals that stop a run with a checkpoint of the current step (SIGHUP: the terminal closed)
 STOP_SIGNALS = tuple(getattr(signal, name) for name in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, name))
 
@@ -61,7 +67,7 @@ def log(run_dir: Path, message: str) -> None:
     error into a failure to log it)."""
     stamp = _dt.datetime.now().isoformat(timespec="seconds")
     try:
-        with open(Path(run_dir) / "log.txt", "a") as fh:
+        with safefile.append(Path(run_dir) / LOG_FILE) as fh:  # a planted link is refused (ELOOP)
             fh.write(f"{stamp} {message}\n")
     except OSError:
         pass
@@ -92,27 +98,79 @@ def check_stages(cfg) -> None:
                            f"before it")
 
 
+def _written_by_biax(run_dir: Path) -> list[Path]:
+    """The entries of ``run_dir`` that biax wrote (:data:`WRITTEN`), links included as links."""
+    out = []
+    for pattern in WRITTEN:
+        out += sorted(run_dir.glob(pattern)) if "*" in pattern else [run_dir / pattern]
+    return [p for p in out if p.exists() or p.is_symlink()]
+
+
+def _clear(run_dir: Path) -> None:
+    """Remove what an earlier run wrote in ``run_dir`` (never through a link, nothing else)."""
+    for p in _written_by_biax(run_dir):
+        if p.is_dir() and not p.is_symlink() and p.name != "report":
+            raise RunError(f"{p}: is a directory, which biax did not write; remove or rename it yourself")
+        try:
+            if p.is_dir() and not p.is_symlink():
+                shutil.rmtree(p)
+            else:
+                p.unlink()
+        except OSError as exc:
+            raise RunError(f"{p}: cannot remove it for --overwrite: {exc.strerror or exc}") from None
+
+
 def create(run_dir: Path, cfg, overwrite: bool = False) -> Path:
-    """Make the run directory with its run.h5, config.toml and log."""
+    """Make the run directory with its run.h5, config.toml and log.
+
+    The directory must be new or empty, or hold a run (then ``overwrite`` replaces it); a
+    non-empty directory that holds no run is refused unless ``overwrite``, which removes only
+    what biax writes there (:data:`WRITTEN`), so a user's own files are never replaced."""
     check_stages(cfg)
     C.check_resources(cfg)
     run_dir = Path(run_dir)
     path = run_file(run_dir)
-    if path.exists() and not overwrite:
-        raise RunError(f"{run_dir} holds a run already; use `biax resume {run_dir}` or choose another -o")
+    if (path.exists() or path.is_symlink()) and not overwrite:
+        raise RunError(f"{run_dir} holds a run already; use `biax resume {run_dir}`, choose another -o, or pass "
+                       f"--overwrite to replace it")
+    if run_dir.exists() and not run_dir.is_dir():
+        raise RunError(f"{run_dir}: exists and is not a directory")
+    if not overwrite and run_dir.is_dir() and any(p.name != lock.LOCK_FILE for p in run_dir.iterdir()):
+        raise RunError(f"{run_dir}: the directory is not empty and holds no biax run; choose a new or empty -o, "
+                       f"or pass --overwrite (which removes only the files biax writes: "
+                       f"{', '.join(WRITTEN)})")
     try:
         run_dir.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise RunError(f"{run_dir}: cannot create the run directory: {exc.strerror or exc}") from None
     text = C.config_to_toml(cfg)
     with _locked(run_dir):  # --overwrite must not replace the file of a run in progress
+        if overwrite:
+            _clear(run_dir)
         ck.create_run(path, text, overwrite=overwrite)
         try:
-            (run_dir / "config.toml").write_text(text)
+            safefile.write_text(run_dir / CONFIG_FILE, text)
         except OSError as exc:
-            raise RunError(f"{run_dir}: cannot write config.toml: {exc.strerror or exc}") from None
+            raise RunError(f"{run_dir}: cannot write {CONFIG_FILE}: {exc.strerror or exc}") from None
     log(run_dir, f"created run, stages {cfg.stages}")
     return path
+
+
+def config_note(run_dir: Path) -> str | None:
+    """One line when ``config.toml`` of the run no longer holds the config stored in run.h5 (it
+    was edited by hand): resume always uses the stored one; None when they agree."""
+    run_dir = Path(run_dir)
+    mine = run_dir / CONFIG_FILE
+    try:
+        if safefile.is_link(mine) or not mine.is_file():
+            return None
+        edited = mine.read_text(errors="replace")
+    except OSError:
+        return None
+    if edited == ck.read_config_toml(run_file(run_dir)):
+        return None
+    return (f"note: {mine} differs from the config stored in {run_file(run_dir)}; the stored config is used "
+            f"(to change parameters, `biax branch {run_dir} --from STAGE --set KEY=VALUE -o NEW`)")
 
 
 def load_config(run_dir: Path):
@@ -172,11 +230,23 @@ class _Signals:
     """While active, SIGINT / SIGTERM / SIGHUP only set ``received`` (the driver checkpoints and
     stops after the current chunk); a second signal raises KeyboardInterrupt at once (the
     atomic checkpoint writes keep the file intact).  Signals left ignored (``nohup``) stay
-    ignored; outside the main thread nothing is installed."""
+    ignored; outside the main thread nothing is installed.
+
+    Re-entrant: the CLI enters :func:`catching_signals` before it reads the config, so that a
+    signal during start-up or after the last stage is caught as well, and the driver's own
+    ``with _Signals()`` then shares that one instance."""
+
+    active: "_Signals | None" = None
+
+    def __new__(cls):
+        return cls.active if cls.active is not None else super().__new__(cls)
 
     def __init__(self):
+        if getattr(self, "depth", 0):
+            return
         self.received: int | None = None
         self.previous: dict = {}
+        self.depth = 0
 
     def _handle(self, signum, frame):
         if self.received is not None:
@@ -184,6 +254,10 @@ class _Signals:
         self.received = signum
 
     def __enter__(self):
+        self.depth += 1
+        if self.depth > 1:
+            return self
+        _Signals.active = self
         if threading.current_thread() is threading.main_thread():
             for sig in STOP_SIGNALS:
                 old = signal.getsignal(sig)
@@ -194,8 +268,28 @@ class _Signals:
         return self
 
     def __exit__(self, *exc):
+        self.depth -= 1
+        if self.depth > 0:
+            return
+        _Signals.active = None
         for sig, old in self.previous.items():
             signal.signal(sig, old if old is not None else signal.SIG_DFL)
+        self.previous = {}
+
+
+def catching_signals() -> _Signals:
+    """``with catching_signals() as sig:`` around a whole command (start-up, the run, the status
+    after it): a stop signal only sets ``sig.received``; see :class:`_Signals`."""
+    return _Signals()
+
+
+def stopped(signals: _Signals, run_dir: Path, when: str) -> Interrupted:
+    """The Interrupted of a signal received outside a stage (``when``: "before the run started",
+    "after the last stage"), nothing to checkpoint."""
+    sig = signal.Signals(signals.received).name
+    log(run_dir, f"stopped by {sig} {when}")
+    return Interrupted(f"stopped by {sig} {when}; the run file holds every completed checkpoint; continue "
+                       f"with `biax resume {run_dir}`", signals.received, None)
 
 
 def _chunk_cycles(budget: int | None, pace: float) -> int:
@@ -271,6 +365,11 @@ def execute(run_dir: Path, progress=None, max_cycles: int | None = None, checkpo
     ceiling = numba.get_num_threads()  # what the caller allows (numba's start-up count, a test's 1 ...)
     try:
         with _locked(run_dir), _Signals() as signals:
+            if signals.received is not None:
+                raise stopped(signals, run_dir, "before the run started")
+            # the checkpoints of completed stages, histories and snapshots, before anything builds on them
+            done = [s for s, r in ck.read_stages(path).items() if r.get("completed")]
+            ck.verify_run(path, stages=done)
             return _run_stages(run_dir, path, cfg, signals, progress, max_cycles, checkpoint_seconds, ceiling)
     finally:
         numba.set_num_threads(ceiling)
@@ -299,6 +398,45 @@ def choose_threads(n: int, ceiling: int) -> int:
     k = max(1, min(int(ceiling), n // PARTICLES_PER_THREAD))
     numba.set_num_threads(k)
     return k
+
+
+class _Pending:
+    """The history rows and snapshots a stage took since its last checkpoint, kept in memory and
+    written to the run file just before the next checkpoint (:meth:`flush`).
+
+    So a sample costs its rows in memory, not a rewrite of the run file (which grows with the
+    run); the file is rewritten once more per checkpoint.  A run killed between checkpoints
+    loses only rows past its last checkpoint, which the resumed stage takes again anyway
+    (:func:`biaxcli.checkpoint.truncate_history`; snapshots are replaced by step).  Storage
+    design and measured cost: docs/checkpoint-schema.md, docs/robustness.md."""
+
+    def __init__(self, path: Path, stage: str):
+        self.path, self.stage = path, stage
+        self.rows: dict[str, list] = {}
+        self.snapshots: list = []
+
+    def add(self, report) -> None:
+        if report.history and len(next(iter(report.history.values()))):
+            for key, value in report.history.items():
+                self.rows.setdefault(key, []).append(np.asarray(value, dtype=np.float64).reshape(-1))
+        if report.snapshots:
+            self.snapshots.extend(report.snapshots)
+
+    def flush(self) -> None:
+        if self.rows:
+            ck.append_history(self.path, self.stage, {k: np.concatenate(v) for k, v in self.rows.items()})
+            self.rows = {}
+        if self.snapshots:
+            ck.append_snapshots(self.path, self.stage, self.snapshots)
+            self.snapshots = []
+
+    def flush_quietly(self) -> None:
+        """Flush on the way out of a failed stage: the report of the failure wants the rows, but a
+        write failure must not hide the failure itself."""
+        try:
+            self.flush()
+        except Exception:
+            pass
 
 
 def _run_stages(run_dir: Path, path: Path, cfg, signals: _Signals, progress, max_cycles, checkpoint_seconds,
@@ -339,6 +477,7 @@ def _run_stages(run_dir: Path, path: Path, cfg, signals: _Signals, progress, max
         last_save = time.perf_counter()
         pace = PACE_GUESS * max(sim.particles.n, 1)
         max_overlap = guard.overlap_limit(sim)  # generate starts from Eq. 14's deep overlaps
+        pending = _Pending(path, stage)
         while True:
             chunk = _chunk_cycles(budget, pace)
             started = time.perf_counter()
@@ -346,11 +485,13 @@ def _run_stages(run_dir: Path, path: Path, cfg, signals: _Signals, progress, max
                 report = module.advance(sim, cfg, state, chunk)
                 guard.raise_if_blown(sim, stage, max_overlap)
             except guard.BlowUp as exc:
+                pending.flush_quietly()
                 raise RunFailure(_failure(run_dir, path, sim, stage, state, rng, str(exc), exc.problem)) from None
             except base.StageError as exc:
                 # a blow-up is often what keeps a stage from converging: say so first
                 blown = guard.check(sim, max_overlap)
                 text = str(exc) if blown is None else f"{guard.BlowUp(blown, stage, sim.step_count)} (then: {exc})"
+                pending.flush_quietly()
                 raise base.StageError(_failure(run_dir, path, sim, stage, state, rng, text, blown)) from None
             except (KeyboardInterrupt, MemoryError):
                 raise
@@ -358,12 +499,10 @@ def _run_stages(run_dir: Path, path: Path, cfg, signals: _Signals, progress, max
                 log(run_dir, f"{stage}: internal error:\n{traceback.format_exc()}")
                 text = (f"{stage}: internal error at step {sim.step_count}: {type(exc).__name__}: {exc} "
                         f"(traceback in {Path(run_dir) / 'log.txt'})")
+                pending.flush_quietly()
                 raise RunFailure(_failure(run_dir, path, sim, stage, state, rng, text)) from exc
             pace = (time.perf_counter() - started) / max(report.cycles, 1)
-            if report.history and len(next(iter(report.history.values()))):
-                ck.append_history(path, stage, report.history)
-            if report.snapshots:  # particle snapshots for the report's local fields
-                ck.append_snapshots(path, stage, report.snapshots)
+            pending.add(report)  # history rows and particle snapshots, written with the next checkpoint
             if progress is not None:
                 progress(stage, report, sim)
             if budget is not None:
@@ -371,18 +510,22 @@ def _run_stages(run_dir: Path, path: Path, cfg, signals: _Signals, progress, max
             if report.done:
                 break
             if budget is not None and budget <= 0:
+                pending.flush()
                 ck.save_checkpoint(path, sim, stage, ck.PARTIAL, state, rng.bit_generator.state)
                 ck.mark_stage(path, stage, False, sim.step_count - steps0, time.perf_counter() - wall0)
                 log(run_dir, f"{stage}: paused at step {sim.step_count} (cycle budget spent)")
                 return False
             if signals.received is not None:
+                pending.flush()
                 name = ck.save_checkpoint(path, sim, stage, ck.PARTIAL, state, rng.bit_generator.state)
                 ck.mark_stage(path, stage, False, sim.step_count - steps0, time.perf_counter() - wall0)
                 raise _stop(run_dir, signals, stage, sim.step_count, name)
             if time.perf_counter() - last_save > checkpoint_seconds:
+                pending.flush()
                 ck.save_checkpoint(path, sim, stage, ck.PARTIAL, state, rng.bit_generator.state)
                 last_save = time.perf_counter()
         wall = time.perf_counter() - wall0
+        pending.flush()
         ck.save_checkpoint(path, sim, stage, "end", state, rng.bit_generator.state)
         summary = {k: v for k, v in report.summary.items() if isinstance(v, (int, float))}
         ck.mark_stage(path, stage, True, sim.step_count - steps0, wall, **summary)

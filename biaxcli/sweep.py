@@ -86,6 +86,18 @@ Number = int | float
 Array = Annotated[tuple[T, ...], BeforeValidator(as_tuple)]   # a TOML array, kept as a tuple
 
 
+def _whole(value):
+    """A count given as a TOML float with a whole value (``num = 1e4``) is that integer."""
+    if isinstance(value, float) and value.is_integer():
+        return int(value)
+    return value
+
+
+#: the most runs a sweep plans unless raised (``biax sweep --max-runs``): planning builds a
+#: config per run, so a plan far beyond what a study can run is refused before it is built
+MAX_RUNS = 10_000
+
+
 class Parameter(BaseModel):
     """``[[vary]]``: one varied parameter.  ``key`` (or ``keys``, set together to each value) is a
     dotted config key; the values are ``values``, or ``start``/``stop`` with ``num`` (inclusive,
@@ -100,7 +112,7 @@ class Parameter(BaseModel):
     values: Optional[Array[Any]] = None
     start: Optional[Number] = None
     stop: Optional[Number] = None
-    num: Optional[Annotated[int, Field(ge=1)]] = None
+    num: Optional[Annotated[int, BeforeValidator(_whole), Field(ge=1)]] = None
     step: Optional[Number] = None
     spacing: Literal["linear", "log"] = "linear"
     stage: Optional[C.StageName] = None
@@ -141,6 +153,14 @@ class Parameter(BaseModel):
     @property
     def name(self) -> str:
         return self.label or self.config_keys[0]
+
+    def count(self) -> int:
+        """How many values :meth:`expand` gives, without building them."""
+        if self.values is not None:
+            return len(self.values)
+        if self.step is not None:
+            return int(math.floor((self.stop - self.start) / self.step * (1 + 1e-12) + 1e-9)) + 1
+        return int(self.num)
 
     def expand(self) -> list:
         """The parameter's values, in order."""
@@ -187,7 +207,7 @@ class SweepSpec(BaseModel):
         if dupk:
             raise ValueError(f"config keys {dupk} are set by more than one parameter")
         if self.combine == "zip":
-            lengths = {p.name: len(p.expand()) for p in self.vary}
+            lengths = {p.name: p.count() for p in self.vary}
             if len(set(lengths.values())) > 1:
                 raise ValueError(f"combine = \"zip\" needs parameters with equal numbers of values, got {lengths}")
         return self
@@ -313,14 +333,37 @@ def _stage_index(stage: Optional[str]) -> float:
     return math.inf if stage is None or stage not in pipeline.ORDER else pipeline.ORDER.index(stage)
 
 
+def safe_name(text: str) -> str:
+    """``text`` as one file-name component: letters, digits and ``._+-=`` kept, anything else
+    (``/`` included) turned into ``-``, a leading ``.`` into ``_``, so that no name made from a
+    label or a value can leave the study directory or hide as a dot file."""
+    name = "".join(c if c.isalnum() or c in "._+-=" else "-" for c in str(text))
+    return ("_" + name[1:] if name.startswith(".") else name) or "_"
+
+
+def inside(root: Path, path: Path) -> Path:
+    """``path``, after checking that it lies inside the directory ``root`` (SweepError if not)."""
+    r, p = Path(os.path.abspath(root)), Path(os.path.abspath(path))
+    if r != p and r not in p.parents:
+        raise SweepError([f"{path}: outside the study directory {root}; refused"])
+    return path
+
+
+def plan_size(spec: SweepSpec) -> int:
+    """The number of runs the spec asks for, from the parameters' counts (nothing built)."""
+    counts = [p.count() for p in spec.vary]
+    return math.prod(counts) if spec.combine == "grid" else min(counts)
+
+
 def _run_names(spec: SweepSpec, combos: list[tuple]) -> list[str]:
-    """A directory name per run from its parameter values, e.g. ``confining_stress=500000_...``."""
+    """A directory name per run from its parameter values, e.g. ``confining_stress=500000_...``
+    (each part through :func:`safe_name`)."""
     lasts = [p.name.rsplit(".", 1)[-1] for p in spec.vary]
     short = [last if lasts.count(last) == 1 else p.name for p, last in zip(spec.vary, lasts)]
-    return ["_".join(f"{s}={_slug_value(v)}" for s, v in zip(short, combo)) for combo in combos]
+    return [safe_name("_".join(f"{safe_name(s)}={_slug_value(v)}" for s, v in zip(short, combo))) for combo in combos]
 
 
-def plan_sweep(spec_path: str | Path) -> Plan:
+def plan_sweep(spec_path: str | Path, max_runs: int = MAX_RUNS) -> Plan:
     """Validate the spec and turn it into the tree of tasks (see the module docstring).
 
     Raises :class:`SweepError` for a spec that cannot be used (bad keys, a stated stage later
@@ -346,6 +389,10 @@ def plan_sweep(spec_path: str | Path) -> Plan:
                 problems.append(f"vary[{i}] key = {key!r}: not a key of the config{hint} (keys: docs/config.md)")
     if problems:
         raise SweepError(problems, src)
+    size = plan_size(spec)
+    if size > max_runs:
+        raise SweepError([f"the spec asks for {size:,} runs, more than the limit of {max_runs:,} runs; give fewer "
+                          f"values, or raise the limit with --max-runs"], src)
 
     value_lists = [p.expand() for p in spec.vary]
     combos = list(itertools.product(*value_lists)) if spec.combine == "grid" else list(zip(*value_lists))
@@ -578,7 +625,7 @@ def default_workers() -> int:
 def _jobs(plan: Plan, out_dir: Path, threads: int, retry_failed: bool) -> dict[str, dict]:
     jobs = {}
     for t in plan.tasks:
-        jobs[t.name] = {"dir": str(out_dir / t.name), "root": str(out_dir), "config": C.config_to_toml(t.cfg),
+        jobs[t.name] = {"dir": str(inside(out_dir, out_dir / t.name)), "root": str(out_dir), "config": C.config_to_toml(t.cfg),
                         "parent": None if t.parent is None else str(out_dir / t.parent),
                         "from_stage": t.from_stage, "overrides": list(t.overrides), "threads": threads,
                         "retry_failed": retry_failed, "summarize": t.kind == "run"}
@@ -704,14 +751,15 @@ class SweepResult:
 
 
 def run_sweep(spec_path, out_dir, *, scheduler: str | None = None, workers: int | None = None, threads: int = 1,
-              retry_failed: bool = False, on_result: Callable | None = None, figures: bool = True) -> SweepResult:
+              retry_failed: bool = False, on_result: Callable | None = None, figures: bool = True,
+              max_runs: int = MAX_RUNS, plan: "Plan | None" = None) -> SweepResult:
     """Plan and run a sweep into ``out_dir``; write ``results.csv``, ``sweep.json`` and the figures.
 
     ``scheduler``: a Dask scheduler address (``tcp://host:8786``); None runs on this machine with
     ``workers`` processes (default: one per core).  ``threads``: numba threads per run.
     ``on_result(task_name, result)`` is called as each task ends.
     """
-    plan = plan_sweep(spec_path)
+    plan = plan if plan is not None else plan_sweep(spec_path, max_runs)
     client = _connect(scheduler) if scheduler else None   # before anything is written
     out_dir = Path(out_dir).resolve()
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -898,7 +946,7 @@ def comparison_figures(plan: Plan, rows: list[dict], out_dir: Path) -> list[Path
         if others or open_drawn:
             ax.legend(fontsize=7)
         ax.grid(alpha=0.3)
-        written.append(figures._save(fig, out_dir / f"phi_peak-vs-{p.name}.png"))
+        written.append(figures._save(fig, inside(out_dir, out_dir / safe_name(f"phi_peak-vs-{p.name}.png"))))
     curves = []
     for r in done:
         try:

@@ -19,7 +19,8 @@ PACKAGE = Path(__file__).resolve().parents[1] / "biaxcli"
 
 #: bottom to top; a module belongs to the layer of the longest prefix that names it
 LAYERS = (
-    ("foundation", ("biaxcli", "biaxcli.errors", "biaxcli.config", "biaxcli.stages.registry", "biaxcli.lock")),
+    ("foundation", ("biaxcli", "biaxcli.errors", "biaxcli.config", "biaxcli.stages.registry", "biaxcli.lock",
+                    "biaxcli.safefile")),
     ("engine", ("biaxcli.engine",)),
     ("over the engine", ("biaxcli.guard", "biaxcli.scenes", "biaxcli.checkpoint", "biaxcli.bench")),
     ("stages", ("biaxcli.stages",)),

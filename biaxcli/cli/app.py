@@ -3,7 +3,8 @@
 Every command registered on an :class:`App` runs inside :func:`exits`: a :class:`~biaxcli.errors.BiaxError`
 escaping it prints its one-line problems to stderr (``error: <problem>``; an interrupted run's
 message as it stands) and exits with the error's ``exit_code``: 2 bad input, 1 run failure,
-128 + the signal for a run stopped by a signal.  Commands stop early with :func:`fail`; what a
+128 + the signal for a run stopped by a signal.  An OSError (a file that cannot be written: a
+read-only file system, a full disk, a refused link) prints its file and cause and exits 1.  Commands stop early with :func:`fail`; what a
 command sets up from its arguments (a run directory to create, a branch, a run to read) runs
 inside :func:`bad_input`, whose errors of the kinds it names exit 2 (a RunError there is a
 request refused, not a run that failed).
@@ -32,6 +33,10 @@ def exits(command):
             for line in exc.lines():
                 typer.echo(head + line, err=True)
             raise typer.Exit(exc.exit_code) from None
+        except OSError as exc:  # a file biax could not write or read (read-only file system, a link...)
+            where = f"{exc.filename}: " if exc.filename else ""
+            typer.echo(f"error: {where}{exc.strerror or exc}", err=True)
+            raise typer.Exit(1) from None
 
     return run
 

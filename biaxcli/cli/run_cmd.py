@@ -61,18 +61,19 @@ def _execute(run_dir: Path, quiet: bool, max_cycles: Optional[int]) -> None:
     codes of :mod:`biaxcli.errors`, applied by :func:`biaxcli.cli.app.exits`."""
     from .. import pipeline
 
-    try:
-        with _Progress(quiet) as progress:
-            finished = pipeline.execute(run_dir, progress=progress, max_cycles=max_cycles)
-    except KeyboardInterrupt:
-        fail(f"interrupted again: stopped at once, without a checkpoint of the current step; the checkpoints "
-             f"in {pipeline.run_file(run_dir)} are intact (`biax resume {run_dir}` continues from the last)", 130)
-    except OSError as exc:
-        fail(f"{run_dir}: {exc.strerror or exc}" + (f": {exc.filename}" if exc.filename else ""), 1)
-    rows = pipeline.status(run_dir)
-    if not quiet:
-        _print_status(rows)
-    typer.echo(f"{'finished' if finished else 'paused'}: {run_dir}")
+    with pipeline.catching_signals() as signals:
+        try:
+            with _Progress(quiet) as progress:
+                finished = pipeline.execute(run_dir, progress=progress, max_cycles=max_cycles)
+        except KeyboardInterrupt:
+            fail(f"interrupted again: stopped at once, without a checkpoint of the current step; the checkpoints "
+                 f"in {pipeline.run_file(run_dir)} are intact (`biax resume {run_dir}` continues from the last)", 130)
+        rows = pipeline.status(run_dir)
+        if not quiet:
+            _print_status(rows)
+        typer.echo(f"{'finished' if finished else 'paused'}: {run_dir}")
+        if signals.received is not None:  # after the last checkpoint (the run is complete or paused)
+            raise pipeline.stopped(signals, run_dir, "after the last stage" if finished else "at a pause")
 
 
 def _print_status(rows):
@@ -95,17 +96,25 @@ def register(app: typer.Typer) -> None:
         from .. import pipeline
         from .config_cmd import load_with_sets
 
-        cfg = load_with_sets(config, set_)
-        with bad_input(RunError):
-            pipeline.create(output, cfg, overwrite=overwrite)
-        _execute(output, quiet, max_cycles)
+        with pipeline.catching_signals() as signals:  # a signal during start-up stops the run with its line
+            cfg = load_with_sets(config, set_)
+            with bad_input(RunError):
+                pipeline.create(output, cfg, overwrite=overwrite)
+            _execute(output, quiet, max_cycles)
 
     @app.command()
     def resume(run_dir: Annotated[Path, typer.Argument(help="run directory")], quiet: Quiet = False,
                max_cycles: MaxCycles = None) -> None:
-        """Continue a run from its last checkpoint (mid-stage included)."""
-        require_run(run_dir)
-        _execute(run_dir, quiet, max_cycles)
+        """Continue a run from its last checkpoint (mid-stage included), with the config stored in
+        its run.h5 (a config.toml edited by hand is not used: one line says so)."""
+        from .. import pipeline
+
+        with pipeline.catching_signals():
+            require_run(run_dir)
+            note = pipeline.config_note(run_dir)
+            if note:
+                typer.echo(note, err=True)
+            _execute(run_dir, quiet, max_cycles)
 
     @app.command()
     def branch(run_dir: Annotated[Path, typer.Argument(help="run directory to branch from")],
@@ -115,9 +124,10 @@ def register(app: typer.Typer) -> None:
         """Start a new run from a stage's checkpoint with changed parameters for the later stages."""
         from .. import pipeline
 
-        with bad_input(RunError, CheckpointError):
-            pipeline.branch(run_dir, from_stage, set_ or [], output)
-        _execute(output, quiet, max_cycles)
+        with pipeline.catching_signals():
+            with bad_input(RunError, CheckpointError):
+                pipeline.branch(run_dir, from_stage, set_ or [], output)
+            _execute(output, quiet, max_cycles)
 
     @app.command()
     def status(run_dir: Annotated[Path, typer.Argument(help="run directory")],

@@ -23,16 +23,24 @@ def register(app: typer.Typer) -> None:
               threads: Annotated[int, typer.Option(min=1, help="numba threads per run")] = 1,
               retry_failed: Annotated[bool, typer.Option(help="run again the runs that failed before")] = False,
               dry_run: Annotated[bool, typer.Option(help="print the plan (runs, shared stages) and stop")] = False,
+              max_runs: Annotated[Optional[int], typer.Option(
+                  min=1, help="refuse a plan of more runs than this (docs/sweep.md)  [default: 10000]")] = None,
               quiet: Annotated[bool, typer.Option("--quiet", "-q", help="no line per finished task")] = False) -> None:
         """Run a parametric study: each distinct specimen once, the runs branched from it."""
         from .. import sweep as S
 
         try:
-            if dry_run:
-                typer.echo(S.describe(S.plan_sweep(spec)))
-                return
-            if output is None:
-                fail("-o/--output: the study directory is required (or pass --dry-run)")
+            plan = S.plan_sweep(spec, max_runs or S.MAX_RUNS)
+        except KeyboardInterrupt:
+            fail("interrupted while planning; no run had started", 130)
+        if dry_run:
+            typer.echo(S.describe(plan))
+            return
+        if output is None:
+            fail("-o/--output: the study directory is required (or pass --dry-run)")
+        if output.exists() and not output.is_dir():
+            fail(f"-o {output}: exists and is not a directory")
+        try:
             count = {"n": 0}
 
             def progress(name, res):
@@ -42,7 +50,7 @@ def register(app: typer.Typer) -> None:
                     typer.echo(f"[{count['n']}] {name}: {what} ({res['wall_s']:.1f} s)")
 
             result = S.run_sweep(spec, output, scheduler=scheduler, workers=workers, threads=threads,
-                                 retry_failed=retry_failed, on_result=progress)
+                                 retry_failed=retry_failed, on_result=progress, plan=plan)
         except KeyboardInterrupt:
             fail("interrupted; the running runs checkpointed: rerun the same command to resume", 130)
         done = sum(r["status"] == "done" for r in result.rows)

@@ -4,6 +4,8 @@ a Config back to TOML."""
 
 from __future__ import annotations
 
+import os
+import stat
 import tomllib
 from pathlib import Path
 from typing import Any
@@ -37,12 +39,25 @@ def parse_toml(text: str, source: str | None = None) -> dict:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError([f"{label}: TOML syntax error: {exc}"], source) from None
+    except RecursionError:  # tomllib parses nested arrays and inline tables recursively
+        raise ConfigError([f"{label}: arrays or tables nested too deeply to read"], source) from None
 
 
 def read_text(path: str | Path) -> str:
     """The UTF-8 text of a file; :class:`ConfigError` for a missing, unreadable or non-UTF-8
-    file, or a directory (one message, the file named)."""
+    file, a directory, or anything else that is not a regular file (a FIFO or a device would
+    block or never end; one message, the file named)."""
     src = str(path)
+    try:
+        mode = os.stat(path).st_mode
+    except FileNotFoundError:
+        raise ConfigError([f"{src}: no such file"], src) from None
+    except OSError as exc:
+        raise ConfigError([f"{src}: cannot read: {exc.strerror or exc}"], src) from None
+    if stat.S_ISDIR(mode):
+        raise ConfigError([f"{src}: is a directory, not a TOML file"], src) from None
+    if not stat.S_ISREG(mode):
+        raise ConfigError([f"{src}: not a regular file (a FIFO, a device or a socket); give a TOML file"], src)
     try:
         raw = Path(path).read_bytes()
     except FileNotFoundError:

@@ -10,6 +10,7 @@ platens); at each snapshot the same nx x ny cells cover that snapshot's specimen
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -17,6 +18,7 @@ import numpy as np
 
 from . import band as B
 from . import fields as F
+from ..errors import UsageError
 from .data import Frame, RunFrames, load_frames
 
 
@@ -31,12 +33,37 @@ class Options:
 
     def check(self) -> None:
         """ValueError naming the option when one is out of range."""
+        for option, value in (("--cell-size", self.cell_size), ("--cg-width", self.cg_width)):
+            if not math.isfinite(value):
+                raise ValueError(f"{option} = {value}: must be a finite number (mean diameters)")
         if not self.cell_size > 0:
             raise ValueError(f"--cell-size = {self.cell_size}: must be > 0 (mean diameters)")
         if not self.cg_width > 0:
             raise ValueError(f"--cg-width = {self.cg_width}: must be > 0 (mean diameters)")
         if self.kernel not in F.KERNELS:
             raise ValueError(f"--kernel = {self.kernel!r}: allowed {', '.join(F.KERNELS)}")
+
+
+    def check_specimen(self, width_d: float, height_d: float) -> None:
+        """UsageError naming the option when the cells or the coarse-graining width do not fit the
+        specimen (``width_d`` x ``height_d``, mean diameters): larger than its smaller side, or a
+        grid of more than MAX_GRID_POINTS points (the memory the fields would take)."""
+        side = min(width_d, height_d)
+        for option, value in (("--cell-size", self.cell_size), ("--cg-width", self.cg_width)):
+            if value > side:
+                raise UsageError(f"{option} = {value:g}: larger than the specimen's smaller side ({side:.3g} mean "
+                                 f"diameters)")
+        cells = (width_d / self.cell_size) * (height_d / self.cell_size)
+        nodes = (width_d / self.cg_width * F.CG_NODES_PER_WIDTH + 1) * (height_d / self.cg_width * F.CG_NODES_PER_WIDTH + 1)
+        for option, value, count in (("--cell-size", self.cell_size, cells), ("--cg-width", self.cg_width, nodes)):
+            if count > MAX_GRID_POINTS:
+                raise UsageError(f"{option} = {value:g}: {count:.3g} grid points over a {width_d:.3g} x {height_d:.3g} "
+                                 f"diameter specimen, more than {MAX_GRID_POINTS:,}; give a larger value")
+
+
+#: the most cells or coarse-graining nodes one report computes: each node holds a few dozen float64
+#: fields, so this bounds the report's memory to about a gigabyte
+MAX_GRID_POINTS = 2_000_000
 
 
 @dataclass
@@ -76,6 +103,7 @@ def _load_fields(fr: RunFrames, start: Frame, end: Frame, opt: Options, a: Analy
     d = F.mean_diameter(p.radius[mask])
     bounds = F.specimen_bounds(p.positions[mask], p.radius[mask], end.platens)
     width = opt.cg_width * d
+    opt.check_specimen((bounds[1] - bounds[0]) / d, (bounds[3] - bounds[2]) / d)
     a.mean_diameter, a.bounds = d, bounds
     a.cell_grid = F.cell_grid(bounds, opt.cell_size * d)
     a.cells = F.cell_fields(a.cell_grid, p, end.walls, end.contacts, end.thickness, mask,

@@ -31,6 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import checkpoint as ck
+from .. import safefile
 from ..checkpoint import run_file
 from ..engine import measure
 from .data import Frame, frame_from_checkpoint, load_frames, specimen_count, specimen_mask
@@ -97,7 +98,7 @@ def write_vtu(path: Path, points: np.ndarray, cells: list, cell_type: int, point
           _data_array("connectivity", conn), _data_array("offsets", offsets),
           _data_array("types", np.full(len(cells), cell_type, dtype=np.uint8)), "      </Cells>\n",
           "    </Piece>\n", "  </UnstructuredGrid>\n", "</VTKFile>\n"]
-    Path(path).write_text("".join(L))
+    safefile.write_text(path, "".join(L))
     return Path(path)
 
 
@@ -105,7 +106,7 @@ def write_pvd(path: Path, entries: list) -> Path:
     """A ParaView collection (.pvd): ``entries`` = [(time s, file name relative to ``path``)],
     one time series."""
     rows = "".join(f'    <DataSet timestep="{t:.17g}" group="" part="0" file="{f}"/>\n' for t, f in entries)
-    Path(path).write_text('<?xml version="1.0"?>\n<VTKFile type="Collection" version="0.1" byte_order="LittleEndian">\n'
+    safefile.write_text(path, '<?xml version="1.0"?>\n<VTKFile type="Collection" version="0.1" byte_order="LittleEndian">\n'
                           f"  <Collection>\n{rows}  </Collection>\n</VTKFile>\n")
     return Path(path)
 
@@ -179,14 +180,16 @@ def write_csv(frame: Frame, specimen: np.ndarray, particles_path: Path, contacts
             p.external_force[:, 1], specimen.astype(int)]
     header = "id,x,y,radius,vx,vy,omega,theta,fx,fy,moment,ext_fx,ext_fy,specimen"
     fmt = ["%d"] + ["%.17g"] * 12 + ["%d"]
-    np.savetxt(particles_path, np.column_stack(cols), delimiter=",", header=header, comments="", fmt=fmt)
+    with safefile.replacing(particles_path) as fh:
+        np.savetxt(fh, np.column_stack(cols), delimiter=",", header=header, comments="", fmt=fmt)
     on, c = _touching(frame)
     nrm, overlap = measure.pair_geometry(p, c)
     i = c.pair_i[on]
     xc = p.positions[i] + (p.radius[i] - 0.5 * overlap[on])[:, None] * nrm[on]
     cols = [i, c.pair_j[on], c.pair_fn[on], c.fs[on], c.pair_out[on, 0], c.pair_out[on, 1], xc[:, 0], xc[:, 1]]
-    np.savetxt(contacts_path, np.column_stack(cols), delimiter=",", header="i,j,fn,fs,fx,fy,xc,yc", comments="",
-               fmt=["%d", "%d"] + ["%.17g"] * 6)
+    with safefile.replacing(contacts_path) as fh:
+        np.savetxt(fh, np.column_stack(cols), delimiter=",", header="i,j,fn,fs,fx,fy,xc,yc", comments="",
+                   fmt=["%d", "%d"] + ["%.17g"] * 6)
 
 
 def _write(frame: Frame, specimen, out: Path, stem: str, fmt: str, displacement=None) -> list[Path]:
@@ -218,6 +221,8 @@ def export(run_dir: Path, stage: str, fmt: str, out: Path, snapshots: bool = Fal
     frame = frame_from_checkpoint(path, chosen["name"], chosen["label"])
     count = specimen_count(ck.read_stages(path))
     out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise ExportError(f"-o {out}: exists and is not a directory")
     out.mkdir(parents=True, exist_ok=True)
     frames = load_frames(run_dir, snapshots=snapshots) if stage == "load" else None
     start = frames.start if frames is not None else None

@@ -17,6 +17,7 @@ from matplotlib.collections import LineCollection, PatchCollection  # noqa: E402
 from matplotlib.colors import Normalize  # noqa: E402
 from matplotlib.patches import Circle  # noqa: E402
 
+from .. import safefile  # noqa: E402
 from . import fields as F  # noqa: E402
 from .summary import RESIDUAL_FRACTION, friction_angle, macro, moving_average, smoothing_window  # noqa: E402
 
@@ -26,7 +27,8 @@ PANEL = (3.6, 5.6)  # inches per specimen panel (about 1 : 2, the specimen's sha
 
 
 def _save(fig, path: Path) -> Path:
-    fig.savefig(path, dpi=DPI)
+    with safefile.replacing(path, "wb") as fh:  # never through a link planted at the figure's name
+        fig.savefig(fh, dpi=DPI, format=Path(path).suffix.lstrip(".") or "png")
     plt.close(fig)
     return Path(path)
 

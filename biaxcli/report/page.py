@@ -14,6 +14,8 @@ from pathlib import Path
 import numpy as np
 
 from .. import checkpoint as ck
+from .. import safefile
+from ..errors import UsageError
 from ..checkpoint import run_file
 from . import band as B
 from . import fields as F
@@ -76,7 +78,7 @@ def family(run_dir: Path) -> list[Path]:
 
 # -- data files --------------------------------------------------------------------------------------
 def _write_csv(path: Path, header: list, rows) -> Path:
-    with open(path, "w", newline="") as fh:
+    with safefile.replacing(path, newline="") as fh:
         w = csv.writer(fh)
         w.writerow(header)
         for r in rows:
@@ -154,6 +156,9 @@ def write_report(run_dir: Path, options: Options | None = None, compare: list | 
     opt = options or Options()
     opt.check()
     out = run_dir / REPORT_DIR
+    if out.is_symlink() or (out.exists() and not out.is_dir()):
+        raise UsageError(f"{out}: is {'a symbolic link' if out.is_symlink() else 'not a directory'}; biax writes the "
+                         f"report only into a directory of its own there (remove or rename {out.name})")
     out.mkdir(exist_ok=True)
     for name in REPORT_FILES:
         (out / name).unlink(missing_ok=True)
@@ -256,10 +261,11 @@ def write_report(run_dir: Path, options: Options | None = None, compare: list | 
         written["cells_end.csv"] = "measurement cells at the end of load"
         _write_csv(out / "cells_end.csv", CELL_HEADER, _cell_rows(a.cell_grid, a.cells, a.in_band))
         xs, ys = grid.nodes()
-        np.savez_compressed(out / "fields.npz", x=xs, y=ys, inside=inside, solid_fraction=cg["solid_fraction"],
-                            void_ratio=cg["void_ratio"], stress=cg["stress"], displacement=cg["displacement"],
-                            gradient=cg["gradient"], strain=cg["strain"], shear=cg["shear"], volumetric=cg["volumetric"],
-                            rotation=cg["rotation"], width=cg["width"])
+        with safefile.replacing(out / "fields.npz", "wb") as fh:
+            np.savez_compressed(fh, x=xs, y=ys, inside=inside, solid_fraction=cg["solid_fraction"],
+                                void_ratio=cg["void_ratio"], stress=cg["stress"], displacement=cg["displacement"],
+                                gradient=cg["gradient"], strain=cg["strain"], shear=cg["shear"],
+                                volumetric=cg["volumetric"], rotation=cg["rotation"], width=cg["width"])
         written["fields.npz"] = "coarse-grained fields on the node grid (x [nx], y [ny], fields [ny, nx, ...])"
 
     io = _inside_outside(a)
@@ -277,9 +283,9 @@ def write_report(run_dir: Path, options: Options | None = None, compare: list | 
                 "(the outer ring of cells left out: it takes in void beyond the specimen's edge)",
                 G.cell_history, io["eps_y"], io["in"], io["out"], macro, title=f"Measurement cells {what}")
 
-    (out / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n")
+    safefile.write_text(out / "summary.json", json.dumps(summary, indent=2, allow_nan=False) + "\n")
     written = {"summary.json": "the numbers (keys: docs/report.md)", **written}
-    (out / "report.md").write_text(page(summary, written, a))
+    safefile.write_text(out / "report.md", page(summary, written, a))
     written["report.md"] = "this page"
     return {"dir": out, "summary": summary, "files": list(written)}
 
