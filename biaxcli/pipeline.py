@@ -167,8 +167,14 @@ def config_note(run_dir: Path) -> str | None:
         edited = mine.read_text(errors="replace")
     except OSError:
         return None
-    if edited == ck.read_config_toml(run_file(run_dir)):
+    stored = ck.read_config_toml(run_file(run_dir))
+    if edited == stored:
         return None
+    try:
+        C.config_from_toml_text(stored)
+    except C.ConfigError:
+        return None  # the stored config itself is broken: the run's own error says so
+
     return (f"note: {mine} differs from the config stored in {run_file(run_dir)}; the stored config is used "
             f"(to change parameters, `biax branch {run_dir} --from STAGE --set KEY=VALUE -o NEW`)")
 

@@ -239,7 +239,7 @@ def test_create_run_refuses_overwrite(run):
     ck.create_run(run, "x = 1\n", overwrite=True)
     assert ck.read_config_toml(run) == "x = 1\n"
     with h5py.File(run, "r") as f:
-        assert f.attrs["format"] == "biax-run" and f.attrs["schema_version"] == 1
+        assert f.attrs["format"] == "biax-run" and f.attrs["schema_version"] == ck.SCHEMA_VERSION
         assert f.attrs["biax_version"] == __import__("biaxcli").__version__
         assert "T" in f.attrs["created"]
 
@@ -363,8 +363,9 @@ def test_foreign_hdf5_file(tmp_path, sim):
 def test_newer_schema(run, sim):
     ck.save_checkpoint(run, sim, "s", "end", {})
     with h5py.File(run, "r+") as f:
-        f.attrs["schema_version"] = 2
-    with pytest.raises(CheckpointError, match=r"written by a newer biax: schema 2 > 1; upgrade biax") as e:
+        f.attrs["schema_version"] = ck.SCHEMA_VERSION + 1
+    with pytest.raises(CheckpointError, match=rf"written by a newer biax: schema {ck.SCHEMA_VERSION + 1} > "
+                                              rf"{ck.SCHEMA_VERSION}; upgrade biax") as e:
         ck.load_checkpoint(run)
     one_line(e)
     with pytest.raises(CheckpointError, match="newer biax"):
