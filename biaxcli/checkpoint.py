@@ -1,7 +1,7 @@
 """The run file: one HDF5 file per run (``run.h5``) with the config, checkpoints, histories and
 stage status.  The layout is documented in ``docs/checkpoint-schema.md``.
 
-Layout (schema 1)::
+Layout (schema 2)::
 
     /                       attrs: format="biax-run", schema_version, biax_version, created
     /config                 attr toml: the resolved config text
@@ -16,22 +16,25 @@ Layout (schema 1)::
         walls/<field>       every array field of Walls, plus names (variable-length str)
         contacts/<field>    every field of neighbors.PRIMARY_FIELDS
         stage_state/        arrays as datasets, scalars / strings / None as attrs
-    /history/<stage>/<series>   resizable float64 [rows]; a stage's series have equal length
+    /history/<stage>/<series>   resizable float64 [rows]; a stage's series have equal length;
+                            attr sha256 (object_digest)
     /stages/<stage>         attrs: completed, steps, wall_time, and summary numbers
-    /snapshots/<stage>/<step_count:012d>   particle snapshots (attrs: scalars; datasets: arrays)
+    /snapshots/<stage>/<step_count:012d>   particle snapshots (attrs: scalars; datasets: arrays);
+                            sha256 on the group (its attrs) and on each dataset
 
 Atomic writes
 -------------
-Every write builds the new file at ``<name>.tmp`` next to the run file, fsyncs it and then
-``os.replace``-s it onto the run file, so a crash leaves either the old or the new file, never a
+Every write builds the new file at ``<name>.tmp`` next to the run file (created with O_EXCL |
+O_NOFOLLOW, never through a link), fsyncs it and then ``os.replace``-s it onto the run file
+within its directory (a run file that is a link is refused), so a crash leaves either the old or the new file, never a
 half-written one.  The new file is a full copy of the old one (the old file's bytes, or an HDF5
 object copy that leaves out pruned checkpoints, so that their space is reclaimed), built in
 memory and written out in one piece, so a full disk or a file-size limit fails that plain write
 (a one-line CheckpointError naming the cause) and never an HDF5 flush.  Copying the
-whole file on every write costs O(file size) in time and memory; that is fine for the run sizes of now, and the API
-(functions taking the run path, never an open file) lets a later version switch to in-place
-writes with a journal without changing callers.  Batch history rows: one ``append_history`` call
-with many rows costs one copy.
+whole file on every write costs O(file size) in time and memory, so callers batch: the pipeline
+keeps history rows and snapshots in memory and writes them once per checkpoint (design and
+measured cost: docs/checkpoint-schema.md, "History storage").  History datasets and snapshots
+carry their own checksums, verified on read (the failing dataset named).
 
 Errors in the file (missing, not HDF5, truncated, foreign, newer schema, checksum mismatch) raise
 :class:`CheckpointError` with a one-line message; wrong arguments raise ``ValueError`` /
@@ -375,8 +378,8 @@ def _rewrite(path, *, drop: tuple[str, ...] = (), new: bool = False) -> Iterator
     try:
         try:
             # the new file is built in memory and written out by _write_image: HDF5 itself never
-            # meets a full disk (a failed HDF5 flush leaves the library's file half-closed, and
-            # the interpreter then crashed at exit: measured with RLIMIT_FSIZE, h5py 3.16)
+            # meets a full disk (a failed HDF5 flush leaves the library's file half-closed and
+            # the interpreter can crash at exit: docs/robustness.md, "Faults while writing")
             if new or drop:
                 image = io.BytesIO()
                 f = h5py.File(image, "w")
