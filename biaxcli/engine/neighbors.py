@@ -68,17 +68,37 @@ def _cell_sort(pos, cell_size, max_cells):
 
 
 @njit(parallel=True, cache=True)
-def _scan_pairs(pos, radius, skin, x0, y0, size, nx, ny, cell_start, items, row_ptr, pair_j, write):
-    """Candidates j > i of every particle i over the 3x3 cell stencil.
+def _sorted_copy(pos, radius, items):
+    """Positions [n, 2] and radii [n] in cell order (``items``), so that the pair scan reads the
+    particles of a cell from consecutive memory."""
+    n = items.shape[0]
+    ps = np.empty((n, 2))
+    rs = np.empty(n)
+    for a in prange(n):
+        q = items[a]
+        ps[a, 0] = pos[q, 0]
+        ps[a, 1] = pos[q, 1]
+        rs[a] = radius[q]
+    return ps, rs
 
-    First pass (``write`` False): returns the [n] int64 counts.  Second pass (``write`` True):
-    also writes row i into ``pair_j[row_ptr[i]:row_ptr[i+1]]``, sorted by j.
+
+@njit(parallel=True, cache=True)
+def _scan_pairs(ps, rs, skin, x0, y0, size, nx, ny, cell_start, items, buf, counts):
+    """Candidates j > i of every particle i over the 3x3 cell stencil, in one pass.
+
+    ``ps``, ``rs``: positions and radii in cell order (:func:`_sorted_copy`).  Row i goes to
+    ``buf[i, :counts[i]]``, sorted by j; ``counts[i]`` is the row's full length, so a count
+    above ``buf.shape[1]`` means the row did not fit (the caller scans again with a wider buffer).
     """
-    n = pos.shape[0]
-    counts = np.zeros(n, dtype=np.int64)
-    for i in prange(n):
-        cx = min(int((pos[i, 0] - x0) / size), nx - 1)
-        cy = min(int((pos[i, 1] - y0) / size), ny - 1)
+    n = ps.shape[0]
+    cap = buf.shape[1]
+    for a0 in prange(n):
+        i = items[a0]
+        xi = ps[a0, 0]
+        yi = ps[a0, 1]
+        ri = rs[a0]
+        cx = min(int((xi - x0) / size), nx - 1)
+        cy = min(int((yi - y0) / size), ny - 1)
         c = 0
         for oy in range(-1, 2):
             yy = cy + oy
@@ -93,24 +113,62 @@ def _scan_pairs(pos, radius, skin, x0, y0, size, nx, ny, cell_start, items, row_
                     j = items[a]
                     if j <= i:
                         continue
-                    dx = pos[j, 0] - pos[i, 0]
-                    dy = pos[j, 1] - pos[i, 1]
-                    cut = radius[i] + radius[j] + skin
+                    dx = ps[a, 0] - xi
+                    dy = ps[a, 1] - yi
+                    cut = ri + rs[a] + skin
                     if dx * dx + dy * dy < cut * cut:
-                        if write:
-                            pair_j[row_ptr[i] + c] = j
+                        if c < cap:
+                            buf[i, c] = j
                         c += 1
         counts[i] = c
-        if write:  # insertion sort of the row by j (rows are short)
-            lo = row_ptr[i]
-            for a in range(lo + 1, lo + c):
-                v = pair_j[a]
+        if c <= cap:  # insertion sort of the row by j (rows are short)
+            for a in range(1, c):
+                v = buf[i, a]
                 b = a - 1
-                while b >= lo and pair_j[b] > v:
-                    pair_j[b + 1] = pair_j[b]
+                while b >= 0 and buf[i, b] > v:
+                    buf[i, b + 1] = buf[i, b]
                     b -= 1
-                pair_j[b + 1] = v
-    return counts
+                buf[i, b + 1] = v
+
+
+@njit(parallel=True, cache=True)
+def _fill_rows(buf, row_ptr, pair_i, pair_j):
+    """The CSR half list from the scan's rows: pair_i, pair_j [m] (row i at row_ptr[i]:row_ptr[i+1])."""
+    for i in prange(row_ptr.shape[0] - 1):
+        lo = row_ptr[i]
+        for a in range(row_ptr[i + 1] - lo):
+            pair_i[lo + a] = i
+            pair_j[lo + a] = buf[i, a]
+
+
+#: width of the scan's per-particle row buffer before the first rebuild (wider when a row overflows)
+SCAN_WIDTH = 16
+
+
+def _pair_list(pos, radius, skin, width):
+    """(row_ptr [n+1] int64, pair_i [m], pair_j [m] (INDEX, or int64 beyond its range), widest
+    row) of the candidates j > i; ``width`` is the first guess at the widest row."""
+    n = pos.shape[0]
+    small = _index_dtype(n)
+    cell = 2.0 * float(radius.max()) + skin
+    x0, y0, size, gx, gy, cell_start, items = _cell_sort(pos, cell, max(4 * n, 16))
+    ps, rs = _sorted_copy(pos, radius, items)
+    counts = np.empty(n, dtype=np.int64)
+    while True:
+        buf = np.empty((n, width), dtype=small)
+        _scan_pairs(ps, rs, skin, x0, y0, size, gx, gy, cell_start, items, buf, counts)
+        widest = int(counts.max())
+        if widest <= width:
+            break
+        width = widest
+    row_ptr = np.zeros(n + 1, dtype=np.int64)
+    np.cumsum(counts, out=row_ptr[1:])
+    m = int(row_ptr[-1])
+    dtype = _index_dtype(m, n)
+    pair_i = np.empty(m, dtype=dtype)
+    pair_j = np.empty(m, dtype=dtype)
+    _fill_rows(buf, row_ptr, pair_i, pair_j)
+    return row_ptr, pair_i, pair_j, widest
 
 
 @njit(parallel=True, cache=True)
@@ -136,33 +194,47 @@ def _columns(n, pair_j):
     return _buckets(pair_j, n)
 
 
-@njit(cache=True)
-def _wall_candidates(pos, radius, skin, w_point, w_normal, w_active):
-    """Ball-wall candidates ordered by particle then wall: (wall_ptr [n+1], wall_p, wall_w)."""
-    n = pos.shape[0]
-    nw = w_point.shape[0]
-    ptr = np.zeros(n + 1, dtype=np.int64)
-    for p in range(n):
+@njit(cache=True, inline="always")
+def _wall_near(pos, radius, skin, w_point, w_normal, p, w):
+    d = (pos[p, 0] - w_point[w, 0]) * w_normal[w, 0] + (pos[p, 1] - w_point[w, 1]) * w_normal[w, 1]
+    return d < radius[p] + skin
+
+
+@njit(parallel=True, cache=True)
+def _wall_counts(pos, radius, skin, w_point, w_normal, w_active, counts):
+    """Number of ball-wall candidates of each particle into ``counts`` [n]."""
+    for p in prange(pos.shape[0]):
         c = 0
-        for w in range(nw):
-            if w_active[w] == 0:
-                continue
-            d = (pos[p, 0] - w_point[w, 0]) * w_normal[w, 0] + (pos[p, 1] - w_point[w, 1]) * w_normal[w, 1]
-            if d < radius[p] + skin:
+        for w in range(w_point.shape[0]):
+            if w_active[w] != 0 and _wall_near(pos, radius, skin, w_point, w_normal, p, w):
                 c += 1
-        ptr[p + 1] = ptr[p] + c
-    wp = np.empty(ptr[n], dtype=np.int64)
-    ww = np.empty(ptr[n], dtype=np.int64)
-    k = 0
-    for p in range(n):
-        for w in range(nw):
-            if w_active[w] == 0:
-                continue
-            d = (pos[p, 0] - w_point[w, 0]) * w_normal[w, 0] + (pos[p, 1] - w_point[w, 1]) * w_normal[w, 1]
-            if d < radius[p] + skin:
+        counts[p] = c
+
+
+@njit(parallel=True, cache=True)
+def _wall_fill(pos, radius, skin, w_point, w_normal, w_active, ptr, wp, ww):
+    """The candidates of particle p, by wall, into ``wp``, ``ww`` at ``ptr[p]:ptr[p+1]``."""
+    for p in prange(pos.shape[0]):
+        k = ptr[p]
+        for w in range(w_point.shape[0]):
+            if w_active[w] != 0 and _wall_near(pos, radius, skin, w_point, w_normal, p, w):
                 wp[k] = p
                 ww[k] = w
                 k += 1
+
+
+def _wall_candidates(pos, radius, skin, w_point, w_normal, w_active):
+    """Ball-wall candidates ordered by particle then wall: (wall_ptr [n+1], wall_p, wall_w)."""
+    n = pos.shape[0]
+    counts = np.empty(n, dtype=np.int64)
+    _wall_counts(pos, radius, skin, w_point, w_normal, w_active, counts)
+    ptr = np.zeros(n + 1, dtype=np.int64)
+    np.cumsum(counts, out=ptr[1:])
+    k = int(ptr[-1])
+    dtype = _index_dtype(k, n)
+    wp = np.empty(k, dtype=dtype)
+    ww = np.empty(k, dtype=dtype)
+    _wall_fill(pos, radius, skin, w_point, w_normal, w_active, ptr, wp, ww)
     return ptr, wp, ww
 
 
@@ -182,19 +254,25 @@ def _match_walls(old_p, old_w, new_p, new_w):
 
 @njit(parallel=True, cache=True)
 def _gather_rows(old, index, out):
+    """out[k] = old[index[k]], zeros where index[k] is -1 (rows of [*, q] arrays)."""
     for k in prange(index.shape[0]):
         a = index[k]
         if a >= 0:
             for q in range(out.shape[1]):
                 out[k, q] = old[a, q]
+        else:
+            for q in range(out.shape[1]):
+                out[k, q] = 0.0
 
 
 def _carried(old: np.ndarray, index: np.ndarray, width: int = 0) -> np.ndarray:
     """Rows of ``old`` at ``index`` ([m] or [m, width]; zero where the index is -1)."""
-    out = np.zeros((index.shape[0], max(width, 1)))
+    out = np.empty((index.shape[0], max(width, 1)))
     if old.shape[0]:
         _gather_rows(old.reshape(old.shape[0], -1), index, out)
-    return out if width else out[:, 0].copy()
+    else:
+        out[:] = 0.0
+    return out if width else out.reshape(-1)
 
 
 @njit(cache=True, inline="always")
@@ -214,6 +292,16 @@ def _fill_parameters(a, b, kn_a, ks_a, mu_a, kn_b, ks_b, mu_b, out):
         out[k, 2] = min(mu_a[i], mu_b[j])
 
 
+@njit(parallel=True, cache=True)
+def _rows_equal_first(par):
+    """Whether every row of ``par`` [m, 3] equals its first (m > 0)."""
+    differ = 0
+    for k in prange(par.shape[0]):
+        if par[k, 0] != par[0, 0] or par[k, 1] != par[0, 1] or par[k, 2] != par[0, 2]:
+            differ += 1
+    return differ == 0
+
+
 def pair_parameters(particles: Particles, walls: Walls, c: Contacts) -> None:
     """Fill the per-candidate stiffness and friction arrays from the particles and walls.
 
@@ -223,7 +311,7 @@ def pair_parameters(particles: Particles, walls: Walls, c: Contacts) -> None:
     p = particles
     c.pair_par = np.empty((c.n_pairs, 3))
     _fill_parameters(c.pair_i, c.pair_j, p.kn, p.ks, p.mu, p.kn, p.ks, p.mu, c.pair_par)
-    uniform = c.n_pairs > 0 and bool((c.pair_par == c.pair_par[0]).all())
+    uniform = c.n_pairs > 0 and _rows_equal_first(c.pair_par)
     c.pair_par_uniform = c.pair_par[0].copy() if uniform else np.zeros(0)
     c.wall_par = np.empty((c.n_wall, 3))
     if c.n_wall:
@@ -242,16 +330,8 @@ def build_contacts(particles: Particles, walls: Walls, skin: float, previous: Co
     if n == 0:
         return contacts_from_arrays(particles, walls, {name: np.zeros(0) for name in PRIMARY_FIELDS}
                                     | {"ref_wall_points": walls.point.copy()})
-    cell = 2.0 * float(radius.max()) + skin
-    x0, y0, size, gx, gy, cell_start, items = _cell_sort(pos, cell, max(4 * n, 16))
-    empty = np.zeros(1, dtype=np.int64)
-    counts = _scan_pairs(pos, radius, skin, x0, y0, size, gx, gy, cell_start, items, empty, empty, False)
-    row_ptr = np.zeros(n + 1, dtype=np.int64)
-    np.cumsum(counts, out=row_ptr[1:])
-    m = int(row_ptr[-1])
-    pair_j = np.empty(m, dtype=np.int64)
-    _scan_pairs(pos, radius, skin, x0, y0, size, gx, gy, cell_start, items, row_ptr, pair_j, True)
-    pair_i = np.repeat(np.arange(n, dtype=np.int64), counts)
+    row_ptr, pair_i, pair_j, _ = _pair_list(pos, radius, skin, SCAN_WIDTH)
+    m = pair_j.shape[0]
     col_ptr, col_pair = _columns(n, pair_j)
     wall_ptr, wall_p, wall_w = _wall_candidates(pos, radius, skin, walls.point, walls.normal,
                                                 walls.active if nw else np.zeros(0, dtype=np.uint8))
@@ -283,11 +363,16 @@ INDEX = np.int32
 INDEX_FIELDS = ("pair_i", "pair_j", "row_ptr", "col_ptr", "col_pair", "wall_p", "wall_w", "wall_ptr")
 
 
+def _index_dtype(*sizes: int):
+    """INDEX when every size (an array length or a largest value) fits it, else int64."""
+    return INDEX if max(sizes) < np.iinfo(INDEX).max else np.int64
+
+
 def _compact_indices(c: Contacts) -> None:
-    if c.pair_j.shape[0] >= np.iinfo(INDEX).max or c.row_ptr.shape[0] >= np.iinfo(INDEX).max:
-        return  # keep int64 beyond 2^31 pairs
+    """The index arrays as INDEX (no copy of those that already are), int64 beyond its range."""
+    dtype = _index_dtype(c.pair_j.shape[0], c.row_ptr.shape[0])
     for name in INDEX_FIELDS:
-        setattr(c, name, np.ascontiguousarray(getattr(c, name), dtype=INDEX))
+        setattr(c, name, np.ascontiguousarray(getattr(c, name), dtype=dtype))
 
 
 #: Contacts fields that are state (stored in checkpoints); the others are derived from them.

@@ -16,7 +16,7 @@ import math
 from dataclasses import fields
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from . import kernels, measure
 from .neighbors import OPTIONAL_FIELDS, PRIMARY_FIELDS, build_contacts, contacts_from_arrays, pair_parameters
@@ -27,34 +27,45 @@ _PARTICLE_FIELDS = ("positions", "velocities", "omega", "theta", "radius", "mass
                     "force", "acceleration", "moment", "external_force", "fixed")
 
 
-@njit(cache=True)
-def _critical_timestep(mass, inertia, radius, kn, ks, pair_i, pair_j, pair_par, wall_p, wall_par, kr_factor):
+@njit(cache=True, inline="always")
+def _pair_stiffness(k, p, other, radius, pair_par, kr_factor):
+    """Pair k's share (Kn + ks, rolling) of particle p's stiffnesses (its partner is ``other``)."""
+    rp = radius[p]
+    ro = radius[other]
+    rr2 = kr_factor * (rp * ro / (rp + ro)) ** 2  # rolling spring, k_r = beta_r ks R_r^2
+    return pair_par[k, 0] + pair_par[k, 1], pair_par[k, 1] * (1.0 + rr2 / rp**2)
+
+
+@njit(parallel=True, cache=True)
+def _critical_timestep(mass, inertia, radius, kn, ks, pair_i, pair_j, row_ptr, col_ptr, col_pair, pair_par,
+                       wall_ptr, wall_par, kr_factor):
+    # per particle, its pairs as j (in pair order), then as i, then its walls: the order of a
+    # serial pass over the pairs, so the sums (and dt) do not depend on the thread count
     n = mass.shape[0]
-    kt = np.zeros(n)
-    kr = np.zeros(n)
-    for k in range(pair_i.shape[0]):
-        both = pair_par[k, 0] + pair_par[k, 1]
-        kt[pair_i[k]] += both
-        kt[pair_j[k]] += both
-        ri = radius[pair_i[k]]
-        rj = radius[pair_j[k]]
-        rr2 = kr_factor * (ri * rj / (ri + rj)) ** 2  # rolling spring, k_r = beta_r ks R_r^2
-        kr[pair_i[k]] += pair_par[k, 1] * (1.0 + rr2 / ri**2)
-        kr[pair_j[k]] += pair_par[k, 1] * (1.0 + rr2 / rj**2)
-    for c in range(wall_p.shape[0]):
-        kt[wall_p[c]] += wall_par[c, 0] + wall_par[c, 1]
-        kr[wall_p[c]] += wall_par[c, 1] * (1.0 + kr_factor)
-    best = np.inf
-    for p in range(n):
-        t = kt[p]
-        r = kr[p]
+    best = np.empty(n)
+    for p in prange(n):
+        t = 0.0
+        r = 0.0
+        for a in range(col_ptr[p], col_ptr[p + 1]):
+            k = col_pair[a]
+            dt_, dr = _pair_stiffness(k, p, pair_i[k], radius, pair_par, kr_factor)
+            t += dt_
+            r += dr
+        for k in range(row_ptr[p], row_ptr[p + 1]):
+            dt_, dr = _pair_stiffness(k, p, pair_j[k], radius, pair_par, kr_factor)
+            t += dt_
+            r += dr
+        for c in range(wall_ptr[p], wall_ptr[p + 1]):
+            t += wall_par[c, 0] + wall_par[c, 1]
+            r += wall_par[c, 1] * (1.0 + kr_factor)
         if t == 0.0:
             t = kn[p] + ks[p]
             r = ks[p]
-        best = min(best, math.sqrt(mass[p] / t))
+        b = math.sqrt(mass[p] / t)
         if r > 0.0:
-            best = min(best, math.sqrt(inertia[p] / (r * radius[p] ** 2)))
-    return best
+            b = min(b, math.sqrt(inertia[p] / (r * radius[p] ** 2)))
+        best[p] = b
+    return best.min()
 
 
 def critical_timestep(particles: Particles, contacts: Contacts, rolling_stiffness: float = 0.0) -> float:
@@ -69,8 +80,9 @@ def critical_timestep(particles: Particles, contacts: Contacts, rolling_stiffnes
     p, c = particles, contacts
     if p.n == 0:
         return math.inf
-    return float(_critical_timestep(p.mass, p.inertia, p.radius, p.kn, p.ks, c.pair_i, c.pair_j, c.pair_par,
-                                    c.wall_p, c.wall_par, float(rolling_stiffness)))
+    return float(_critical_timestep(p.mass, p.inertia, p.radius, p.kn, p.ks, c.pair_i, c.pair_j, c.row_ptr,
+                                    c.col_ptr, c.col_pair, c.pair_par, c.wall_ptr, c.wall_par,
+                                    float(rolling_stiffness)))
 
 
 #: the scalars of Simulation.state_dict(), in the order they are stored: counters, then the
