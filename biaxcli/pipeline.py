@@ -285,20 +285,55 @@ def _stop(run_dir: Path, signals: _Signals, stage: str, step: int, name: str | N
 
 
 #: particles per numba thread: below ~1,000 disks per thread a stage's 10-step engine calls are too
-#: short for a second thread to pay for its start-up.  Measured, one machine, one run after the
-#: other: Table 2 (563 disks) end to end 25.4 s on one thread, 30.1 s on two; Table 2 with
-#: r_min halved (~2,250 disks), 150,000 cycles: 20.6 s on one, 17.9 s on two.
+#: short for a second thread to pay for its start-up (docs/engine.md, "Thread count").
 PARTICLES_PER_THREAD = 1000
+#: chunks a stage runs on the faster thread count between two trials of the other count
+RETRIAL_CHUNKS = 8
 
 
 def choose_threads(n: int, ceiling: int) -> int:
-    """Set numba's thread count for a stage of ``n`` particles: one per PARTICLES_PER_THREAD, at
+    """Numba's thread count for a stage of ``n`` particles: one per PARTICLES_PER_THREAD, at
     least 1, at most ``ceiling`` (the count the caller had set: numba's start-up count, i.e.
-    NUMBA_NUM_THREADS or the cores, or what a test or a sweep worker chose).  Results do not
-    depend on the thread count (tests/test_engine.py)."""
+    NUMBA_NUM_THREADS or the cores, or what a test or a sweep worker chose).  Sets it and returns
+    it.  Results do not depend on the thread count (tests/test_engine.py)."""
     k = max(1, min(int(ceiling), n // PARTICLES_PER_THREAD))
     numba.set_num_threads(k)
     return k
+
+
+class ThreadChooser:
+    """Keeps the faster of two thread counts for a stage's chunks, by timing them.
+
+    The counts are ``choose_threads``' k and 1.  The first chunk runs on k, the second on 1; then
+    the faster (seconds per cycle) runs RETRIAL_CHUNKS chunks before the slower is tried again,
+    since the load of a shared machine changes.  Only the timing picks the count, and results do
+    not depend on it, so a run is the same whatever is chosen.
+    """
+
+    def __init__(self, n: int, ceiling: int):
+        self.counts = sorted({choose_threads(n, ceiling), 1}, reverse=True)
+        self.pace = {k: None for k in self.counts}
+        self.chunk = 0
+        self.current = self.counts[0]
+
+    def before_chunk(self) -> int:
+        """Set and return the thread count of the next chunk."""
+        if len(self.counts) > 1:
+            untried = [k for k in self.counts if self.pace[k] is None]
+            if untried:
+                self.current = untried[0]
+            else:
+                best = min(self.counts, key=lambda k: self.pace[k])
+                other = [k for k in self.counts if k != best][0]
+                trial = self.chunk % (RETRIAL_CHUNKS + 1) == RETRIAL_CHUNKS
+                self.current = other if trial else best
+        numba.set_num_threads(self.current)
+        self.chunk += 1
+        return self.current
+
+    def after_chunk(self, seconds_per_cycle: float) -> None:
+        """Record the pace of the chunk just run."""
+        self.pace[self.current] = seconds_per_cycle
 
 
 def _run_stages(run_dir: Path, path: Path, cfg, signals: _Signals, progress, max_cycles, checkpoint_seconds,
@@ -334,13 +369,15 @@ def _run_stages(run_dir: Path, path: Path, cfg, signals: _Signals, progress, max
         unstable = guard.critical_timestep_problem(sim)
         if unstable is not None:
             raise C.ConfigError([unstable.text])
-        threads = choose_threads(sim.particles.n, ceiling)
-        log(run_dir, f"{stage}: {threads} numba thread(s) for {sim.particles.n} particles")
+        threads = ThreadChooser(sim.particles.n, ceiling)
+        log(run_dir, f"{stage}: numba threads {' or '.join(map(str, threads.counts))} (the faster by timing) "
+                     f"for {sim.particles.n} particles")
         last_save = time.perf_counter()
         pace = PACE_GUESS * max(sim.particles.n, 1)
         max_overlap = guard.overlap_limit(sim)  # generate starts from Eq. 14's deep overlaps
         while True:
             chunk = _chunk_cycles(budget, pace)
+            threads.before_chunk()
             started = time.perf_counter()
             try:
                 report = module.advance(sim, cfg, state, chunk)
@@ -360,6 +397,7 @@ def _run_stages(run_dir: Path, path: Path, cfg, signals: _Signals, progress, max
                         f"(traceback in {Path(run_dir) / 'log.txt'})")
                 raise RunFailure(_failure(run_dir, path, sim, stage, state, rng, text)) from exc
             pace = (time.perf_counter() - started) / max(report.cycles, 1)
+            threads.after_chunk(pace)
             if report.history and len(next(iter(report.history.values()))):
                 ck.append_history(path, stage, report.history)
             if report.snapshots:  # particle snapshots for the report's local fields

@@ -5,7 +5,9 @@ Order of events in one step (time t -> t + dt), see ARCHITECTURE.md:
 1. ``ball_ball_forces``: for every candidate pair (parallel over pairs), overlap (Eq. 2),
    normal (Eq. 1), contact point (Eq. 3), normal force from the secant stiffness (Eq. 10, Eq. 12), incremental shear
    force (Eq. 11, Eq. 13) from the relative velocity at t - dt/2, Coulomb limit, optional
-   viscous dashpots.  Each pair writes only its own slots.
+   viscous dashpots, and the rolling springs when rolling resistance is on (in the same pass:
+   each parallel region costs a start and a stop of the threads).  Each pair writes only its
+   own slots.
 2. ``ball_wall_forces``: the same law between particles and walls (wall stiffness in series
    with the ball's); serial, since the candidates are few, and it sums the force on each wall.
 3. ``gather_and_integrate``: each particle sums its pair and wall forces (in a fixed order, so
@@ -160,9 +162,46 @@ def _shear_update(fs_old, ks, mu, fn, du, cs, vt):
     return fs_new, fs_new + fd, slip, fd * vt
 
 
+@njit(cache=True, inline="always")
+def rolling_radius(ri, rj):
+    """Rolling radius R_r = r_i r_j / (r_i + r_j) of a ball-ball contact (r_j = inf: a wall, R_r = r_i)."""
+    return ri * rj / (ri + rj)
+
+
+@njit(cache=True, inline="always")
+def _rolling_update(m_old, kr, limit_per_fn, fn, du):
+    """One step of a rolling spring: (new moment N m, slip dissipation J).  The elastic-plastic
+    law of the shear spring (:func:`_shear_update`) with k_r, the relative rotation ``du`` (rad)
+    and the limit ``limit_per_fn`` x Fn; an open contact (Fn <= 0) releases the spring."""
+    if fn <= 0.0:
+        return 0.0, _shear_update(m_old, kr, 0.0, 0.0, du, 0.0, 0.0)[2] if m_old != 0.0 else 0.0
+    m_new, _, slip, _ = _shear_update(m_old, kr, limit_per_fn, fn, du, 0.0, 0.0)
+    return m_new, slip
+
+
+@njit(cache=True, inline="always")
+def ball_ball_rolling(k, i, j, omega, radius, ks, fn, mr, dt, mu_r, kr_factor):
+    """Rolling resistance of candidate pair k (i, j), run inside :func:`ball_ball_forces` when
+    ``mu_r > 0``: (moment on j N m, rolling slip dissipation J); updates the history ``mr[k]``.
+
+    Elastic-plastic rolling spring after Iwashita & Oda (1998, J. Eng. Mech. 124(3)) in the form
+    of Ai et al. (2011, Powder Technol. 206, "EPSD" model): the moment on j grows with the relative
+    rotation of j to i, M <- M - k_r (omega_j - omega_i) dt, with k_r = ``kr_factor`` ks R_r^2
+    (R_r the rolling radius), limited to |M| <= ``mu_r`` R_r Fn (the limit moment, ``fn`` this
+    step's normal force); the moment on i is -M.  The spring is released when the contact opens.
+    """
+    if fn == 0.0 and mr[k] == 0.0:
+        return 0.0, 0.0  # apart, no spring: nothing to add (most non-touching candidates)
+    rr = rolling_radius(radius[i], radius[j])
+    m_new, slip = _rolling_update(mr[k], kr_factor * ks * rr * rr, mu_r * rr, fn, (omega[j] - omega[i]) * dt)
+    mr[k] = m_new
+    return m_new, slip
+
+
 @njit(parallel=True, cache=True, fastmath=FAST)
 def ball_ball_forces(pos, vel, omega, radius, mass, acc, pair_i, pair_j, pair_par, fs, pair_out, pair_fn, dt,
-                     visc_ratio, a_bound, shear=True, par_uniform=None, onset=True, arm_radius=None):
+                     visc_ratio, a_bound, shear=True, par_uniform=None, onset=True, arm_radius=None, mr=None,
+                     mu_r=0.0, kr_factor=0.0):
     """Forces of every candidate pair at time t; parallel over the pairs.
 
     Shapes: pos, vel, acc [n, 2] (acc: the accelerations of the last step, m/s^2, read only near
@@ -170,7 +209,9 @@ def ball_ball_forces(pos, vel, omega, radius, mass, acc, pair_i, pair_j, pair_pa
     mass [n]; pair_i, pair_j, fs [m];
     pair_par [m, 3] = (Kn Eq. 12, ks Eq. 13, mu); writes fs (history), pair_out [m, 4] =
     (force on j x, y in N; moment on i, on j in N m) and pair_fn [m] (normal force, N).
-    Returns (slip dissipation, viscous dissipation) of this step in J.  ``shear = False`` (a scene
+    Rolling resistance (``mr`` [m] the rolling-spring history, not None when ``mu_r > 0``) is
+    applied in the same pass (:func:`ball_ball_rolling`): one parallel region a step, not two.
+    Returns (slip, viscous, rolling slip dissipation) of this step in J.  ``shear = False`` (a scene
     where every pair has ks = 0 or mu = 0, e.g. frictionless generation) skips the tangential
     law: the same forces, without its arithmetic (Simulation decides, see ``shear_active``).
     Compiled cases (numba prunes an ``is None`` test on an argument when it compiles):
@@ -188,6 +229,7 @@ def ball_ball_forces(pos, vel, omega, radius, mass, acc, pair_i, pair_j, pair_pa
     m = pair_j.shape[0]
     slip_total = 0.0
     visc_total = 0.0
+    roll_total = 0.0
     for k in prange(m):
         i = pair_i[k]
         j = pair_j[k]
@@ -198,7 +240,7 @@ def ball_ball_forces(pos, vel, omega, radius, mass, acc, pair_i, pair_j, pair_pa
         dvx = vel[j, 0] - vel[i, 0]
         dvy = vel[j, 1] - vel[i, 1]
         d2 = dx * dx + dy * dy
-        if fs[k] == 0.0 and pair_fn[k] == 0.0:
+        if fs[k] == 0.0 and pair_fn[k] == 0.0 and (mr is None or mr[k] == 0.0):
             # apart at the last step (its outputs are zero, no history): it stays so unless the
             # gap is within the onset window (|vn| <= |dvx| + |dvy|); about a third of the
             # candidates of a dense packing take this exit, without a square root or a write
@@ -235,12 +277,16 @@ def ball_ball_forces(pos, vel, omega, radius, mass, acc, pair_i, pair_j, pair_pa
         # ~11 % of this kernel (20k disks, docs/engine.md)
         fnt = fn + fnd
         pair_fn[k] = fn
+        m_r = 0.0
+        if mr is not None:  # decided when compiled
+            m_r, roll = ball_ball_rolling(k, i, j, omega, radius, ks, fn, mr, dt, mu_r, kr_factor)
+            roll_total += roll
         if not shear:  # the same for every pair: predicted
             fs[k] = fs[k] if u > 0.0 else 0.0  # history is dropped on separation
             pair_out[k, OUT_FX] = fnt * nx
             pair_out[k, OUT_FY] = fnt * ny
-            pair_out[k, OUT_TQI] = 0.0
-            pair_out[k, OUT_TQJ] = 0.0
+            pair_out[k, OUT_TQI] = -m_r
+            pair_out[k, OUT_TQJ] = m_r
             continue
         fs_store, fs_tot, slip, pd = _shear_update(fs[k], ks, mu, fn, vt * dt, cs, vt)
         fs[k] = fs_store
@@ -249,9 +295,9 @@ def ball_ball_forces(pos, vel, omega, radius, mass, acc, pair_i, pair_j, pair_pa
             visc_total += -pd * dt
         pair_out[k, OUT_FX] = fnt * nx + fs_tot * tx
         pair_out[k, OUT_FY] = fnt * ny + fs_tot * ty
-        pair_out[k, OUT_TQI] = -arm_i * fs_tot
-        pair_out[k, OUT_TQJ] = -arm_j * fs_tot
-    return slip_total, visc_total
+        pair_out[k, OUT_TQI] = -arm_i * fs_tot - m_r
+        pair_out[k, OUT_TQJ] = -arm_j * fs_tot + m_r
+    return slip_total, visc_total, roll_total
 
 
 @njit(cache=True)
@@ -318,52 +364,6 @@ def ball_wall_forces(pos, vel, omega, radius, mass, acc, wall_p, wall_w, wall_pa
         w_force[w, 0] -= fx
         w_force[w, 1] -= fy
         energy[E_BOUNDARY_WORK] += (fx * w_vel[w, 0] + fy * w_vel[w, 1]) * dt
-
-
-@njit(cache=True, inline="always")
-def rolling_radius(ri, rj):
-    """Rolling radius R_r = r_i r_j / (r_i + r_j) of a ball-ball contact (r_j = inf: a wall, R_r = r_i)."""
-    return ri * rj / (ri + rj)
-
-
-@njit(cache=True, inline="always")
-def _rolling_update(m_old, kr, limit_per_fn, fn, du):
-    """One step of a rolling spring: (new moment N m, slip dissipation J).  The elastic-plastic
-    law of the shear spring (:func:`_shear_update`) with k_r, the relative rotation ``du`` (rad)
-    and the limit ``limit_per_fn`` x Fn; an open contact (Fn <= 0) releases the spring."""
-    if fn <= 0.0:
-        return 0.0, _shear_update(m_old, kr, 0.0, 0.0, du, 0.0, 0.0)[2] if m_old != 0.0 else 0.0
-    m_new, _, slip, _ = _shear_update(m_old, kr, limit_per_fn, fn, du, 0.0, 0.0)
-    return m_new, slip
-
-
-@njit(parallel=True, cache=True, fastmath=FAST)
-def ball_ball_rolling(omega, radius, pair_i, pair_j, pair_par, pair_fn, mr, pair_out, dt, mu_r, kr_factor):
-    """Rolling resistance of every candidate pair (optional; run only when ``mu_r > 0``).
-
-    Elastic-plastic rolling spring after Iwashita & Oda (1998, J. Eng. Mech. 124(3)) in the form
-    of Ai et al. (2011, Powder Technol. 206, "EPSD" model): the moment on j grows with the relative
-    rotation of j to i, M <- M - k_r (omega_j - omega_i) dt, with k_r = ``kr_factor`` ks R_r^2
-    (R_r the rolling radius), limited to |M| <= ``mu_r`` R_r Fn (the limit moment); the moment
-    on i is -M.  Adds to the moments of ``pair_out`` written by :func:`ball_ball_forces` in this
-    step and keeps the spring history in ``mr [m]`` (N m), released when the contact opens.
-    Returns the rolling slip dissipation of this step, J (booked with friction).
-    """
-    m = pair_j.shape[0]
-    slip_total = 0.0
-    for k in prange(m):
-        if pair_fn[k] == 0.0 and mr[k] == 0.0:
-            continue  # apart, no spring: nothing to add (most non-touching candidates)
-        i = pair_i[k]
-        j = pair_j[k]
-        rr = rolling_radius(radius[i], radius[j])
-        m_new, slip = _rolling_update(mr[k], kr_factor * pair_par[k, PAR_KS] * rr * rr, mu_r * rr, pair_fn[k],
-                                      (omega[j] - omega[i]) * dt)
-        mr[k] = m_new
-        slip_total += slip
-        pair_out[k, OUT_TQI] -= m_new
-        pair_out[k, OUT_TQJ] += m_new
-    return slip_total
 
 
 @njit(cache=True)
@@ -525,17 +525,21 @@ def run_steps(nsteps, particles, contacts, walls, par, energy, damp_frame, visc_
     for s in range(nsteps):
         # |a_n| <= 2 max|a| this step; the last step's maximum, doubled, stands in for it
         a_bound = 4.0 * a_max
-        slip, visc = ball_ball_forces(pos, vel, omega, radius, mass, acc, C.pair_i, C.pair_j, C.pair_par, C.fs,
-                                      C.pair_out, C.pair_fn, dt, visc_ratio, a_bound, shear, par_uniform,
-                                      onset, arm_radius)
+        if mu_r > 0.0:  # two compiled cases: with the rolling springs in the pair pass, and without
+            slip, visc, roll = ball_ball_forces(pos, vel, omega, radius, mass, acc, C.pair_i, C.pair_j, C.pair_par,
+                                                C.fs, C.pair_out, C.pair_fn, dt, visc_ratio, a_bound, shear,
+                                                par_uniform, onset, arm_radius, C.pair_mr, mu_r, kr_factor)
+        else:
+            slip, visc, roll = ball_ball_forces(pos, vel, omega, radius, mass, acc, C.pair_i, C.pair_j, C.pair_par,
+                                                C.fs, C.pair_out, C.pair_fn, dt, visc_ratio, a_bound, shear,
+                                                par_uniform, onset, arm_radius)
         energy[E_FRICTION] += slip
         energy[E_VISCOUS] += visc
         ball_wall_forces(pos, vel, omega, radius, mass, acc, C.wall_p, C.wall_w, C.wall_par, C.wall_fs, C.wall_out,
                          w_point, W.normal, w_vel, W.force, dt, visc_ratio, energy, a_bound, shear, onset,
                          arm_radius)
         if mu_r > 0.0:
-            energy[E_FRICTION] += ball_ball_rolling(omega, radius, C.pair_i, C.pair_j, C.pair_par, C.pair_fn,
-                                                    C.pair_mr, C.pair_out, dt, mu_r, kr_factor)
+            energy[E_FRICTION] += roll
             energy[E_FRICTION] += ball_wall_rolling(omega, radius, C.wall_p, C.wall_par, C.wall_mr, C.wall_out, dt,
                                                     mu_r, kr_factor)
         damp, work, max_p, a_max = gather_and_integrate(pos, vel, omega, P.theta, mass, P.inertia, P.force, acc,
