@@ -103,7 +103,7 @@ def normal_law(overlap, vn, v_bound, kn, ks, mass, acc, i, j, nx, ny, fn_last, d
     """
     u = max(overlap, 0.0)
     # rare: contact onset or release.  The first test bounds |vn| by v_bound so that it need not
-    # wait for the normal (measured ~3 % of the pair kernel)
+    # wait for the normal (docs/engine.md, "Cost")
     if onset is not None and abs(overlap) < onset_window(v_bound, dt, a_bound) and \
             abs(overlap) < onset_window(vn, dt, a_bound):
         if wall is None:
@@ -150,7 +150,7 @@ def _shear_update(fs_old, ks, mu, fn, du, cs, vt):
     # -(fs_old + fs_new) du / 2 - (fs_new^2 - fs_old^2) / (2 ks), written with du = (fs_old - trial) / ks.
     # It is exactly zero while the contact sticks (the clamp returns trial itself), so no test of
     # sliding is needed: whether a contact slides is unpredictable, and a select on it was compiled
-    # into a branch that cost 4-9 % of the pair kernel (20k disks, docs/engine.md)
+    # into a branch (docs/engine.md, "Cost")
     if ks > 0.0:
         slip = (fs_old + fs_new) * (trial - fs_new) * (0.5 / ks)
     else:
@@ -215,14 +215,13 @@ def ball_ball_forces(pos, vel, omega, radius, mass, acc, pair_i, pair_j, pair_pa
     where every pair has ks = 0 or mu = 0, e.g. frictionless generation) skips the tangential
     law: the same forces, without its arithmetic (Simulation decides, see ``shear_active``).
     Compiled cases (numba prunes an ``is None`` test on an argument when it compiles):
-    ``visc_ratio`` None, no dashpots (their never-taken arithmetic cost ~4 ns per particle-step);
+    ``visc_ratio`` None, no dashpots (their arithmetic costs even when never taken);
     ``par_uniform`` = (Kn, ks, mu) shared by every pair instead of the rows of ``pair_par``;
     ``onset`` None, no onset correction (:func:`normal_law`); ``arm_radius`` not None, the shear
     force acts at the radius instead of the contact point (:func:`lever_arm`).
 
     One flat loop over the pairs rather than rows of the half list: rows hold 2-4 pairs, and the
-    exit of such a short inner loop is mispredicted about once a row (measured in the full step,
-    20k disks, one thread: 63 ns per particle-step flat, 68 by rows).  Past the early exit for
+    exit of such a short inner loop is mispredicted about once a row (docs/engine.md, "Cost").  Past the early exit for
     pairs apart there is no branch on touching or sliding (docs/engine.md, "Cost").  Every pair
     writes only its own slots, so the results do not depend on the thread count.
     """
@@ -273,8 +272,8 @@ def ball_ball_forces(pos, vel, omega, radius, mass, acc, pair_i, pair_j, pair_pa
         vt = dvx * tx + dvy * ty - omega[j] * arm_j - omega[i] * arm_i
         # no branch on whether the pair touches (u > 0): for a pair apart, fn = 0 makes the Coulomb
         # limit zero, which releases the shear spring (what it held counts as slip dissipation)
-        # and zeroes every output.  Whether a candidate touches is unpredictable; the branch cost
-        # ~11 % of this kernel (20k disks, docs/engine.md)
+        # and zeroes every output.  Whether a candidate touches is unpredictable, so a branch on it
+        # is mispredicted (docs/engine.md, "Cost")
         fnt = fn + fnd
         pair_fn[k] = fn
         m_r = 0.0
@@ -397,7 +396,7 @@ def gather_and_integrate(pos, vel, omega, theta, mass, inertia, force, acc, mome
     moment anywhere and every omega zero: frictionless scenes) skips the moment sums and the
     rotation update, which would leave omega and theta at zero.  ``loaded = False`` (no external
     force on any particle and no gravity) and ``alpha = 0`` skip the damping and work accounts of
-    the free components, which would add exact zeros (measured: ~15 % of this kernel).  Returns
+    the free components, which would add exact zeros (docs/engine.md, "Cost").  Returns
     (local damping dissipation J, boundary work J, largest displacement since ``ref_pos`` m,
     largest |acceleration| m/s^2, for the next step's :func:`onset_window`).  Writes the resultant
     ``force`` [n, 2] (N, before damping), ``moment`` and the applied ``acc`` [n, 2] (m/s^2, after

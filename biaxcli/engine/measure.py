@@ -118,13 +118,12 @@ def love_weber_stress(particles: Particles, walls: Walls, c: Contacts, thickness
     stand for, sum_p pi r_p^2 / phi.  The second is the better estimate for a region inside a
     specimen: the particles whose centres fall in a rectangle do not tile it exactly (their
     cells straddle its edges), and dividing by the rectangle's area biases a small region by
-    several per cent (measured +6 % on a 120-disk specimen at rest under 1 MPa); with phi of the
+    several per cent (docs/engine.md, "Stress measurement"); with phi of the
     whole specimen the estimate over the whole specimen is unchanged.  ``solid_fraction =
     "local"`` takes phi of the region itself (:func:`local_solid_fraction`), as PFC's
     measurement circles correct with the porosity inside the circle: a specimen is looser next
     to its boundaries than inside, so the whole specimen's phi overstates the area of central
-    particles (measured on Table 2 at rest under the membrane: phi 0.828 whole, 0.842 central
-    80 % x 80 %, inside sigma_xx -2.9 % with the whole's phi, -1.2 % with the local one).
+    particles (docs/engine.md, "Stress measurement").
     """
     return love_weber_stresses(particles, walls, c, thickness, [region], solid_fraction)[0]
 
@@ -182,11 +181,9 @@ def branch_stresses(particles: Particles, walls: Walls, c: Contacts, thickness: 
     rectangle's edges: for a vertical strip over the full height between frictionless platens,
     sigma_xx is the mean over the strip's width of the horizontal force transmitted across each
     vertical line, over H t, which statics makes equal to the lateral boundary's force over H t
-    (what is left is inertia and damping).  Measured on configs/table2.toml (563 disks) under the
-    membrane, one trajectory, 4,477 samples of the central strip: mean +1.84 %, largest 6.64 %
-    with this estimate, +2.23 % and 7.05 % whole-particle with the strip's solid fraction.  The
-    kinetic part (-sum m v' v') is left out: at the end of loading it was 1e-6 of the contact part
-    on Table 2 and 1e-5 on configs/shear-band.toml (2026-12-13).  Membrane forces act at particle
+    (what is left is inertia and damping; docs/engine.md, "Stress measurement", gives the
+    agreement).  The kinetic part (-sum m v' v') is left out: it is a negligible fraction of the
+    contact part at the end of loading (same section).  Membrane forces act at particle
     centres (a zero branch) and do not enter.
     """
     pos = particles.positions

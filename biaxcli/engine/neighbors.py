@@ -358,7 +358,7 @@ def build_contacts(particles: Particles, walls: Walls, skin: float, previous: Co
 
 
 #: dtype of the index arrays the kernels read every step: int32 halves their memory traffic
-#: (measured ~5-14 % of a step at 20k disks, more when the memory bus is shared)
+#: (the step is bound by memory traffic as much as by arithmetic, docs/engine.md "Cost")
 INDEX = np.int32
 INDEX_FIELDS = ("pair_i", "pair_j", "row_ptr", "col_ptr", "col_pair", "wall_p", "wall_w", "wall_ptr")
 

@@ -232,7 +232,7 @@ class Contacts:
     pair_par_uniform : [3] float64, the row every row of ``pair_par`` equals, or [0] when they
         differ; set with ``pair_par`` by neighbors.pair_parameters.  Given as ``par_uniform``
         (a tuple or None), the pair kernel is compiled without the per-pair parameter loads
-        (24 bytes a candidate; measured ~1 ns of ~26 per particle-step at 20k disks, 2 threads)
+        (24 bytes a candidate; docs/engine.md, "Cost")
     """
 
     pair_i: np.ndarray
