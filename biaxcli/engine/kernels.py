@@ -284,7 +284,7 @@ def ball_ball_forces(pos, vel, omega, radius, mass, acc, pair_i, pair_j, pair_pa
             fs[k] = fs[k] if u > 0.0 else 0.0  # history is dropped on separation
             pair_out[k, OUT_FX] = fnt * nx
             pair_out[k, OUT_FY] = fnt * ny
-            pair_out[k, OUT_TQI] = -m_r
+            pair_out[k, OUT_TQI] = -m_r if mr is not None else 0.0  # (no signed zero without rolling)
             pair_out[k, OUT_TQJ] = m_r
             continue
         fs_store, fs_tot, slip, pd = _shear_update(fs[k], ks, mu, fn, vt * dt, cs, vt)
@@ -294,8 +294,13 @@ def ball_ball_forces(pos, vel, omega, radius, mass, acc, pair_i, pair_j, pair_pa
             visc_total += -pd * dt
         pair_out[k, OUT_FX] = fnt * nx + fs_tot * tx
         pair_out[k, OUT_FY] = fnt * ny + fs_tot * ty
-        pair_out[k, OUT_TQI] = -arm_i * fs_tot - m_r
-        pair_out[k, OUT_TQJ] = -arm_j * fs_tot + m_r
+        tqi = -arm_i * fs_tot
+        tqj = -arm_j * fs_tot
+        if mr is not None:  # decided when compiled; without rolling the outputs keep their zeros' signs
+            tqi -= m_r
+            tqj += m_r
+        pair_out[k, OUT_TQI] = tqi
+        pair_out[k, OUT_TQJ] = tqj
     return slip_total, visc_total, roll_total
 
 
