@@ -64,7 +64,7 @@ def test_command_list_keeps_each_help_on_one_line():
     for name, cmd in group.commands.items():
         first = cmd.help.split("\n\n")[0]
         assert "\n" not in first, (name, cmd.help)
-        row = next(line for line in out.splitlines() if re.search(rf"\s{re.escape(name)}\s", line))
+        row = next(line for line in out.splitlines() if re.match(rf"[│\s]*{re.escape(name)}\s", line))
         assert first[:60] in row, (name, row)
 
 
