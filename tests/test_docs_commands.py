@@ -20,6 +20,7 @@ import re
 import shlex
 import shutil
 import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -111,6 +112,14 @@ def test_other_lines(page, line):
     if words[:2] == ["python3", "-m"]:  # the install and the test suite: what .ci/run runs
         ci = (ROOT / ".ci" / "run").read_text()
         assert " ".join(words[2:4]) in ci, f"{line}: not what .ci/run does"
+        return
+    while words and "=" in words[0] and not words[0].startswith("scripts/"):  # VAR=value before the command
+        words = words[1:]
+    if words[:1] == ["python3"] and len(words) > 1 and words[1].endswith(".py"):  # a Python script
+        script = ROOT / words[1]
+        assert words[1].startswith("scripts/") and script.is_file(), f"{page}: {line}: not a biax script"
+        subprocess.run([sys.executable, str(script), "--help"], check=True, capture_output=True, timeout=120,
+                       cwd=ROOT)
         return
     script = ROOT / words[0]
     assert words[0].startswith("scripts/") and script.is_file(), f"{page}: {line}: not a biax command or script"
