@@ -161,12 +161,7 @@ def _pair_list(pos, radius, skin, width):
         if widest <= width:
             break
         width = widest
-    row_ptr = np.zeros(n + 1, dtype=np.int64)
-    np.cumsum(counts, out=row_ptr[1:])
-    m = int(row_ptr[-1])
-    dtype = _index_dtype(m, n)
-    pair_i = np.empty(m, dtype=dtype)
-    pair_j = np.empty(m, dtype=dtype)
+    row_ptr, pair_i, pair_j = _offsets_and_slots(counts, n)
     _fill_rows(buf, row_ptr, pair_i, pair_j)
     return row_ptr, pair_i, pair_j, widest
 
@@ -228,12 +223,7 @@ def _wall_candidates(pos, radius, skin, w_point, w_normal, w_active):
     n = pos.shape[0]
     counts = np.empty(n, dtype=np.int64)
     _wall_counts(pos, radius, skin, w_point, w_normal, w_active, counts)
-    ptr = np.zeros(n + 1, dtype=np.int64)
-    np.cumsum(counts, out=ptr[1:])
-    k = int(ptr[-1])
-    dtype = _index_dtype(k, n)
-    wp = np.empty(k, dtype=dtype)
-    ww = np.empty(k, dtype=dtype)
+    ptr, wp, ww = _offsets_and_slots(counts, n)
     _wall_fill(pos, radius, skin, w_point, w_normal, w_active, ptr, wp, ww)
     return ptr, wp, ww
 
@@ -366,6 +356,16 @@ INDEX_FIELDS = ("pair_i", "pair_j", "row_ptr", "col_ptr", "col_pair", "wall_p", 
 def _index_dtype(*sizes: int):
     """INDEX when every size (an array length or a largest value) fits it, else int64."""
     return INDEX if max(sizes) < np.iinfo(INDEX).max else np.int64
+
+
+def _offsets_and_slots(counts: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """CSR offsets [n+1] (int64) of the per-particle ``counts`` [n], and two uninitialised index
+    arrays of the total length for the entries' two indices (int32 where they fit)."""
+    ptr = np.zeros(n + 1, dtype=np.int64)
+    np.cumsum(counts, out=ptr[1:])
+    total = int(ptr[-1])
+    dtype = _index_dtype(total, n)
+    return ptr, np.empty(total, dtype=dtype), np.empty(total, dtype=dtype)
 
 
 def _compact_indices(c: Contacts) -> None:
