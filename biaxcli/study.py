@@ -86,7 +86,7 @@ ENGINE_ERRORS = {
                             "E_total counting friction and damping work"),
 }
 #: relative timing scatter below which two costs count as equal on the front: the scatter between
-#: repeats of one run (docs/speed-vs-error.md, "Timing resolution")
+#: repeats of one run (docs/stages.md, "Timing resolution of the speed-error study")
 TIME_TOLERANCE = 0.10
 #: relative changes of the time-step factor of the floor runs: a change whose systematic effect
 #: is nil (the step's error goes as f^2, so 0.1 % of f moves it by 0.2 % of itself) but which
