@@ -59,7 +59,7 @@ import numba
 import numpy as np
 
 from . import config as C
-from . import guard, pipeline, scenes
+from . import guard, pipeline, safefile, scenes
 from .engine import Simulation
 from .report import summary
 from .stages import base, load
@@ -1327,7 +1327,7 @@ def write_doc(res: Result, path: str | Path, template: str | Path = TEMPLATE) ->
     page = render_page(res, png.name, template)
     figure(res, png)
     save_result(res, path.with_suffix(".json"))
-    path.write_text(page)
+    safefile.write_text(path, page)
     return path
 
 
@@ -1340,7 +1340,7 @@ def add_timestep_study(page: str | Path, config_path: str | Path, settings: Sett
     (``<page>-timestep.json``) and put its section into the page (:func:`write_timestep`)."""
     page = Path(page)
     ts = run_timestep_study(config_path, settings, workdir, log=log)
-    page.with_name(page.stem + TIMESTEP_SUFFIX).write_text(json.dumps(ts, default=_plain, indent=1) + "\n")
+    safefile.write_text(page.with_name(page.stem + TIMESTEP_SUFFIX), json.dumps(ts, default=_plain, indent=1) + "\n")
     return write_timestep(page, ts)
 
 
@@ -1354,7 +1354,7 @@ def write_timestep(page: str | Path, ts: dict, template: str | Path = TEMPLATE) 
         res = load_result(stored)
         res.timestep = ts
         return write_doc(res, page, template)
-    page.write_text(splice_section(page.read_text(), timestep_section(ts, read_template(template))))
+    safefile.write_text(page, splice_section(page.read_text(), timestep_section(ts, read_template(template))))
     return page
 
 
@@ -1384,7 +1384,7 @@ def save_result(res: Result, path: str | Path) -> Path:
     path = Path(path)
     out = dataclasses.asdict(res)
     out["test"] = {k: v for k, v in out.get("test", {}).items() if k != "reference"}  # the row marked reference
-    path.write_text(json.dumps(out, default=_plain, indent=1) + "\n")
+    safefile.write_text(path, json.dumps(out, default=_plain, indent=1) + "\n")
     return path
 
 

@@ -37,6 +37,7 @@ from pathlib import Path
 import numpy as np
 
 from . import band as B
+from .. import safefile
 from ..checkpoint import run_file
 from ..errors import BiaxError
 from ..pipeline import status
@@ -554,14 +555,14 @@ def write(paths, out: Path, options=None, figures: bool = True, title: str | Non
     st = statistics(members)
     curves = mean_curves([m.history for m in members])
     rows = run_rows(members)
-    with open(out / "ensemble_runs.csv", "w", newline="") as fh:
+    with safefile.replacing(out / "ensemble_runs.csv", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=RUN_COLUMNS, lineterminator="\n")
         w.writeheader()
         w.writerows({k: "" if v is None else v for k, v in r.items()} for r in rows)
     written = {}
     if curves is not None:
         keys = ["q", "phi", "eps_v"]
-        with open(out / "ensemble_curves.csv", "w", newline="") as fh:
+        with safefile.replacing(out / "ensemble_curves.csv", newline="") as fh:
             w = csv.writer(fh, lineterminator="\n")
             w.writerow(["axial_strain", *(f"{k}_{s}" for k in keys for s in ("mean", "sd"))])
             for i, x in enumerate(curves["axial_strain"]):
@@ -581,8 +582,8 @@ def write(paths, out: Path, options=None, figures: bool = True, title: str | Non
     doc = {"title": title, "statistics": st, "runs": rows, "left_out": notes,
            "run_dirs": [str(m.name) for m in members],
            "curves": None if curves is None else {k: v for k, v in curves.items() if not k.endswith("_runs")}}
-    (out / "ensemble.json").write_text(json.dumps(plain(doc), indent=1, allow_nan=False) + "\n")
-    (out / "ensemble.md").write_text(markdown(st, members, notes, written, title))
+    safefile.write_text(out / "ensemble.json", json.dumps(plain(doc), indent=1, allow_nan=False) + "\n")
+    safefile.write_text(out / "ensemble.md", markdown(st, members, notes, written, title))
     files = ["ensemble.json", "ensemble.md", "ensemble_runs.csv"] + \
         (["ensemble_curves.csv"] if curves is not None else []) + list(written)
     return {"dir": out, "statistics": st, "members": members, "notes": notes, "files": files}
