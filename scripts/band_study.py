@@ -10,7 +10,13 @@ resumes: the sweeps skip finished runs.  Variants (VARIANTS):
 * ``none``: no imperfection;
 * ``centre``: a weak zone (friction x ZONE_FRICTION, ZONE_RADIUS mean diameters) at the centre;
 * ``seeded``: the same weak zone at a point drawn from the seed by :func:`seeded_position`;
-* ``large``: no imperfection, the specimen with twice the disks (configs/shear-band.toml itself).
+* ``large``: no imperfection, the specimen with twice the disks (configs/shear-band.toml itself);
+* ``ordered``: no imperfection, the disks numbered cell by cell (``generate.spatial_order``): the
+  same specimens in another memory order, so another rounding and another trajectory.  Its
+  distribution against ``none``'s says whether that renumbering changes the answer.
+
+Every variant sets ``generate.spatial_order`` explicitly, so that its runs stay the planned
+config (and are skipped on a rerun) whatever that key's default.
 
 No rule looks at any run's result.  The specimen (SPECIMENS): ``study`` is configs/shear-band.toml
 with width and height scaled by 1/sqrt(2) (about 5,200 disks instead of 10,400, the same grains
@@ -65,6 +71,8 @@ VARIANTS = {
                f"of a point drawn from the seed (`seeded_position`: numpy default_rng([{SEEDED_SALT}, seed]), x and y "
                f"uniform in {SEEDED_RANGE[0]:g}-{SEEDED_RANGE[1]:g} of the box)"),
     "large": ("No imperfection, twice the disks", "every disk alike; configs/shear-band.toml's full size"),
+    "ordered": ("No imperfection, disks numbered in space", "every disk alike; the disks numbered cell by cell "
+                "(`generate.spatial_order = true`)"),
 }
 #: published band thickness in d50 (the page's literature section names the sources)
 LITERATURE_THICKNESS = (7.0, 16.0)
@@ -85,7 +93,8 @@ def spec_text(variant: str, specimen: str, seeds: list[int]) -> str:
     sets = list(sets)
     vary = [("seed", "generate.seed", list(seeds))]
     combine = "grid"
-    if variant in ("none", "large"):
+    sets.append(f"generate.spatial_order = {'true' if variant == 'ordered' else 'false'}")
+    if variant in ("none", "large", "ordered"):
         sets.append("loading.weak_zone_friction = 1.0")
     else:
         sets += [f"loading.weak_zone_friction = {ZONE_FRICTION}", f"loading.weak_zone_radius = {ZONE_RADIUS}"]
@@ -222,6 +231,17 @@ def page_values(runs: list[dict], args, doc: Path, total_s: float, fragments: di
         size = fill(fragments["size"], {"comparison": size})
     else:
         size = fill(fragments["no_size"], {"particles": str(runs[0]["result"]["members"][0].summary.get("particles"))})
+    if "ordered" in by and "none" in by:
+        a, b = by["none"], by["ordered"]
+        order = "\n".join(f"- {line}" for line in (
+            _agreement(a["inclination_all_deg"], b["inclination_all_deg"], "inclination (deg)"),
+            _agreement(a["thickness_all_d50"], b["thickness_all_d50"], "thickness (d50)"),
+            _agreement(a["phi_max_deg"], b["phi_max_deg"], "φ_max (deg)"),
+            _agreement(a["dilatancy_angle_deg"], b["dilatancy_angle_deg"], "ψ (deg)")))
+        order = fill(fragments["order"], {"comparison": order, "none_counts": E._counts(a["band_count"]),
+                                           "ordered_counts": E._counts(b["band_count"])})
+    else:
+        order = fill(fragments["no_order"], {})
     closing = ["| variant | runs | band count | θ from σ3 (deg) | thickness (d50) | t (0 Roscoe, 1 MC) | φ_max (deg) | "
                "ψ (deg) | runs' time (min) |", "|" + " --- |" * 9]
     for r in runs:
@@ -239,6 +259,7 @@ def page_values(runs: list[dict], args, doc: Path, total_s: float, fragments: di
             or "none", "seeds": f"{args.seeds}", "workers": str(args.workers or S.default_workers()),
             "total": f"{total_s / 60:.1f}",
             "run_total": f"{sum(run_wall(r['result']['members']) for r in runs) / 60:.1f}", "variants": "\n\n".join(sections), "size": size,
+            "order": order,
             "closing": "\n".join(closing),
             "out": str(args.out)}
 
