@@ -261,3 +261,109 @@ def test_error_only_servo_misses_the_mean_confinement(tmp_path):
     err = _mean_confinement_error(tmp_path, *ERROR_ONLY)
     print(f"error-only servo: mean sigma_x inside / target - 1 = {err:+.4f}")
     assert err > MEAN_BOUND
+
+
+# -- fast loading: the servo lag Lambda, and the refusal of a load the columns cannot follow -----
+TABLE2 = ROOT / "configs" / "table2.toml"
+
+
+def table2_velocity(*overrides: str):
+    return C.config_with_overrides(C.load_config(TABLE2), ['boundary.mode="velocity"', *overrides])
+
+
+def test_servo_lag_of_table2_by_hand():
+    """Lambda = K^n v_p dt N / (sigma_3 h t) with Table 2's numbers: K^n = E_c t, the ball's
+    Eq. 9 step over four candidates (K^n + K^s each; kn / ks = 1), h = H / 126."""
+    cfg = table2_velocity("loading.timestep_factor=0.3")
+    rb, rho, ec = 2.5e-4, 2630.0, 88e9
+    dt = 0.3 * math.sqrt(rho * math.pi * rb**2 / (4 * (ec + ec)))
+    assert C.column_count(64.01e-3, rb, -0.015) == 126
+    assert C.boundary_ball_timestep(cfg) == pytest.approx(dt, rel=1e-12)
+    assert C.velocity_servo_lag(cfg) == pytest.approx(ec * 0.05 * dt * 10 / (1e6 * 64.01e-3 / 126), rel=1e-12)
+    # the load's own factor (default 1) lengthens the interval and the lag with it
+    assert C.velocity_servo_lag(table2_velocity()) == pytest.approx(C.velocity_servo_lag(cfg) / 0.3, rel=1e-12)
+
+
+def test_servo_lag_time_step_is_the_engines(velocity_run):
+    """The balls' time step of the config (four candidates each) is the one the engine computed
+    at the end of membrane-init, and bounds the load's from above."""
+    d, cfg = velocity_run
+    path = pipeline.run_file(d)
+    mi, _, _, _ = ck.load_checkpoint(path, stage="membrane-init")
+    at_mi = C.config_with_overrides(cfg, [f"loading.timestep_factor={mi.timestep_factor!r}"])
+    assert mi.dt == pytest.approx(C.boundary_ball_timestep(at_mi), rel=1e-9)
+    end, _, _, _ = ck.load_checkpoint(path, stage="load")
+    assert end.timestep_factor == cfg.loading.timestep_factor
+    assert end.dt <= C.boundary_ball_timestep(cfg) * (1 + 1e-12)
+
+
+def test_fast_velocity_load_is_refused():
+    """Lambda above MAX_VELOCITY_LAG is refused, naming the speed, the lag and the speed and time
+    step allowed; the time step or the speed it offers is accepted, as is the same load in the
+    other modes.  Table 2's own cases: v_p accepted, 2 v_p refused at the load's default time-step
+    factor 1 (Lambda 4.7) and accepted at 0.8 (docs/velocity-mode.md, the closing table)."""
+    lag = C.velocity_servo_lag(table2_velocity())
+    allowed = 0.05 * C.MAX_VELOCITY_LAG / lag
+    fast = 1.02 * allowed
+    stress = C.config_with_overrides(C.load_config(TABLE2), [f"loading.platen_velocity={fast!r}"])
+    assert C.platen_impedance_ratio(stress) < C.MAX_VELOCITY_IMPEDANCE  # only the servo's problem
+    with pytest.raises(C.ConfigError) as err:
+        table2_velocity(f"loading.platen_velocity={fast!r}")
+    msg = str(err.value)
+    assert f"loading.platen_velocity = {fast!r}: too fast for the columns' servo of boundary.mode = 'velocity'" in msg
+    assert f"{C.MAX_VELOCITY_LAG * 1.02:.3g} shares" in msg and "loading.timestep_factor = 1.0" in msg
+    assert f"need loading.platen_velocity <= {allowed:.3g} m/s" in msg and "quasi-static" not in msg
+    table2_velocity(f"loading.platen_velocity={0.98 * allowed!r}")
+    table2_velocity(f"loading.platen_velocity={fast!r}", f"loading.timestep_factor={0.99 / 1.02!r}")
+    for mode in ("stress", "rigid"):
+        C.config_with_overrides(C.load_config(TABLE2), [f'boundary.mode="{mode}"', f"loading.platen_velocity={fast!r}"])
+    table2_velocity()
+    with pytest.raises(C.ConfigError, match="loading.platen_velocity = 0.1: too fast for the columns' servo"):
+        table2_velocity("loading.platen_velocity=0.1")
+    table2_velocity("loading.platen_velocity=0.1", "loading.timestep_factor=0.8")
+
+
+def test_non_quasi_static_velocity_load_is_refused():
+    """Z = rho c v_p / sigma_3 above MAX_VELOCITY_IMPEDANCE is refused even where softer balls keep
+    the servo's lag small (Table 2 at 10 v_p: the membranes of stress mode miss too); the message
+    names the key, Z and the speed allowed, which is accepted."""
+    soft = "boundary.ball_stiffness_factor=0.01"
+    z = C.platen_impedance_ratio(C.config_with_overrides(C.load_config(TABLE2), ["loading.platen_velocity=0.5"]))
+    assert z == pytest.approx(0.5 * math.sqrt(2630.0 * 88e9) / 1e6, rel=1e-12)
+    assert C.velocity_servo_lag(C.config_with_overrides(C.load_config(TABLE2), ["loading.platen_velocity=0.5", soft])) \
+        < C.MAX_VELOCITY_LAG
+    with pytest.raises(C.ConfigError) as err:
+        table2_velocity("loading.platen_velocity=0.5", soft)
+    msg = str(err.value)
+    allowed = 0.5 * C.MAX_VELOCITY_IMPEDANCE / z
+    assert "loading.platen_velocity = 0.5: too fast for a quasi-static load in boundary.mode = 'velocity'" in msg
+    assert f"Z = rho c v_p / sigma_3 = {z:.3g}" in msg and f"need loading.platen_velocity <= {allowed:.3g} m/s" in msg
+    assert "columns' servo" not in msg
+    table2_velocity(f"loading.platen_velocity={0.99 * allowed!r}", soft)
+    # both problems at once: two messages
+    with pytest.raises(C.ConfigError) as err:
+        table2_velocity("loading.platen_velocity=0.5")
+    assert "columns' servo" in str(err.value) and "quasi-static" in str(err.value)
+
+
+def test_softer_boundary_balls(velocity_run):
+    """``boundary.ball_stiffness_factor`` scales the balls' kn and ks (not the particles'); their
+    contacts with the specimen take the series stiffness of Eq. 12, the config's
+    ball_contact_kn; the lag Lambda falls with it."""
+    d, cfg = velocity_run
+    soft = C.config_with_overrides(cfg, ["boundary.ball_stiffness_factor=0.01"])
+    sim, _, _, _ = ck.load_checkpoint(pipeline.run_file(d), stage="seat")
+    n0 = sim.particles.n
+    kn, ks = C.ball_kn(cfg), C.ball_ks(cfg)
+    state = columns.build(sim, soft)
+    p = sim.particles
+    balls = np.concatenate([state["left_index"], state["right_index"]])
+    assert np.all(p.kn[balls] == 0.01 * kn) and np.all(p.ks[balls] == 0.01 * ks)
+    assert np.all(p.kn[:n0] == kn) and np.all(p.ks[:n0] == ks)
+    sim.rebuild()
+    c = sim.contacts
+    mixed = np.isin(c.pair_i, balls) != np.isin(c.pair_j, balls)
+    assert mixed.any()
+    np.testing.assert_allclose(c.pair_par[mixed, 0], C.ball_contact_kn(soft), rtol=1e-12)
+    np.testing.assert_allclose(C.ball_contact_kn(soft), 0.01 * kn * kn / (1.01 * kn), rtol=1e-12)
+    assert C.velocity_servo_lag(soft) < 0.2 * C.velocity_servo_lag(cfg)

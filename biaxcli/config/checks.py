@@ -1,6 +1,6 @@
 """Plausibility checks of a config, beyond each value's own range: a box that holds its
 particles, a particle count biax can index, stiffnesses that carry the target stresses with small
-overlaps, a gravity the servo can hold.  The schema's model validators call these; the limits are
+overlaps, a gravity the servo can hold, a ``velocity`` mode load its columns' servo can follow.  The schema's model validators call these; the limits are
 shared with the blow-up check (:mod:`biaxcli.guard`), so that the config refuses up front what
 would only blow up later."""
 
@@ -10,14 +10,16 @@ import math
 from typing import TYPE_CHECKING
 
 from . import contact_law
-from .derived import ball_kn, contact_kn, fishtank_count, r_max, reference_stress, wall_kn
+from ..stages.registry import CONTROL_INTERVAL
+from .derived import (ball_contact_kn, ball_kn, boundary_ball_timestep, contact_kn, contact_modulus, fishtank_count,
+                      platen_impedance_ratio, r_max, reference_stress, velocity_servo_lag, wall_kn)
 from .messages import show
 
 if TYPE_CHECKING:  # hints only: the schema imports this module
     from .schema import Config
 
 __all__ = ["MIN_RMAX_ACROSS", "MAX_OVERLAP_FRACTION", "FORCE_CHAIN_FACTOR", "OUTSIDE_FRACTION", "MAX_PARTICLES",
-           "MIN_PARTICLES", "specimen_problems", "stiffness_problems"]
+           "MIN_PARTICLES", "MAX_VELOCITY_LAG", "MAX_VELOCITY_IMPEDANCE", "specimen_problems", "stiffness_problems", "velocity_problems"]
 
 #: Specimen must be at least this many largest radii wide (and high): 4 largest particles across.
 MIN_RMAX_ACROSS = 8.0
@@ -38,6 +40,15 @@ MAX_PARTICLES = 2**31 - 1
 #: At least this many: 4 x 4 disks, what the smallest box MIN_RMAX_ACROSS allows holds when dense.
 #: Fewer cannot form a specimen (2 disks: the seat servo closed the lateral walls past each other).
 MIN_PARTICLES = 16
+
+#: ``velocity`` mode: the largest servo lag Lambda (config.velocity_servo_lag, in shares of a
+#: ball's load per control interval at the platen speed) whose load the columns hold, and the
+#: largest platen impedance ratio Z = rho c v_p / sigma_3 (config.platen_impedance_ratio) of a
+#: load whose confinement inside the specimen a boundary holds (the membranes of ``stress`` mode
+#: included); each placed between the held and the missed runs of docs/velocity-mode.md ("Fast
+#: loading")
+MAX_VELOCITY_LAG = 4.0
+MAX_VELOCITY_IMPEDANCE = 4.5
 
 
 def _over(a: float, b: float) -> float:
@@ -155,3 +166,51 @@ def specimen_problems(cfg: Config) -> list[str]:
             f"particles.r_min = {cfg.particles.r_min!r}: about {count:.3g} disks, more than biax can index "
             f"({MAX_PARTICLES}); use a smaller specimen or larger particles"]
     return []
+
+
+def velocity_problems(cfg: Config) -> list[str]:
+    """A ``velocity`` mode load its columns cannot hold (``Config._servo_follows``; the runs that
+    place both limits are in docs/velocity-mode.md, "Fast loading"):
+
+    * **faster than the servo can follow**: in one control interval a boundary ball moving at the
+      platen speed v_p against a fixed surface changes its force by Lambda shares of its load
+      (:func:`~.derived.velocity_servo_lag`, Lambda = K^n v_p dt N / (sigma_3 h t)).  The
+      feed-forward cancels the surface's mean speed but not what changes within an interval; once
+      that is of the order of a share, balls lose contact and come back with force spikes, the
+      columns' integral term runs into its limit and the columns over-confine.  Lambda grows with
+      v_p, the load's time step and the balls' stiffness, and falls with sigma_3;
+    * **not quasi-static**: above the platen impedance ratio :data:`MAX_VELOCITY_IMPEDANCE`
+      (:func:`~.derived.platen_impedance_ratio`, Z = rho c v_p / sigma_3) the confining stress
+      inside the specimen misses the target by more than the 3 % bound with the membranes of
+      ``stress`` mode too, so no boundary holds it.  (The inertial number does not separate the
+      runs: Table 2 at 10 v_p and its 16 mm x 32 mm box at 5 v_p share I_0 = 1.6e-3; the first
+      misses, the second holds.)"""
+    if cfg.boundary.mode != "velocity":
+        return []
+    lo, out = cfg.loading, []
+    lag = velocity_servo_lag(cfg)
+    if not lag <= MAX_VELOCITY_LAG:
+        scale = MAX_VELOCITY_LAG / lag
+        step = ("engine.timestep = " + repr(cfg.engine.timestep) if cfg.engine.timestep is not None else
+                "loading.timestep_factor = " + repr(lo.timestep_factor if lo.timestep_factor is not None
+                                                    else cfg.engine.timestep_factor))
+        out.append(f"loading.platen_velocity = {lo.platen_velocity!r}: too fast for the columns' servo of "
+                   f"boundary.mode = 'velocity': in one control interval a boundary ball at that speed would change "
+                   f"its force by {lag:.3g} shares of its load (Lambda = K^n v_p dt N / (sigma_3 h t), with K^n = "
+                   f"{ball_contact_kn(cfg):.3g} N/m, the balls' time step dt = {boundary_ball_timestep(cfg):.3g} s at "
+                   f"{step}, N = {CONTROL_INTERVAL} cycles, servo.confining_stress = {cfg.servo.confining_stress!r} Pa); the servo "
+                   f"holds the confinement up to {MAX_VELOCITY_LAG:g}: need loading.platen_velocity <= "
+                   f"{lo.platen_velocity * scale:.3g} m/s, or a time step {scale:.3g} times this one "
+                   f"(loading.timestep_factor), or softer balls (boundary.ball_stiffness_factor = "
+                   f"{cfg.boundary.ball_stiffness_factor!r}), or boundary.mode = 'stress'")
+    z = platen_impedance_ratio(cfg)
+    if not z <= MAX_VELOCITY_IMPEDANCE:
+        out.append(f"loading.platen_velocity = {lo.platen_velocity!r}: too fast for a quasi-static load in "
+                   f"boundary.mode = 'velocity': the platens' impedance stress over the confining stress, "
+                   f"Z = rho c v_p / sigma_3 = {z:.3g} (c = sqrt(E_c / rho) with particles.density = "
+                   f"{cfg.particles.density!r}, E_c = {contact_modulus(cfg):.3g} Pa, servo.confining_stress = "
+                   f"{cfg.servo.confining_stress!r} Pa), exceeds {MAX_VELOCITY_IMPEDANCE:g}, above which the confining "
+                   f"stress inside the specimen misses its target by more than 3 % whatever holds the boundary (the "
+                   f"membranes of boundary.mode = 'stress' too); need loading.platen_velocity <= "
+                   f"{lo.platen_velocity * MAX_VELOCITY_IMPEDANCE / z:.3g} m/s")
+    return out

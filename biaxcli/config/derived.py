@@ -7,6 +7,7 @@ from __future__ import annotations
 import math
 from typing import TYPE_CHECKING
 
+from ..stages.registry import CONTROL_INTERVAL
 from . import contact_law
 from .grading import grading_of
 
@@ -17,7 +18,8 @@ if TYPE_CHECKING:  # hints only: Config (the schema imports the checks, which im
 
 __all__ = ["ball_kn", "ball_ks", "contact_kn", "reference_stress", "hertz_reference_kn", "wall_kn", "wall_ks", "ball_stiffness", "wall_stiffness",
            "r_max", "mean_r2", "estimated_particle_count", "fishtank_particle_count", "fishtank_count",
-           "engine_options"]
+           "engine_options", "column_count", "boundary_ball_timestep", "ball_contact_kn", "velocity_servo_lag",
+           "mean_diameter", "nominal_inertial_number", "platen_impedance_ratio"]
 
 
 def ball_kn(cfg: Config) -> float:
@@ -138,6 +140,96 @@ def fishtank_count(cfg) -> float:
         denom = math.pi / (4.0 * grading_of(cfg.particles).mean_inverse_square())
     area = s.height * s.width * (1.0 - cfg.particles.porosity)
     return math.floor(area / denom) if denom > 0.0 and math.isfinite(area / denom) else math.inf
+
+
+def column_count(height: float, radius: float, strain_limit: float) -> int:
+    """Boundary balls per column of the ``velocity`` mode (stages/columns.py): neighbours
+    2 R_b apart when the height reaches H (1 + eps_lim)."""
+    return max(2, int(math.floor(height * (1.0 + min(strain_limit, 0.0)) / (2.0 * radius))))
+
+
+#: candidates of one boundary ball in Eq. 9: its two column neighbours and two specimen particles
+#: (on configs/table2.toml this gives the measured time step, 8.125e-9 s, to four digits)
+BALL_CANDIDATES = 4
+
+
+def boundary_ball_timestep(cfg: Config) -> float:
+    """The load stage's time step (Eq. 9) as a ``velocity`` mode boundary ball sets it, s:
+    f min(sqrt(m_b / k_t), sqrt(I_b / k_r)) with m_b = rho pi R_b^2 t, I_b = m_b R_b^2 / 2 and
+    :data:`BALL_CANDIDATES` ball contacts in k_t = sum (K^n + K^s), k_r = sum K^s R_b^2; f is
+    ``loading.timestep_factor`` (unset: ``engine.timestep_factor``); ``engine.timestep`` when
+    set.  The run's step is the smallest over all disks, so at most this."""
+    e = cfg.engine
+    if e.timestep is not None:
+        return e.timestep
+    factor = cfg.loading.timestep_factor if cfg.loading.timestep_factor is not None else e.timestep_factor
+    rb = cfg.boundary.boundary_radius
+    mass = cfg.particles.density * math.pi * rb * rb * cfg.specimen.thickness
+    beta = cfg.boundary.ball_stiffness_factor
+    # half the candidates are balls (kn, ks scaled by beta_b), half specimen particles; Eq. 12 in series
+    kn_ball, kn_part = beta * ball_kn(cfg), ball_kn(cfg)
+    ks_ball, ks_part = beta * ball_ks(cfg), ball_ks(cfg)
+    half = BALL_CANDIDATES // 2
+    kn = half * (_series(kn_ball, kn_ball) + _series(kn_ball, kn_part))
+    ks = half * (_series(ks_ball, ks_ball) + _series(ks_ball, ks_part))
+    return factor * min(math.sqrt(mass / (kn + ks)), math.sqrt(0.5 * mass / ks))
+
+
+def _series(a: float, b: float) -> float:
+    """Two springs in series (Eq. 12), N/m."""
+    return a * b / (a + b)
+
+
+def ball_contact_kn(cfg: Config) -> float:
+    """K^n of a ``velocity`` mode boundary ball's contact with a specimen particle (Eq. 12), N/m:
+    the ball's beta_b kn (``boundary.ball_stiffness_factor``) in series with the particle's."""
+    kn = ball_kn(cfg)
+    return _series(cfg.boundary.ball_stiffness_factor * kn, kn)
+
+
+def velocity_servo_lag(cfg: Config) -> float:
+    """Lambda, 1: how far one control interval of a ``velocity`` mode boundary ball moving at the
+    platen speed against a fixed surface changes its force, in shares of the column's load:
+    Lambda = K^n v_p dt_b N / (sigma_3 h t), with K^n the ball contact's stiffness
+    (:func:`contact_kn`), dt_b :func:`boundary_ball_timestep`, N = CONTROL_INTERVAL cycles and
+    h = H / n the tributary height of one of n = :func:`column_count` balls.  The error-only
+    servo lags a surface moving at v by v K^n N dt / gain (stages/columns.py), Lambda / gain
+    shares at v = v_p; with the feed-forward, Lambda sizes what its one-interval-old speeds
+    leave (docs/velocity-mode.md)."""
+    sp = cfg.specimen
+    rb = cfg.boundary.boundary_radius
+    h = sp.height / column_count(sp.height, rb, cfg.loading.strain_limit)
+    share = cfg.servo.confining_stress * h * sp.thickness
+    return ball_contact_kn(cfg) * cfg.loading.platen_velocity * boundary_ball_timestep(cfg) * CONTROL_INTERVAL / share
+
+
+def mean_diameter(cfg: Config) -> float:
+    """The disks' mean diameter, m: R_min + R_max for radii uniform in [R_min, R_max]; with a
+    ``particles.size_distribution``, the count-weighted root mean square 1 / sqrt(E_M[d^-2]) of
+    the mass grading (:mod:`.grading`, as :func:`fishtank_count`)."""
+    pa = cfg.particles
+    if pa.size_distribution.kind == "uniform":
+        return pa.r_min + r_max(cfg)
+    return 1.0 / math.sqrt(grading_of(pa).mean_inverse_square())
+
+
+def nominal_inertial_number(cfg: Config) -> float:
+    """I_0 = (2 v_p / H) d sqrt(rho / sigma_3), 1: the inertial number (GDR MiDi 2004, as the load
+    series' ``inertial_number``) of the load at its nominal strain rate (both platens at v_p), the
+    :func:`mean_diameter` d and the confining stress; the series takes the platen stress, which
+    grows above sigma_3 while loading, so I_0 is the larger."""
+    rate = 2.0 * cfg.loading.platen_velocity / cfg.specimen.height
+    return rate * mean_diameter(cfg) * math.sqrt(cfg.particles.density / cfg.servo.confining_stress)
+
+
+def platen_impedance_ratio(cfg: Config) -> float:
+    """Z = rho c v_p / sigma_3, 1, with c = sqrt(E_c / rho) (:func:`contact_modulus`): the stress
+    of a plane wave that a platen moving at v_p sends into the grains' material, in units of the
+    confining stress (the impedance rho c of one-dimensional wave theory).  How far a load is from
+    quasi-static at the specimen's boundary, whatever its size; the servo lag of the ``velocity``
+    mode's balls is about sqrt(pi / 8) f_dt N Z / 2 = 0.31 f_dt N Z for equal kn and ks (h = 2 R_b,
+    :func:`velocity_servo_lag`)."""
+    return cfg.loading.platen_velocity * math.sqrt(cfg.particles.density * contact_modulus(cfg)) / cfg.servo.confining_stress
 
 
 def ball_stiffness(cfg: Config) -> tuple[float, float]:

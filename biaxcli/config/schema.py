@@ -17,7 +17,7 @@ from typing import Annotated, Literal, Optional
 from pydantic import AfterValidator, BaseModel, BeforeValidator, Field, ValidationInfo, create_model, model_validator
 
 from . import files
-from .checks import specimen_problems, stiffness_problems
+from .checks import specimen_problems, stiffness_problems, velocity_problems
 from .fields import MODEL_CONFIG, NonNegFloat, PosFloat, PosInt, Section, UnitOpen, as_tuple, bounded, param
 from .grading import KINDS, curve_problems
 from .messages import show
@@ -326,6 +326,11 @@ class BoundaryConfig(Section):
     boundary_radius: PosFloat = param(2.5e-4, desc="Radius of the boundary balls of the 'velocity' mode's "
                                                    "columns (Table 2: 2.5e-4)",
                                       unit="m", symbol="R_b")
+    ball_stiffness_factor: bounded(float, 0.0, 1.0, hi_closed=True) = param(
+        1.0, desc="'velocity' mode: the boundary balls' kn and ks as a fraction of the particles' (1: the "
+                  "particles' material, as the paper's columns). Softer balls shorten the force change of one "
+                  "control interval, the servo lag Lambda the config check bounds, and lengthen the time step",
+        unit="1", symbol="beta_b")
     probe_radius_factor: PosFloat = param(
         1.0, desc="Radius of the membrane's probe disk as a fraction of the mean particle radius: gaps "
                   "narrower than twice it are bridged by the membrane ('stress' mode)", unit="1", symbol="r_p")
@@ -484,6 +489,11 @@ class Config(BaseModel):
         """Refuse stiffnesses that cannot carry the target stresses with small overlaps, and a
         gravity whose weight the platen servo cannot hold within its tolerance."""
         return _refuse(stiffness_problems(self), self)
+
+    @model_validator(mode="after")
+    def _servo_follows(self):
+        """Refuse a ``velocity`` mode load faster than its columns' servo can follow."""
+        return _refuse(velocity_problems(self), self)
 
 
 def _refuse(problems: list[str], cfg):

@@ -18,9 +18,7 @@ import numpy as np
 
 from ..engine import Simulation, Walls
 from ..errors import StageError  # noqa: F401  (defined in errors, importable here)
-
-#: cycles between two servo / control updates (the engine runs this many steps per call)
-CONTROL_INTERVAL = 10
+from .registry import CONTROL_INTERVAL  # noqa: F401  (cycles between two control updates; declared there)
 
 BOX_WALLS = ("bottom", "top", "left", "right")
 

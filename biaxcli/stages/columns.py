@@ -23,7 +23,10 @@ measured on configs/table2.toml are in docs/velocity-mode.md):
   A straight column at the wall line itself is not usable: particles overlap the soft lateral
   wall (beta_x = 0.01) by ~F / (0.01 k), and a ball meeting such a particle takes that overlap
   with the ~50x stiffer ball-ball contact (k / 2), a force ~50x the particle's wall force.
-* **Material**: the particles' (``particles.density``, Table 1 kn, ks, ``particles.friction``).
+* **Material**: the particles' (``particles.density``, Table 1 kn, ks, ``particles.friction``);
+  ``boundary.ball_stiffness_factor`` beta_b scales the balls' kn and ks (default 1, the
+  particles'), as Table 1's beta_x does the lateral walls': the servo lag Lambda of
+  :func:`biaxcli.config.velocity_servo_lag` falls with it (docs/velocity-mode.md, "Fast loading").
 * **Kinematics: every degree of freedom held** (FIX_VX | FIX_VY | FIX_ROT), the paper's
   "particles in these columns were controlled with velocities".  vx: the servo below.  vy: the
   column is stretched affinely between the platens, vy = v_b + (v_t - v_b)(y - y0 - R_b) /
@@ -72,11 +75,9 @@ What is left of the paper's difficulties is measured, not hidden:
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
-from ..config import ball_stiffness
+from ..config import ball_stiffness, column_count
 from ..engine import FIX_ROT, FIX_VX, FIX_VY, Simulation, add_particles
 from ..engine.membrane import probe_stops
 from . import base
@@ -84,11 +85,6 @@ from . import base
 from .base import SIDES, platens
 
 HELD = FIX_VX | FIX_VY | FIX_ROT
-
-
-def column_count(height: float, radius: float, strain_limit: float) -> int:
-    """Balls per column: neighbours 2 R_b apart when the height reaches H (1 + eps_lim)."""
-    return max(2, int(math.floor(height * (1.0 + min(strain_limit, 0.0)) / (2.0 * radius))))
 
 
 def build(sim: Simulation, cfg) -> dict:
@@ -103,7 +99,8 @@ def build(sim: Simulation, cfg) -> dict:
     # the heights exactly as the probe search takes its slice centres (engine.membrane)
     y = (y0 + rb - 0.5 * spacing) + (np.arange(n_col) + 0.5) * spacing
     p, w = sim.particles, sim.walls
-    kn, ks = ball_stiffness(cfg)
+    beta = cfg.boundary.ball_stiffness_factor
+    kn, ks = (k * beta for k in ball_stiffness(cfg))
     out = {"balls_per_column": n_col, "column_spacing": float(y[1] - y[0])}
     placed = {}
     for name, side in SIDES:

@@ -15,6 +15,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Callable
 
+#: cycles between two servo / control updates (the engine runs this many steps per call); here,
+#: not in stages/base.py, so that the config's checks can size a servo's interval with it
+CONTROL_INTERVAL = 10
+
 #: the boundary modes (``boundary.mode``), in the order the documentation lists them
 MODES: tuple[str, ...] = ("rigid", "stress", "velocity")
 
@@ -118,7 +122,7 @@ MEMBRANE_INIT = StageSpec(
     reads_if=tuple(ReadIf(key, _mode("velocity"), _VELOCITY) for key in (
         *_MATERIAL, "specimen.thickness", *_SERVO, "servo.sustain_cycles", "servo.confining_stress",
         "servo.velocity_feedforward", "servo.velocity_integral_intervals", "boundary.boundary_radius",
-        "boundary.settle_cycles", "loading.history_interval")) + (
+        "boundary.ball_stiffness_factor", "boundary.settle_cycles", "loading.history_interval")) + (
         ReadIf("loading.strain_limit", _mode("velocity"),
                "membrane-init sizes the boundary-ball columns of the velocity mode so that neighbours touch "
                "at the strain limit"), *_law("linear", _mode("velocity")), *_law("hertz_mindlin", _mode("velocity"))))
