@@ -9,7 +9,8 @@
 #   rigid stress velocity        configs/table2.toml in each mode from scratch
 #   velocity-2vp                 velocity, branched from the velocity run's membrane-init at 2 v_p with
 #                                loading.timestep_factor = 0.8 (at the default 1 the config check refuses
-#                                it: Lambda = 4.7); velocity-2vp-f1: the same at 1 (with that check off)
+#                                it: Lambda = 4.7); velocity-2vp-f1: the same at 1 (servo.velocity_limits
+#                                = false, as every run that the check refuses: fast-*, the 10vp ones)
 #   velocity-seed2 velocity-seed3  velocity mode, generate.seed = 2 and 3
 #   velocity-10vp stress-10vp    the velocity and stress runs branched at 10 v_p (velocity: from its
 #                                membrane-init; stress: from its homogenize)
@@ -39,6 +40,8 @@ export PYTHONPATH="$here${PYTHONPATH:+:$PYTHONPATH}" NUMBA_NUM_THREADS=1
 biax() { (cd "$here" && nice -n 15 /usr/bin/time -f "%U %S" -o "$out/$name.cpu" \
   python3 -c 'from biaxcli.cli.main import app; app()' "$@"); }
 velocity=(--set 'boundary.mode="velocity"')
+# the runs on both sides of the fast-loading rule (config.checks.velocity_problems) turn it off
+unlimited=(--set servo.velocity_limits=false)
 # the hard cases (item 4 of issue 17): NAME -> --set overrides; Rmax/Rmin = 3 keeps the specimen's
 # mean radius (quick: r_min 4e-4 at 1.66; Table 2: 7.5e-4 at 1.66); one override a line
 cases=(base friction0 gravity 10vp rratio3)
@@ -75,17 +78,18 @@ one() {
     velocity-2vp) biax branch "$out/velocity" --from membrane-init -o "$out/$name" -q \
       --set loading.platen_velocity=0.1 --set loading.timestep_factor=0.8 ;;  # the default 1: Lambda 4.7, refused
     velocity-2vp-f1) biax branch "$out/velocity" --from membrane-init -o "$out/$name" -q \
-      --set loading.platen_velocity=0.1 ;;
-    velocity-10vp) biax branch "$out/velocity" --from membrane-init -o "$out/$name" -q --set loading.platen_velocity=0.5 ;;
+      --set loading.platen_velocity=0.1 "${unlimited[@]}" ;;
+    velocity-10vp) biax branch "$out/velocity" --from membrane-init -o "$out/$name" -q --set loading.platen_velocity=0.5 \
+      "${unlimited[@]}" ;;
     velocity-10vp-soft) biax branch "$out/velocity" --from seat -o "$out/$name" -q --set loading.platen_velocity=0.5 \
-      --set boundary.ball_stiffness_factor=0.01 ;;
+      --set boundary.ball_stiffness_factor=0.01 "${unlimited[@]}" ;;
     stress-10vp) biax branch "$out/stress" --from homogenize -o "$out/$name" -q --set loading.platen_velocity=0.5 ;;
     velocity-seed*) biax run configs/table2.toml -o "$out/$name" --overwrite -q "${velocity[@]}" \
       --set "generate.seed=${name#velocity-seed}" ;;
     velocity-error-only) biax run configs/table2.toml -o "$out/$name" --overwrite -q "${velocity[@]}" \
       --set servo.velocity_feedforward=0.0 --set servo.velocity_integral_intervals=0 ;;
     fast-mi-seed*) biax run configs/table2.toml -o "$out/$name" --overwrite -q "${velocity[@]}" "${small[@]}" \
-      --set "generate.seed=${name#fast-mi-seed}" --set 'stages=["generate","seat","membrane-init"]' ;;
+      --set "generate.seed=${name#fast-mi-seed}" --set 'stages=["generate","seat","membrane-init"]' "${unlimited[@]}" ;;
     fast-*-v*-seed*) local mode="${name#fast-}" from=seat factor=()
       local speed="${mode#*-v}"; speed="${speed%-seed*}"; mode="${mode%%-*}"
       [[ "$mode" == velocity ]] && from=membrane-init

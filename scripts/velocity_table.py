@@ -50,10 +50,22 @@ def cpu_seconds(d: pathlib.Path, completed: bool):
         return None
 
 
+def stored_config(path: pathlib.Path):
+    """The run's config; a run made before ``servo.velocity_limits`` existed (2026-12-17) at a load
+    the fast-loading rule now refuses is read as made with the key false, as the script makes it."""
+    text = ck.read_config_toml(path)
+    try:
+        return C.config_from_toml_text(text)
+    except C.ConfigError:
+        data = C.parse_toml(text)
+        data.setdefault("servo", {})["velocity_limits"] = False
+        return C.config_from_dict(data)
+
+
 def runs(out: pathlib.Path):
     for d in sorted(p for p in out.iterdir() if (p / "run.h5").is_file()):
         path = d / "run.h5"
-        cfg = C.config_from_toml_text(ck.read_config_toml(path))
+        cfg = stored_config(path)
         rec = ck.read_stages(path)
         hist = ck.read_history(path).get("load", {})
         yield d, path, cfg, rec, hist
@@ -93,7 +105,7 @@ def fast_table(out: pathlib.Path) -> list[str]:
             continue
         s = macro(hist, cfg.servo.confining_stress)
         velocity = cfg.boundary.mode == "velocity"
-        lag = C.velocity_servo_lag(C.config_with_overrides(cfg, ['boundary.mode="velocity"']))
+        lag = C.velocity_servo_lag(C.config_with_overrides(cfg, ['boundary.mode="velocity"', "servo.velocity_limits=false"]))
         bias = "–"
         if velocity:
             _, state, _, _ = ck.load_checkpoint(path, stage="load")

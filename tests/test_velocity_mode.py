@@ -367,3 +367,14 @@ def test_softer_boundary_balls(velocity_run):
     np.testing.assert_allclose(c.pair_par[mixed, 0], C.ball_contact_kn(soft), rtol=1e-12)
     np.testing.assert_allclose(C.ball_contact_kn(soft), 0.01 * kn * kn / (1.01 * kn), rtol=1e-12)
     assert C.velocity_servo_lag(soft) < 0.2 * C.velocity_servo_lag(cfg)
+
+
+def test_velocity_limits_off_accepts_the_refused_load():
+    """``servo.velocity_limits = false`` (the measurements' runs) accepts what the check refuses,
+    in velocity mode only: nothing else about the config changes."""
+    on = C.config_with_overrides(C.load_config(TABLE2), ["loading.platen_velocity=0.5"])
+    off = table2_velocity("loading.platen_velocity=0.5", "servo.velocity_limits=false")
+    assert C.velocity_problems(off) == [] and C.velocity_problems(on) == []
+    # the same config with the key on: both problems (checked on a copy, which validation refuses)
+    assert len(C.velocity_problems(off.model_copy(update={"servo": off.servo.model_copy(
+        update={"velocity_limits": True})}))) == 2

@@ -184,8 +184,10 @@ def velocity_problems(cfg: Config) -> list[str]:
       inside the specimen misses the target by more than the 3 % bound with the membranes of
       ``stress`` mode too, so no boundary holds it.  (The inertial number does not separate the
       runs: Table 2 at 10 v_p and its 16 mm x 32 mm box at 5 v_p share I_0 = 1.6e-3; the first
-      misses, the second holds.)"""
-    if cfg.boundary.mode != "velocity":
+      misses, the second holds.)
+
+    ``servo.velocity_limits = false`` accepts such a load (to reproduce the measurements)."""
+    if cfg.boundary.mode != "velocity" or not cfg.servo.velocity_limits:
         return []
     lo, out = cfg.loading, []
     lag = velocity_servo_lag(cfg)

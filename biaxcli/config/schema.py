@@ -201,6 +201,11 @@ class ServoConfig(Section):
         100, desc="'velocity' mode, membrane-init and load: the columns' integral term adds each column's mean force "
                   "shortfall over this many control intervals to every ball's share (0: off)",
         unit="intervals", symbol="N_I")
+    velocity_limits: bool = param(
+        True, desc="'velocity' mode: refuse a load faster than the columns' servo can follow or than a "
+                   "quasi-static test allows (config check, docs/velocity-mode.md, \"Fast loading\"); false "
+                   "runs it anyway, as the measurements that placed those limits did (its confinement is "
+                   "then not held)", unit="-")
     sustain_cycles: PosInt = param(200, desc="Cycles all servo walls must stay within tolerance, with the "
                                              "assembly in equilibrium, before seating ends", unit="cycles")
     equilibrium_ratio: UnitOpen = param(
