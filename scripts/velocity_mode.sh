@@ -29,9 +29,9 @@
 #                                from its seat; rigid and stress: from its seat: one specimen)
 #   radius  = quick-rb1.33e-4, quick-rb4e-4, seeds 1-3 (with quick-base's radius, 2.5e-4)
 #   fast    = for N = 1-3: fast-mi-seedN, velocity at V = 3, 5, 7, 10 v_p with the load's time-step
-#             factor 0.3 and 1 (the default), rigid and stress at 7 and 10 v_p, velocity with
+#             factor 0.3 and 1 (the default), stress at the same speeds, rigid at 7 and 10 v_p, velocity with
 #             boundary.ball_stiffness_factor = 0.01 at 10 v_p
-#   table   = rigid stress velocity velocity-2vp velocity-seed2 velocity-seed3
+#   table   = rigid stress velocity velocity-2vp velocity-2vp-f1 velocity-seed2 velocity-seed3
 #   hard    = every quick-CASE, then every small-CASE
 set -euo pipefail
 here="$(cd "$(dirname "$0")/.." && pwd)"
@@ -112,13 +112,14 @@ one() {
 fast_seed() {  # N: the fast group's runs of one seed
   [[ -f "$out/fast-mi-seed$1/run.h5" ]] || one "fast-mi-seed$1" || true
   for v in "${fast_speeds[@]}"; do for f in 0.3 1.0; do one "fast-velocity-v$v-f$f-seed$1" || true; done; done
-  for v in 0.35 0.5; do for m in rigid stress; do one "fast-$m-v$v-seed$1" || true; done; done
+  for v in "${fast_speeds[@]}"; do one "fast-stress-v$v-seed$1" || true; done
+  for v in 0.35 0.5; do one "fast-rigid-v$v-seed$1" || true; done
   one "fast-velocity-v0.5-b0.01-seed$1" || true
 }
 runs=("${@:-table hard}")
 for r in ${runs[@]}; do
   case "$r" in
-    table) for n in rigid stress velocity velocity-2vp velocity-seed2 velocity-seed3; do one "$n" || true; done ;;
+    table) for n in rigid stress velocity velocity-2vp velocity-2vp-f1 velocity-seed2 velocity-seed3; do one "$n" || true; done ;;
     fast) for n in 1 2 3; do fast_seed "$n"; done ;;
     fast-seed*) fast_seed "${r#fast-seed}" ;;
     radius) for n in 1 2 3; do for rb in 1.33e-4 2.5e-4 4e-4; do one "quick-rb$rb-seed$n" || true; done; done ;;

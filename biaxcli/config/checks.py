@@ -1,8 +1,8 @@
 """Plausibility checks of a config, beyond each value's own range: a box that holds its
 particles, a particle count biax can index, stiffnesses that carry the target stresses with small
-overlaps, a gravity the servo can hold, a ``velocity`` mode load its columns' servo can follow.  The schema's model validators call these; the limits are
-shared with the blow-up check (:mod:`biaxcli.guard`), so that the config refuses up front what
-would only blow up later."""
+overlaps, a gravity the servo can hold, a ``velocity`` mode load its columns can hold.  The
+schema's model validators call these; the limits are shared with the blow-up check
+(:mod:`biaxcli.guard`), so that the config refuses up front what would only blow up later."""
 
 from __future__ import annotations
 

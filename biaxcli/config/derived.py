@@ -149,7 +149,8 @@ def column_count(height: float, radius: float, strain_limit: float) -> int:
 
 
 #: candidates of one boundary ball in Eq. 9: its two column neighbours and two specimen particles
-#: (on configs/table2.toml this gives the measured time step, 8.125e-9 s, to four digits)
+#: (the engine's step at the end of membrane-init, bit for bit, on configs/table2.toml and quick.toml
+#: and on Table 2's grains in a 16 mm x 32 mm box; tests/test_velocity_mode.py)
 BALL_CANDIDATES = 4
 
 
@@ -190,8 +191,8 @@ def ball_contact_kn(cfg: Config) -> float:
 def velocity_servo_lag(cfg: Config) -> float:
     """Lambda, 1: how far one control interval of a ``velocity`` mode boundary ball moving at the
     platen speed against a fixed surface changes its force, in shares of the column's load:
-    Lambda = K^n v_p dt_b N / (sigma_3 h t), with K^n the ball contact's stiffness
-    (:func:`contact_kn`), dt_b :func:`boundary_ball_timestep`, N = CONTROL_INTERVAL cycles and
+    Lambda = K^n v_p dt_b N / (sigma_3 h t), with K^n the stiffness of a ball's contact with the
+    specimen (:func:`ball_contact_kn`), dt_b :func:`boundary_ball_timestep`, N = CONTROL_INTERVAL cycles and
     h = H / n the tributary height of one of n = :func:`column_count` balls.  The error-only
     servo lags a surface moving at v by v K^n N dt / gain (stages/columns.py), Lambda / gain
     shares at v = v_p; with the feed-forward, Lambda sizes what its one-interval-old speeds
