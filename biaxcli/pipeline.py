@@ -201,7 +201,7 @@ def _edited_note(run_dir: Path) -> str | None:
     if edited == stored:
         return None
     try:
-        C.config_from_toml_text(stored)
+        C.config_from_toml_text(stored, stored=True)
     except C.ConfigError:
         return None  # the stored config itself is broken: the run's own error says so
 
@@ -211,7 +211,7 @@ def _edited_note(run_dir: Path) -> str | None:
 
 def load_config(run_dir: Path):
     path = run_file(run_dir)
-    return C.config_from_toml_text(ck.read_config_toml(path))
+    return C.config_from_toml_text(ck.read_config_toml(path), stored=True)
 
 
 def _rng_restore(cfg, rng_state):

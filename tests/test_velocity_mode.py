@@ -378,3 +378,20 @@ def test_velocity_limits_off_accepts_the_refused_load():
     # the same config with the key on: both problems (checked on a copy, which validation refuses)
     assert len(C.velocity_problems(off.model_copy(update={"servo": off.servo.model_copy(
         update={"velocity_limits": True})}))) == 2
+
+
+def test_stored_run_of_a_now_refused_load_still_reads(tmp_path):
+    """A run stored before the refusal existed (its config now refused for a new run) still reads:
+    the run file's config loads with ``stored``, and its report's data reader opens it; a new run
+    of the same config, and a branch of it, are refused."""
+    text = C.config_to_toml(table2_velocity("loading.platen_velocity=0.1", "servo.velocity_limits=false"))
+    text = text.replace("velocity_limits = false", "velocity_limits = true")
+    with pytest.raises(C.ConfigError, match="too fast for the columns' servo"):
+        C.config_from_toml_text(text)
+    cfg = C.config_from_toml_text(text, stored=True)
+    assert cfg.servo.velocity_limits and cfg.loading.platen_velocity == 0.1
+    d = tmp_path / "old"
+    pipeline.create(d, cfg)
+    assert pipeline.load_config(d) == cfg
+    with pytest.raises(C.ConfigError, match="too fast for the columns' servo"):
+        C.config_with_overrides(pipeline.load_config(d), ["name=\"branch\""])

@@ -21,14 +21,18 @@ __all__ = ["parse_toml", "read_text", "read_toml", "config_from_dict", "config_f
            "config_to_toml"]
 
 
-def config_from_dict(data: Any, source: str | None = None, base_dir: str | Path | None = None) -> Config:
+def config_from_dict(data: Any, source: str | None = None, base_dir: str | Path | None = None,
+                     stored: bool = False) -> Config:
     """Validate a parsed TOML document; raise :class:`ConfigError` listing every problem.
     ``base_dir``: where the relative paths of the files it names start (:mod:`.files`; the config
-    file's directory; unset: the working directory)."""
+    file's directory; unset: the working directory).  ``stored``: the config of a run already made
+    (read from its run file), which skips the refusals of what a *new* run may ask for
+    (:data:`~biaxcli.config.schema.NEW_RUN_CHECKS`), so that a run made before such a check was
+    added still reads, reports and resumes."""
     if not isinstance(data, dict):
         raise ConfigError([f"the configuration must be a table, got {show(data)}"], source)
     try:
-        return Config.model_validate(data, context={"base_dir": base_dir})
+        return Config.model_validate(data, context={"base_dir": base_dir, "stored": stored})
     except ValidationError as exc:
         raise ConfigError(problems(exc, Config), source) from None
 
@@ -80,10 +84,11 @@ def read_toml(path: str | Path) -> dict:
     return parse_toml(read_text(path), str(path))
 
 
-def config_from_toml_text(text: str, source: str | None = None) -> Config:
-    """Parse and validate TOML text (e.g. a config stored in a checkpoint); raise
-    :class:`ConfigError` for a TOML syntax error (line and column named) or invalid values."""
-    return config_from_dict(parse_toml(text, source), source)
+def config_from_toml_text(text: str, source: str | None = None, stored: bool = False) -> Config:
+    """Parse and validate TOML text (e.g. a config stored in a checkpoint, ``stored``: see
+    :func:`config_from_dict`); raise :class:`ConfigError` for a TOML syntax error (line and
+    column named) or invalid values."""
+    return config_from_dict(parse_toml(text, source), source, stored=stored)
 
 
 def load_config(path: str | Path) -> Config:

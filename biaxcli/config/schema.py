@@ -496,9 +496,17 @@ class Config(BaseModel):
         return _refuse(stiffness_problems(self), self)
 
     @model_validator(mode="after")
-    def _servo_follows(self):
-        """Refuse a ``velocity`` mode load faster than its columns' servo can follow."""
+    def _servo_follows(self, info: ValidationInfo):
+        """Refuse a ``velocity`` mode load faster than its columns' servo can follow (a new run's
+        check: not applied to a stored run's config, see NEW_RUN_CHECKS)."""
+        if (info.context or {}).get("stored"):
+            return self
         return _refuse(velocity_problems(self), self)
+
+
+#: the checks that refuse what a new run may ask for but leave a stored run readable: a run made
+#: before one of them existed must still report and resume (config_from_dict(stored=True))
+NEW_RUN_CHECKS = ("velocity_problems",)
 
 
 def _refuse(problems: list[str], cfg):

@@ -129,7 +129,7 @@ def load_frames(run_dir: Path, snapshots: bool = True) -> RunFrames:
     """The frames of the run in ``run_dir`` (module docstring)."""
 
     path = run_file(Path(run_dir))
-    cfg = C.config_from_toml_text(ck.read_config_toml(path))
+    cfg = C.config_from_toml_text(ck.read_config_toml(path), stored=True)
     records = ck.read_stages(path)
     history = ck.read_history(path)
     cks = ck.list_checkpoints(path)

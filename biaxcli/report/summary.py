@@ -426,7 +426,7 @@ def summarize(run_dir: Path, *, band: dict | None = None) -> dict:
 
     run_dir = Path(run_dir)
     path = run_file(run_dir)
-    cfg = C.config_from_toml_text(ck.read_config_toml(path))
+    cfg = C.config_from_toml_text(ck.read_config_toml(path), stored=True)
     records = ck.read_stages(path)
     history = ck.read_history(path)
     configured, completed, wall, steps = _stage_table(cfg, records)
