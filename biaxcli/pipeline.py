@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import datetime as _dt
 import json
+import os
 import shutil
 import signal
 import threading
@@ -422,8 +423,20 @@ def _stop(run_dir: Path, signals: _Signals, stage: str, step: int, name: str | N
 #: particles per numba thread: below ~1,000 disks per thread a stage's 10-step engine calls are too
 #: short for a second thread to pay for its start-up (docs/engine.md, "Thread count").
 PARTICLES_PER_THREAD = 1000
-#: chunks a stage runs on the faster thread count between two trials of the other count
+#: chunks a stage runs on the chosen thread count before the other is tried again; doubled each
+#: time a trial confirms the choice, up to MAX_RETRIAL_CHUNKS, so that a count that keeps losing
+#: (e.g. two threads on shared cores) costs a few percent, not a ninth of the run
 RETRIAL_CHUNKS = 8
+MAX_RETRIAL_CHUNKS = 64
+#: pace ratios (more threads / one thread, each from a chunk and its two neighbours) whose median
+#: decides; one noisy chunk then cannot flip the choice
+RATIO_SAMPLES = 3
+#: more threads are chosen only when their median ratio is below 1 - THREAD_MARGIN (they burn k
+#: times the CPU, so they must pay clearly); once chosen, they are kept while the ratio is below 1
+THREAD_MARGIN = 0.05
+#: cores' worth of CPU that other processes may use, beyond the cores a chunk's threads leave
+#: free, before the cores count as shared: then the stage runs on one thread and nothing is timed
+CONTENTION_SLACK = 0.5
 
 
 def choose_threads(n: int, ceiling: int) -> int:
@@ -431,9 +444,14 @@ def choose_threads(n: int, ceiling: int) -> int:
     least 1, at most ``ceiling`` (the count the caller had set: numba's start-up count, i.e.
     NUMBA_NUM_THREADS or the cores, or what a test or a sweep worker chose).  Sets it and returns
     it.  Results do not depend on the thread count (tests/test_engine.py)."""
-    k = max(1, min(int(ceiling), n // PARTICLES_PER_THREAD))
+    k = thread_count(n, ceiling)
     numba.set_num_threads(k)
     return k
+
+
+def thread_count(n: int, ceiling: int) -> int:
+    """``choose_threads``' count without setting it."""
+    return max(1, min(int(ceiling), n // PARTICLES_PER_THREAD))
 
 
 class _Pending:
@@ -475,45 +493,167 @@ class _Pending:
             pass
 
 
-class ThreadChooser:
-    """Keeps the faster of two thread counts for a stage's chunks, by timing them.
+class CpuProbe:
+    """CPU time of other processes on this process's cores, per chunk: a sign of shared cores.
 
-    The counts are ``choose_threads``' k and 1.  The first chunk runs on k, the second on 1; then
-    the faster (seconds per cycle) runs RETRIAL_CHUNKS chunks before the slower is tried again,
-    since the load of a shared machine changes.  Only the timing picks the count, and results do
-    not depend on it, so a run is the same whatever is chosen.
+    Reads the busy time of the cores in this process's affinity set from /proc/stat (Linux) and
+    subtracts this process's own CPU time (all its threads, :func:`time.process_time`).  ``None``
+    where /proc/stat cannot be read: the thread choice then relies on timing alone."""
+
+    STAT = "/proc/stat"
+
+    def __init__(self):
+        try:
+            self.cpus = {f"cpu{c}" for c in os.sched_getaffinity(0)}
+        except (AttributeError, OSError):
+            self.cpus = None
+        self.tick = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
+        self.last = self._sample()
+
+    def _busy(self) -> float | None:
+        """Busy seconds of our cores since boot: user, nice, system, irq, softirq, steal."""
+        try:
+            with open(self.STAT) as f:
+                lines = f.read().splitlines()
+        except OSError:
+            return None
+        total, seen = 0, 0
+        for line in lines:
+            name, *fields = line.split()
+            if not name.startswith("cpu") or name == "cpu" or (self.cpus is not None and name not in self.cpus):
+                continue
+            v = [int(x) for x in fields[:8]] + [0] * (8 - len(fields[:8]))
+            total += v[0] + v[1] + v[2] + v[5] + v[6] + v[7]
+            seen += 1
+        return total / self.tick if seen else None
+
+    def _sample(self):
+        return time.perf_counter(), time.process_time(), self._busy()
+
+    def others(self) -> float | None:
+        """Mean cores' worth of CPU used by other processes since the last call."""
+        now = self._sample()
+        (w0, own0, busy0), (w1, own1, busy1) = self.last, now
+        self.last = now
+        if busy0 is None or busy1 is None or w1 <= w0:
+            return None
+        return max(0.0, (busy1 - busy0) - (own1 - own0)) / (w1 - w0)
+
+
+class ThreadChooser:
+    """Picks a stage's thread count, chunk by chunk: ``choose_threads``' k or 1, whichever is
+    faster by timing, and 1 on shared cores.  Only timing picks the count, and results do not
+    depend on it (tests/test_engine.py), so a run is the same whatever is chosen.
+
+    Decision logic only: the driver passes each chunk's wall seconds per cycle and the CPU used by
+    other processes (:class:`CpuProbe`), so tests inject both (tests/test_pipeline_threads.py).
+
+    * A stage's first chunk is not timed (kernels loaded from the cache, the first rebuild).
+    * A pace is compared only with its neighbours: from three consecutive chunks a, b, a on two
+      counts, ratio = pace(k) / pace(1) with the a's averaged, so a drift of the stage's work
+      per cycle (expansions, band slips, membrane detections) cancels to first order.
+    * The first RATIO_SAMPLES ratios come from alternating chunks k, 1, k, 1, k; then the median
+      of the last RATIO_SAMPLES decides: k when below 1 - THREAD_MARGIN (below 1 to keep it).
+    * The other count is retried every RETRIAL_CHUNKS chunks, the interval doubling (up to
+      MAX_RETRIAL_CHUNKS) while trials confirm the choice, reset by a switch or by a trial that
+      disagrees with it.
+    * When other processes use more than ``cpus - k + CONTENTION_SLACK`` cores during a chunk,
+      the cores are shared: the next chunks run on 1 thread, untimed, until that clears (two
+      threads then cost 1.8-2.3x of one: docs/engine.md, "Shared cores").
+    * The evidence carries over to the next stage of the same particle count (:meth:`new_stage`).
     """
 
-    def __init__(self, n: int, ceiling: int):
-        self.counts = sorted({choose_threads(n, ceiling), 1}, reverse=True)
-        self.pace = {k: None for k in self.counts}
-        self.chunk = 0
-        self.current = self.counts[0]
+    def __init__(self, n: int, ceiling: int, cpus: int | None = None, set_threads=numba.set_num_threads):
+        self.n = n
+        self.counts = sorted({thread_count(n, ceiling), 1}, reverse=True)
+        self.set_threads = set_threads  # numba's; a test passes a stand-in
+        self.k = self.counts[0]
+        self.cpus = cpus if cpus is not None else _cores()
+        self.current = 1
+        self.best = 1
+        self.decided = self.k == 1
+        self.ratios: list[float] = []
+        self.recent: list[tuple[int, float]] = []  # (count, pace) of the last timed chunks
+        self.interval = RETRIAL_CHUNKS
+        self.since_trial = 0
+        self.contended = False
+        self.warm_up = True
+        self.chunks = {k: 0 for k in self.counts}
+
+    def new_stage(self) -> None:
+        """A new stage starts: its first chunk is untimed, and no ratio spans the two stages."""
+        self.warm_up, self.recent = True, []
+        self.chunks = {k: 0 for k in self.counts}
 
     def before_chunk(self) -> int:
         """Set and return the thread count of the next chunk."""
-        if len(self.counts) > 1:
-            untried = [k for k in self.counts if self.pace[k] is None]
-            if untried:
-                self.current = untried[0]
-            else:
-                best = min(self.counts, key=lambda k: self.pace[k])
-                other = [k for k in self.counts if k != best][0]
-                trial = self.chunk % (RETRIAL_CHUNKS + 1) == RETRIAL_CHUNKS
-                self.current = other if trial else best
-        numba.set_num_threads(self.current)
-        self.chunk += 1
+        if self.k == 1 or self.contended:
+            self.current = 1
+        elif self.warm_up:
+            self.current = self.best
+        elif not self.decided:  # alternate, k first
+            self.current = 1 if self.recent and self.recent[-1][0] == self.k else self.k
+        elif self.since_trial >= self.interval:
+            self.current, self.since_trial = (1 if self.best == self.k else self.k), 0
+        else:
+            self.current, self.since_trial = self.best, self.since_trial + 1
+        self.set_threads(self.current)
+        self.chunks[self.current] += 1
         return self.current
 
-    def after_chunk(self, seconds_per_cycle: float) -> None:
-        """Record the pace of the chunk just run."""
-        self.pace[self.current] = seconds_per_cycle
+    def after_chunk(self, seconds_per_cycle: float, others: float | None = None) -> str | None:
+        """Record the chunk just run (its wall seconds per cycle; other processes' cores' worth of
+        CPU meanwhile, None if unknown).  Returns a line for the log when the choice changes."""
+        if self.k == 1:
+            return None
+        shared = others is not None and others > self.cpus - self.k + CONTENTION_SLACK
+        untimed, self.warm_up = self.warm_up, False
+        news = None
+        if shared != self.contended:
+            self.contended, self.recent = shared, []
+            news = (f"cores shared (other processes used {others:.1f} of {self.cpus}): 1 thread until they are free"
+                    if shared else "cores free again")
+        if shared or untimed:
+            return news
+        self.recent = (self.recent + [(self.current, seconds_per_cycle)])[-3:]
+        if len(self.recent) < 3:
+            return news
+        (a, pa), (b, pb), (c, pc) = self.recent
+        if a != c or a == b:
+            return news
+        ratio = pb / (0.5 * (pa + pc)) if b == self.k else 0.5 * (pa + pc) / pb
+        self.ratios = (self.ratios + [ratio])[-RATIO_SAMPLES:]
+        if not self.decided and len(self.ratios) < RATIO_SAMPLES:
+            return news
+        median = float(np.median(self.ratios))
+        keep = self.decided and self.best == self.k
+        choice = self.k if median < (1.0 if keep else 1.0 - THREAD_MARGIN) else 1
+        first, self.decided = not self.decided, True
+        if first or choice != self.best:
+            self.best, self.interval, self.since_trial = choice, RETRIAL_CHUNKS, 0
+            return f"threads {choice}: {self.k} threads take {median:.2f}x the time of 1 (median of {len(self.ratios)})"
+        # a trial that disagrees with the choice (outvoted so far) is checked again soon
+        against = (ratio < (1.0 if keep else 1.0 - THREAD_MARGIN)) != (choice == self.k)
+        self.interval = RETRIAL_CHUNKS if against else min(2 * self.interval, MAX_RETRIAL_CHUNKS)
+        return news
+
+    def summary(self) -> str:
+        return ", ".join(f"{n} chunks on {k} thread{'s' if k > 1 else ''}" for k, n in self.chunks.items())
+
+
+def _cores() -> int:
+    """The cores this process may run on."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
 
 
 def _run_stages(run_dir: Path, path: Path, cfg, signals: _Signals, progress, max_cycles, checkpoint_seconds,
                 ceiling: int) -> bool:
     records = ck.read_stages(path)
     budget = max_cycles
+    threads, probe = None, CpuProbe()  # one chooser per particle count: its evidence spans the stages
     for stage in cfg.stages:
         if records.get(stage, {}).get("completed"):
             continue
@@ -543,7 +683,9 @@ def _run_stages(run_dir: Path, path: Path, cfg, signals: _Signals, progress, max
         unstable = guard.critical_timestep_problem(sim)
         if unstable is not None:
             raise C.ConfigError([unstable.text])
-        threads = ThreadChooser(sim.particles.n, ceiling)
+        if threads is None or threads.n != sim.particles.n:
+            threads = ThreadChooser(sim.particles.n, ceiling)
+        threads.new_stage()
         log(run_dir, f"{stage}: numba threads {' or '.join(map(str, threads.counts))} (the faster by timing) "
                      f"for {sim.particles.n} particles")
         last_save = time.perf_counter()
@@ -553,6 +695,7 @@ def _run_stages(run_dir: Path, path: Path, cfg, signals: _Signals, progress, max
         while True:
             chunk = _chunk_cycles(budget, pace)
             threads.before_chunk()
+            probe.others()  # the CPU of other processes from here
             started = time.perf_counter()
             try:
                 report = module.advance(sim, cfg, state, chunk)
@@ -575,7 +718,9 @@ def _run_stages(run_dir: Path, path: Path, cfg, signals: _Signals, progress, max
                 pending.flush_quietly()
                 raise RunFailure(_failure(run_dir, path, sim, stage, state, rng, text)) from exc
             pace = (time.perf_counter() - started) / max(report.cycles, 1)
-            threads.after_chunk(pace)
+            change = threads.after_chunk(pace, probe.others())
+            if change is not None:
+                log(run_dir, f"{stage}: at step {sim.step_count}, {change}")
             pending.add(report)  # history rows and particle snapshots, written with the next checkpoint
             if progress is not None:
                 progress(stage, report, sim)
@@ -604,6 +749,8 @@ def _run_stages(run_dir: Path, path: Path, cfg, signals: _Signals, progress, max
         summary = {k: v for k, v in report.summary.items() if isinstance(v, (int, float))}
         ck.mark_stage(path, stage, True, sim.step_count - steps0, wall, **summary)
         log(run_dir, f"{stage}: completed at step {sim.step_count} in {wall:.1f} s {json.dumps(summary)}")
+        if len(threads.counts) > 1:
+            log(run_dir, f"{stage}: {threads.summary()}")
         if signals.received is not None and stage != cfg.stages[-1]:
             raise _stop(run_dir, signals, stage, sim.step_count, None)
     return True
