@@ -76,3 +76,33 @@ def test_timestep_study_on_the_quick_specimen_measures_a_floor_over_seeds(tmp_pa
     assert t["floor_seeds"]["peak_deviatoric"] > 0.0 and t["floor_trajectory"]["peak_deviatoric"] > 0.0
     assert t["floor"] == {k: max(t["floor_seeds"][k], t["floor_trajectory"][k]) for k in study.TEST_ERRORS}
     assert study.recommended_factor(ts) in (0.3, 1.0)
+
+
+# -- generate.timestep_factor: generation's own step, handed back to engine.timestep_factor --------
+GENERATE = ("generate.timestep_factor=1", 'stages=["generate", "seat"]')
+
+
+def test_generate_factor_is_unset_by_default_and_checked():
+    assert C.load_config(QUICK).generate.timestep_factor is None
+    with pytest.raises(ConfigError, match=r"generate.timestep_factor = .*must be in \(0, 1\]"):
+        C.config_with_overrides(C.load_config(QUICK), ["generate.timestep_factor=1.5"])
+
+
+def test_generate_runs_at_its_own_factor_and_a_resume_inside_it_is_bit_identical(tmp_path):
+    """Generation steps at its factor (its partial checkpoints store it), seat at the engine's;
+    a run cut inside generate and resumed ends with the same arrays, bit for bit."""
+    whole = tmp_path / "whole"
+    assert run_quick(whole, *GENERATE)
+    path = pipeline.run_file(whole)
+    generated, *_ = ck.load_checkpoint(path, stage="generate")
+    seated, *_ = ck.load_checkpoint(path, stage="seat")
+    assert generated.timestep_factor == seated.timestep_factor == C.EngineConfig().timestep_factor
+    cut = tmp_path / "cut"
+    assert run_quick(cut, *GENERATE, max_cycles=pipeline.status(whole)[0]["steps"] // 2) is False
+    partial = [c for c in ck.list_checkpoints(pipeline.run_file(cut)) if c["stage"] == "generate"]
+    assert len(partial) == 1 and partial[0]["label"] != "end"
+    inside, *_ = ck.load_checkpoint(pipeline.run_file(cut), name=partial[0]["name"])
+    assert inside.timestep_factor == 1.0
+    assert pipeline.execute(cut) is True
+    for stage in ("generate", "seat"):
+        assert_identical(final_arrays(whole, stage), final_arrays(cut, stage))

@@ -403,6 +403,12 @@ class GenerateConfig(_ImportedPacking):
     equilibrium_ratio: UnitOpen = param(
         1e-3, desc="Equilibrium when mean unbalanced force / mean contact force is below this", unit="1")
     max_cycles: PosInt = param(200_000, desc="Safety cap on the cycles of one equilibration", unit="cycles")
+    timestep_factor: Optional[bounded(float, 0.0, 1.0, hi_closed=True)] = param(
+        None, desc="Safety factor on the critical time step of Eq. (9) while generating; unset: "
+                   "engine.timestep_factor. Generation only has to reach a jammed state at rest, so a larger "
+                   "factor reaches it in fewer steps, along another trajectory (another specimen); the stages "
+                   "after it use engine.timestep_factor. Ignored when engine.timestep fixes the step",
+        unit="1", symbol="f_dt,gen")
     spatial_order: bool = param(
         False, desc="Number the placed disks along the neighbour grid's cells, so that touching disks are "
                     "close in memory (the same physics, other rounding: a faster step on large specimens)",

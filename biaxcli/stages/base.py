@@ -112,6 +112,16 @@ def inherit(state: dict, before: str, before_state: dict) -> None:
     state.update({k if "." in k else f"{before}.{k}": v for k, v in before_state.items()})
 
 
+def set_timestep_factor(sim: Simulation, factor: float | None) -> None:
+    """A stage's own safety factor on the critical step of Eq. (9) (``loading.timestep_factor``,
+    ``generate.timestep_factor``): set, with the step, when given and not the current one.  Left
+    alone otherwise, so that a stage without its own factor runs as before bit for bit; the
+    checkpoint stores the factor, so a resumed stage keeps it."""
+    if factor is not None and factor != sim.timestep_factor:
+        sim.timestep_factor = factor
+        sim.rebuild()
+
+
 def box_walls(width: float, height: float, kn_lateral: float, kn_vertical: float, ks_lateral: float,
               ks_vertical: float, mu: float) -> Walls:
     """Four walls around the box [0, width] x [0, height] (m), normals pointing inwards."""

@@ -184,6 +184,7 @@ def start(sim, cfg, rng: np.random.Generator):
     # a rigid box while generating (step 3): walls at least as stiff as the balls
     walls = base.box_walls(width, height, max(kn_lat, kn), max(kn_ver, kn), 0.0, 0.0, 0.0)
     sim = Simulation(particles, walls, **engine_options(cfg, radius))
+    base.set_timestep_factor(sim, cfg.generate.timestep_factor)
     state = {"phase": "frictionless", "phase_cycles": 0, "expansion_factor": factor,
              "porosity_target": pa.porosity, "porosity_reached": areal_porosity(radius, width, height),
              "particles": n, "expansions": 1, "isotropic_target": isotropic_target(cfg),
@@ -209,6 +210,7 @@ def start_imported(cfg, path: str):
     kn_lat, kn_ver, _, _ = wall_stiffness(cfg)
     walls = base.box_walls(sp.width, sp.height, kn_lat, kn_ver, 0.0, 0.0, 0.0)
     sim = Simulation(particles, walls, **engine_options(cfg, particles.radius))
+    base.set_timestep_factor(sim, cfg.generate.timestep_factor)
     assign_friction(sim, cfg, pk.get("friction"))
     n = particles.n
     porosity = areal_porosity(particles.radius, sp.width, sp.height)
@@ -340,6 +342,8 @@ def advance(sim: Simulation, cfg, state: dict, cycles: int) -> base.StepReport:
                 state["phase_cycles"] = 0
                 return False
             state["phase"] = "done"
+            # the later stages step at engine.timestep_factor (generate's own ends here)
+            base.set_timestep_factor(sim, cfg.engine.timestep_factor)
             return True
         if state["phase_cycles"] > g.max_cycles:
             raise base.StageError(

@@ -247,12 +247,7 @@ def start(sim: Simulation, cfg, rng):
         raise base.StageError(f"boundary.mode = {mode!r}: the load stage of this version supports "
                               f"{sorted(BOUNDARIES)}")
     sim.local_damping = cfg.loading.local_damping
-    factor = cfg.loading.timestep_factor
-    if factor is not None and factor != sim.timestep_factor:
-        # the load's own step (Eq. 9); the checkpoint stores the factor, so a resumed load keeps it.
-        # Left alone when equal, so that the default runs as before bit for bit
-        sim.timestep_factor = factor
-        sim.rebuild()
+    base.set_timestep_factor(sim, cfg.loading.timestep_factor)  # the load's own step (Eq. 9)
     return sim, {"load_cycles": 0, "finished": False}
 
 

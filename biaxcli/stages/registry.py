@@ -99,6 +99,7 @@ GENERATE = StageSpec(
            # generate.seed: the driver seeds the run's generator with it for the first stage
            "generate.seed", "generate.equilibrium_ratio", "generate.initial_size_factor", "generate.max_cycles",
            "generate.max_expansions", "generate.seating_stress", "generate.spatial_order",
+           "generate.timestep_factor",
            "loading.history_interval"),
     reads_if=(ReadIf("servo.confining_stress", lambda cfg: cfg.generate.seating_stress is None, _SEATING),
               ReadIf("servo.vertical_stress", lambda cfg: cfg.generate.seating_stress is None, _SEATING),
