@@ -694,8 +694,10 @@ def _run_stages(run_dir: Path, path: Path, cfg, signals: _Signals, progress, max
         pending = _Pending(path, stage)
         while True:
             chunk = _chunk_cycles(budget, pace)
+            timed = len(threads.counts) > 1  # one count (small specimens, sweep workers): nothing to time
             threads.before_chunk()
-            probe.others()  # the CPU of other processes from here
+            if timed:
+                probe.others()  # the CPU of other processes from here
             started = time.perf_counter()
             try:
                 report = module.advance(sim, cfg, state, chunk)
@@ -718,7 +720,7 @@ def _run_stages(run_dir: Path, path: Path, cfg, signals: _Signals, progress, max
                 pending.flush_quietly()
                 raise RunFailure(_failure(run_dir, path, sim, stage, state, rng, text)) from exc
             pace = (time.perf_counter() - started) / max(report.cycles, 1)
-            change = threads.after_chunk(pace, probe.others())
+            change = threads.after_chunk(pace, probe.others() if timed else None)
             if change is not None:
                 log(run_dir, f"{stage}: at step {sim.step_count}, {change}")
             pending.add(report)  # history rows and particle snapshots, written with the next checkpoint
