@@ -638,7 +638,9 @@ class ThreadChooser:
         return news
 
     def summary(self) -> str:
-        return ", ".join(f"{n} chunks on {k} thread{'s' if k > 1 else ''}" for k, n in self.chunks.items())
+        """Chunks per thread count in the current stage, for the log."""
+        return ", ".join(f"{n} chunk{'' if n == 1 else 's'} on {k} thread{'s' if k > 1 else ''}"
+                         for k, n in self.chunks.items())
 
 
 def _cores() -> int:
