@@ -33,8 +33,9 @@ def short_cfg():
     return C.config_with_overrides(C.load_config(QUICK), list(SHORT))
 
 
-#: the cut run stops after this many cycles, inside load (generate to homogenize take ~14,100)
-CUT_CYCLES = 14500
+#: the cut run stops after this many cycles, inside load (generate to homogenize take 14,680, a
+#: trajectory-dependent count: 14,100 before generate.spatial_order became the default)
+CUT_CYCLES = 15000
 
 
 @pytest.fixture(scope="module")

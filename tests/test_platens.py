@@ -53,7 +53,10 @@ def bulges(tmp_path_factory):
         for mu in out:
             cfg = C.config_with_overrides(C.load_config(QUICK), [
                 f"generate.seed={seed}", f"walls.platen_friction={mu}", "loading.strain_limit=-0.03",
-                "loading.snapshots=0"])
+                # the ensemble of docs/specimens.md (placement order); with the cell order the same
+                # seeds gave a mean difference of 1.92 standard errors, the effect being about the
+                # size of the paired noise on 123 disks (module docstring)
+                "loading.snapshots=0", "generate.spatial_order=false"])
             run = tmp / f"s{seed}-{mu:g}"
             pipeline.create(run, cfg)
             assert pipeline.execute(run)

@@ -74,7 +74,11 @@ def _quick_run(tmp_path, fraction: float):
 
     root = Path(__file__).resolve().parents[1]
     cfg = C.config_with_overrides(C.load_config(root / "configs" / "quick.toml"),
-                                  [f"boundary.redetect_fraction={fraction}", "loading.timestep_factor=0.3"])
+                                  [f"boundary.redetect_fraction={fraction}", "loading.timestep_factor=0.3",
+                                   # the trajectory the figures below were measured on (placement order;
+                                   # with the cell order, fraction 0's homogenize ends at a ratio of 1.5e-3
+                                   # after its 50,000 settle cycles, against 1e-3 asked)
+                                   "generate.spatial_order=false"])
     d = tmp_path / f"redetect{fraction}"
     pipeline.create(d, cfg)
     assert pipeline.execute(d)

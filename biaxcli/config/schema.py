@@ -410,7 +410,7 @@ class GenerateConfig(_ImportedPacking):
                    "after it use engine.timestep_factor. Ignored when engine.timestep fixes the step",
         unit="1", symbol="f_dt,gen")
     spatial_order: bool = param(
-        False, desc="Number the placed disks along the neighbour grid's cells, so that touching disks are "
+        True, desc="Number the placed disks along the neighbour grid's cells, so that touching disks are "
                     "close in memory (the same physics, other rounding: a faster step on large specimens)",
         unit="-")
 
