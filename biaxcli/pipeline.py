@@ -503,10 +503,8 @@ class CpuProbe:
     STAT = "/proc/stat"
 
     def __init__(self):
-        try:
-            self.cpus = {f"cpu{c}" for c in os.sched_getaffinity(0)}
-        except (AttributeError, OSError):
-            self.cpus = None
+        cores = _affinity()
+        self.cpus = None if cores is None else {f"cpu{c}" for c in cores}
         self.tick = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
         self.last = self._sample()
 
@@ -558,8 +556,8 @@ class ThreadChooser:
       MAX_RETRIAL_CHUNKS) while trials confirm the choice, reset by a switch or by a trial that
       disagrees with it.
     * When other processes use more than ``cpus - k + CONTENTION_SLACK`` cores during a chunk,
-      the cores are shared: the next chunks run on 1 thread, untimed, until that clears (two
-      threads then cost 1.8-2.3x of one: docs/engine.md, "Shared cores").
+      the cores are shared: the next chunks run on 1 thread, untimed, until that clears (there
+      two threads cost more than one: docs/engine.md, "Shared cores").
     * The evidence carries over to the next stage of the same particle count (:meth:`new_stage`).
     """
 
@@ -643,12 +641,18 @@ class ThreadChooser:
                          for k, n in self.chunks.items())
 
 
-def _cores() -> int:
-    """The cores this process may run on."""
+def _affinity() -> set[int] | None:
+    """The cores this process may run on (None where the platform cannot say)."""
     try:
-        return len(os.sched_getaffinity(0))
+        return set(os.sched_getaffinity(0))
     except (AttributeError, OSError):
-        return os.cpu_count() or 1
+        return None
+
+
+def _cores() -> int:
+    """How many cores this process may run on."""
+    cores = _affinity()
+    return len(cores) if cores is not None else (os.cpu_count() or 1)
 
 
 def _run_stages(run_dir: Path, path: Path, cfg, signals: _Signals, progress, max_cycles, checkpoint_seconds,

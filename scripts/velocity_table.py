@@ -114,7 +114,7 @@ def fast_table(out: pathlib.Path) -> list[str]:
             share = cfg.servo.confining_stress * y / n * cfg.specimen.thickness
             b = [float(state[k]) / share for k in columns.BIAS_KEYS.values() if k in state]
             bias = " / ".join(f"{x:+.2f}" for x in b) if b else "–"
-        factor = cfg.loading.timestep_factor if cfg.loading.timestep_factor is not None else cfg.engine.timestep_factor
+        factor = C.load_timestep_factor(cfg)
         mean = s["confining_stress_bias"]
         held = "–" if mean is None else ("yes" if abs(mean) <= FAST_BOUND else "**no**")
         emax = s["confining_stress_error_max"]

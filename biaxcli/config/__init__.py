@@ -36,9 +36,10 @@ from ..errors import ConfigError
 from . import files, grading
 from .checks import (FORCE_CHAIN_FACTOR, MAX_OVERLAP_FRACTION, MAX_PARTICLES, MAX_VELOCITY_IMPEDANCE, MAX_VELOCITY_LAG,
                      MIN_PARTICLES, MIN_RMAX_ACROSS, OUTSIDE_FRACTION, specimen_problems, stiffness_problems, velocity_problems)
-from .derived import (ball_contact_kn, ball_kn, ball_ks, ball_stiffness, boundary_ball_timestep, column_count,
-                      contact_kn, contact_modulus, engine_options, estimated_particle_count, fishtank_count,
-                      fishtank_particle_count, mean_diameter, mean_r2, nominal_inertial_number, platen_impedance_ratio, r_max,
+from .derived import (ball_contact_kn, ball_kn, ball_ks, ball_stiffness, boundary_ball_stiffness, boundary_ball_timestep,
+                      column_count, contact_kn, contact_modulus, engine_options, estimated_particle_count, fishtank_count,
+                      fishtank_particle_count, inertial_number, load_timestep_factor, mean_diameter, mean_r2,
+                      nominal_inertial_number, platen_impedance_ratio, r_max,
                       velocity_servo_lag, wall_kn, wall_ks, wall_stiffness)
 from .loader import config_from_dict, config_from_toml_text, config_to_toml, load_config, parse_toml, read_toml
 from .overrides import config_with_overrides, parse_value
@@ -54,7 +55,8 @@ __all__ = [
     "load_config", "config_from_dict", "config_from_toml_text", "config_to_toml", "config_with_overrides",
     "parse_value", "parse_toml", "read_toml",
     "ball_kn", "ball_ks", "contact_kn", "contact_modulus", "wall_kn", "wall_ks", "ball_stiffness", "wall_stiffness",
-    "engine_options", "column_count", "boundary_ball_timestep", "ball_contact_kn", "velocity_servo_lag", "mean_diameter",
+    "engine_options", "column_count", "load_timestep_factor", "boundary_ball_stiffness", "inertial_number",
+    "boundary_ball_timestep", "ball_contact_kn", "velocity_servo_lag", "mean_diameter",
     "nominal_inertial_number", "platen_impedance_ratio", "r_max", "mean_r2", "estimated_particle_count", "fishtank_particle_count", "fishtank_count",
     "MIN_RMAX_ACROSS", "MAX_OVERLAP_FRACTION", "FORCE_CHAIN_FACTOR", "OUTSIDE_FRACTION", "MAX_PARTICLES",
     "MIN_PARTICLES", "MAX_VELOCITY_LAG", "MAX_VELOCITY_IMPEDANCE", "specimen_problems", "stiffness_problems", "velocity_problems",

@@ -12,7 +12,8 @@ from typing import TYPE_CHECKING
 from . import contact_law
 from ..stages.registry import CONTROL_INTERVAL
 from .derived import (ball_contact_kn, ball_kn, boundary_ball_timestep, contact_kn, contact_modulus, fishtank_count,
-                      platen_impedance_ratio, r_max, reference_stress, velocity_servo_lag, wall_kn)
+                      load_timestep_factor, platen_impedance_ratio, r_max, reference_stress, velocity_servo_lag,
+                      wall_kn)
 from .messages import show
 
 if TYPE_CHECKING:  # hints only: the schema imports this module
@@ -194,8 +195,7 @@ def velocity_problems(cfg: Config) -> list[str]:
     if not lag <= MAX_VELOCITY_LAG:
         scale = MAX_VELOCITY_LAG / lag
         step = ("engine.timestep = " + repr(cfg.engine.timestep) if cfg.engine.timestep is not None else
-                "loading.timestep_factor = " + repr(lo.timestep_factor if lo.timestep_factor is not None
-                                                    else cfg.engine.timestep_factor))
+                "loading.timestep_factor = " + repr(load_timestep_factor(cfg)))
         out.append(f"loading.platen_velocity = {lo.platen_velocity!r}: too fast for the columns' servo of "
                    f"boundary.mode = 'velocity': in one control interval a boundary ball at that speed would change "
                    f"its force by {lag:.3g} shares of its load (Lambda = K^n v_p dt N / (sigma_3 h t), with K^n = "

@@ -18,8 +18,9 @@ if TYPE_CHECKING:  # hints only: Config (the schema imports the checks, which im
 
 __all__ = ["ball_kn", "ball_ks", "contact_kn", "reference_stress", "hertz_reference_kn", "wall_kn", "wall_ks", "ball_stiffness", "wall_stiffness",
            "r_max", "mean_r2", "estimated_particle_count", "fishtank_particle_count", "fishtank_count",
-           "engine_options", "column_count", "boundary_ball_timestep", "ball_contact_kn", "velocity_servo_lag",
-           "mean_diameter", "nominal_inertial_number", "platen_impedance_ratio"]
+           "engine_options", "column_count", "load_timestep_factor", "boundary_ball_stiffness", "boundary_ball_timestep",
+           "ball_contact_kn", "velocity_servo_lag", "mean_diameter", "inertial_number", "nominal_inertial_number",
+           "platen_impedance_ratio"]
 
 
 def ball_kn(cfg: Config) -> float:
@@ -148,6 +149,21 @@ def column_count(height: float, radius: float, strain_limit: float) -> int:
     return max(2, int(math.floor(height * (1.0 + min(strain_limit, 0.0)) / (2.0 * radius))))
 
 
+def load_timestep_factor(cfg: Config) -> float:
+    """The load stage's safety factor on the critical step of Eq. 9: ``loading.timestep_factor``,
+    or ``engine.timestep_factor`` where it is unset."""
+    f = cfg.loading.timestep_factor
+    return cfg.engine.timestep_factor if f is None else f
+
+
+def boundary_ball_stiffness(cfg: Config) -> tuple[float, float]:
+    """(kn, ks) of a ``velocity`` mode boundary ball, N/m: the particles' (:func:`ball_stiffness`)
+    times ``boundary.ball_stiffness_factor`` beta_b."""
+    beta = cfg.boundary.ball_stiffness_factor
+    kn, ks = ball_stiffness(cfg)
+    return beta * kn, beta * ks
+
+
 #: candidates of one boundary ball in Eq. 9: its two column neighbours and two specimen particles
 #: (the engine's step at the end of membrane-init, bit for bit, on configs/table2.toml and quick.toml
 #: and on Table 2's grains in a 16 mm x 32 mm box; tests/test_velocity_mode.py)
@@ -160,16 +176,13 @@ def boundary_ball_timestep(cfg: Config) -> float:
     :data:`BALL_CANDIDATES` ball contacts in k_t = sum (K^n + K^s), k_r = sum K^s R_b^2; f is
     ``loading.timestep_factor`` (unset: ``engine.timestep_factor``); ``engine.timestep`` when
     set.  The run's step is the smallest over all disks, so at most this."""
-    e = cfg.engine
-    if e.timestep is not None:
-        return e.timestep
-    factor = cfg.loading.timestep_factor if cfg.loading.timestep_factor is not None else e.timestep_factor
+    if cfg.engine.timestep is not None:
+        return cfg.engine.timestep
+    factor = load_timestep_factor(cfg)
     rb = cfg.boundary.boundary_radius
     mass = cfg.particles.density * math.pi * rb * rb * cfg.specimen.thickness
-    beta = cfg.boundary.ball_stiffness_factor
     # half the candidates are balls (kn, ks scaled by beta_b), half specimen particles; Eq. 12 in series
-    kn_ball, kn_part = beta * ball_kn(cfg), ball_kn(cfg)
-    ks_ball, ks_part = beta * ball_ks(cfg), ball_ks(cfg)
+    (kn_ball, ks_ball), (kn_part, ks_part) = boundary_ball_stiffness(cfg), ball_stiffness(cfg)
     half = BALL_CANDIDATES // 2
     kn = half * (_series(kn_ball, kn_ball) + _series(kn_ball, kn_part))
     ks = half * (_series(ks_ball, ks_ball) + _series(ks_ball, ks_part))
@@ -184,8 +197,7 @@ def _series(a: float, b: float) -> float:
 def ball_contact_kn(cfg: Config) -> float:
     """K^n of a ``velocity`` mode boundary ball's contact with a specimen particle (Eq. 12), N/m:
     the ball's beta_b kn (``boundary.ball_stiffness_factor``) in series with the particle's."""
-    kn = ball_kn(cfg)
-    return _series(cfg.boundary.ball_stiffness_factor * kn, kn)
+    return _series(boundary_ball_stiffness(cfg)[0], ball_kn(cfg))
 
 
 def velocity_servo_lag(cfg: Config) -> float:
@@ -214,13 +226,20 @@ def mean_diameter(cfg: Config) -> float:
     return 1.0 / math.sqrt(grading_of(pa).mean_inverse_square())
 
 
+def inertial_number(strain_rate: float, mean_diameter: float, density: float, pressure: float) -> float:
+    """I = |d eps / dt| d sqrt(rho / p), 1 (GDR MiDi 2004); quasi-static below ~1e-3."""
+    if pressure <= 0.0:
+        return math.inf
+    return abs(strain_rate) * mean_diameter * math.sqrt(density / pressure)
+
+
 def nominal_inertial_number(cfg: Config) -> float:
     """I_0 = (2 v_p / H) d sqrt(rho / sigma_3), 1: the inertial number (GDR MiDi 2004, as the load
     series' ``inertial_number``) of the load at its nominal strain rate (both platens at v_p), the
     :func:`mean_diameter` d and the confining stress; the series takes the platen stress, which
     grows above sigma_3 while loading, so I_0 is the larger."""
     rate = 2.0 * cfg.loading.platen_velocity / cfg.specimen.height
-    return rate * mean_diameter(cfg) * math.sqrt(cfg.particles.density / cfg.servo.confining_stress)
+    return inertial_number(rate, mean_diameter(cfg), cfg.particles.density, cfg.servo.confining_stress)
 
 
 def platen_impedance_ratio(cfg: Config) -> float:

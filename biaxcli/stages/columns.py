@@ -77,7 +77,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..config import ball_stiffness, column_count
+from ..config import boundary_ball_stiffness, column_count
 from ..engine import FIX_ROT, FIX_VX, FIX_VY, Simulation, add_particles
 from ..engine.membrane import probe_stops
 from . import base
@@ -99,8 +99,7 @@ def build(sim: Simulation, cfg) -> dict:
     # the heights exactly as the probe search takes its slice centres (engine.membrane)
     y = (y0 + rb - 0.5 * spacing) + (np.arange(n_col) + 0.5) * spacing
     p, w = sim.particles, sim.walls
-    beta = cfg.boundary.ball_stiffness_factor
-    kn, ks = (k * beta for k in ball_stiffness(cfg))
+    kn, ks = boundary_ball_stiffness(cfg)
     out = {"balls_per_column": n_col, "column_spacing": float(y[1] - y[0])}
     placed = {}
     for name, side in SIDES:

@@ -62,6 +62,7 @@ import math
 
 import numpy as np
 
+from ..config.derived import inertial_number
 from ..engine import Simulation, fabric
 from . import base, columns, membranes, paths, registry, snapshots
 from .membrane_init import BallColumns
@@ -131,13 +132,6 @@ def central_region(sim: Simulation, width_fraction: float = 0.8, height_fraction
     hf = width_fraction if height_fraction is None else height_fraction
     hw, hh = 0.5 * width_fraction * (x1 - x0), 0.5 * hf * (y1 - y0)
     return cx - hw, cx + hw, cy - hh, cy + hh
-
-
-def inertial_number(strain_rate: float, mean_diameter: float, density: float, pressure: float) -> float:
-    """I = |d eps / dt| d sqrt(rho / p) (GDR MiDi 2004); quasi-static below ~1e-3."""
-    if pressure <= 0.0:
-        return math.inf
-    return abs(strain_rate) * mean_diameter * math.sqrt(density / pressure)
 
 
 class RigidBoundary:
