@@ -1,6 +1,7 @@
 """biax: DEM simulation of the biaxial compression test with flexible lateral boundaries."""
 
 import os
+import sys
 
 # numba's OpenMP threading layer (GNU libgomp) reads OMP_WAIT_POLICY once, when it is loaded at the
 # first parallel call.  With the default (active) policy an idle worker spins for a while between
@@ -8,5 +9,39 @@ import os
 # second thread then costs more than it gives (docs/engine.md, "Shared cores").  Passive workers
 # sleep at once.  A value the user set is kept.
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
+
+def _one_blas_thread() -> None:
+    """OpenBLAS (numpy's BLAS) runs a dot product of more than 10,000 elements on every core, and
+    its idle workers then spin ~0.1 s: after each history sample of a 10k-disk specimen they took
+    the core of numba's second thread (docs/engine.md, "Where the load stage's interval goes").
+    biax's BLAS calls are small, so one BLAS thread; this also makes such a dot's rounding the same
+    whatever the core count.  The environment variable counts when numpy loads OpenBLAS; if numpy
+    was imported before biaxcli, the already loaded library is told at run time.  A value the user
+    set is kept."""
+    if "OPENBLAS_NUM_THREADS" in os.environ:
+        return
+    os.environ["OPENBLAS_NUM_THREADS"] = "1"
+    if "numpy" not in sys.modules:
+        return
+    import ctypes
+    try:
+        with open("/proc/self/maps") as maps:
+            libs = {line.split()[-1] for line in maps if "openblas" in line.lower()}
+    except OSError:
+        return
+    for path in libs:
+        try:
+            lib = ctypes.CDLL(path)
+        except OSError:
+            continue
+        for name in ("scipy_openblas_set_num_threads64_", "openblas_set_num_threads64_", "openblas_set_num_threads"):
+            setter = getattr(lib, name, None)
+            if setter is not None:
+                setter(ctypes.c_int(1))
+                break
+
+
+_one_blas_thread()
 
 __version__ = "0.1.0"
