@@ -134,6 +134,30 @@ def central_region(sim: Simulation, width_fraction: float = 0.8, height_fraction
     return cx - hw, cx + hw, cy - hh, cy + hh
 
 
+class PositionScan:
+    """What the stage loop needs of the positions at one step count, taken in one pass
+    (:func:`membranes.position_scan`) and kept until the step count, the positions array or the
+    membrane's reference positions change: whether all are finite (the blow-up check after the
+    engine's steps), the largest displacement since the last membrane detection (the next
+    control's re-detection test) and the specimen's x-range (the damping frame)."""
+
+    def __init__(self, specimen: np.ndarray | None, reference=None):
+        self.specimen = specimen
+        self.reference = reference  # () -> [n, 2] m or None: the membrane's last detection
+        self._key = self._value = None
+
+    def at(self, sim: Simulation) -> tuple[bool, float, float, float]:
+        pos = sim.particles.positions
+        ref = self.reference() if self.reference is not None else None
+        if ref is not None and ref.shape != pos.shape:
+            ref = None  # a new particle count: the membrane detects again anyway
+        key = (sim.step_count, pos, ref)
+        if self._key is None or key[0] != self._key[0] or key[1] is not self._key[1] or key[2] is not self._key[2]:
+            self._value = membranes.position_scan(pos, ref, self.specimen)
+            self._key = key
+        return self._value
+
+
 class RigidBoundary:
     """``rigid``: the lateral walls, servo-controlled at the confining stress."""
 
@@ -175,10 +199,15 @@ class StressBoundary:
         self.cfg = cfg
         self.membranes = membranes.Membranes(state)
         self.sides = self.membranes.sides()
+        self.scan: PositionScan | None = None  # the stage loop's, when it has one
 
     def control(self, sim: Simulation, sigma3: float | None = None) -> None:
         """Membrane pressure ``sigma3`` (Pa; None: ``servo.confining_stress``)."""
-        self.sides = self.membranes.update(sim, self.cfg, self.cfg.servo.confining_stress if sigma3 is None else sigma3)
+        ref = self.membranes.reference()
+        moved = self.scan.at(sim)[1] if self.scan is not None and ref is not None and \
+            ref.shape == sim.particles.positions.shape else None
+        self.sides = self.membranes.update(sim, self.cfg, self.cfg.servo.confining_stress if sigma3 is None else sigma3,
+                                           moved=moved)
 
     def _current(self, sim):
         if self.sides is None:
@@ -336,6 +365,9 @@ def advance(sim: Simulation, cfg, state: dict, cycles: int) -> base.StepReport:
         state["weak_zone"] = zone
     w0, h0 = reference_dimensions(sim, state, boundary)
     path = paths.Path(cfg, state)
+    scan = PositionScan(boundary.specimen, boundary.membranes.reference if isinstance(boundary, StressBoundary) else None)
+    if isinstance(boundary, StressBoundary):
+        boundary.scan = scan
     snaps = []  # particle snapshots for the report (loading.snapshots)
     now = {"eps_y": (base.box_size(sim.walls)[1] - h0) / h0}
 
@@ -354,14 +386,13 @@ def advance(sim: Simulation, cfg, state: dict, cycles: int) -> base.StepReport:
             if "last_width" in state and sim.time > state["last_time"]:
                 rate_x = (width_now - state["last_width"]) / (sim.time - state["last_time"]) / width_now
             state["last_width"], state["last_time"] = width_now, sim.time
-            x = sim.particles.positions[:, 0] if boundary.specimen is None else \
-                sim.particles.positions[boundary.specimen, 0]
-            _damping_frame(sim, speed, rate_x, 0.5 * (float(x.min()) + float(x.max())))
+            _, _, x_lo, x_hi = scan.at(sim)
+            _damping_frame(sim, speed, rate_x, 0.5 * (x_lo + x_hi))
 
     def observe(sim):
         state["load_cycles"] += base.CONTROL_INTERVAL
         now["eps_y"] = eps_y = (base.box_size(sim.walls)[1] - h0) / h0
-        if not math.isfinite(eps_y) or not np.all(np.isfinite(sim.particles.positions)):
+        if not math.isfinite(eps_y) or not scan.at(sim)[0]:
             raise base.StageError(f"load: the simulation blew up at step {sim.step_count} (non-finite state)")
         if path.program:
             width = boundary.width(sim)

@@ -88,6 +88,29 @@ def _max_displacement(pos, ref):
     return math.sqrt(worst)
 
 
+@njit(cache=True)
+def position_scan(pos, ref, specimen):
+    """What a control interval needs of the positions [n, 2] (m), in one pass: (all finite,
+    largest |pos - ref| m as :func:`_max_displacement` (0 when ``ref`` is None), min x and max x,
+    m, over the particles of ``specimen`` ([n] bool, or None for all)).  Right after the engine's
+    steps the positions are out of cache, so each separate numpy pass paid ~20-80 us at 10k disks
+    (docs/engine.md, "Where the load stage's interval goes")."""
+    finite = True
+    worst = 0.0
+    lo, hi = math.inf, -math.inf
+    for p in range(pos.shape[0]):
+        x, y = pos[p, 0], pos[p, 1]
+        finite = finite and math.isfinite(x) and math.isfinite(y)
+        if ref is not None:
+            dx = x - ref[p, 0]
+            dy = y - ref[p, 1]
+            worst = max(worst, dx * dx + dy * dy)
+        if specimen is None or specimen[p]:
+            lo = min(lo, x)
+            hi = max(hi, x)
+    return finite, math.sqrt(worst), lo, hi
+
+
 class Membranes:
     """Both probe membranes and their pressure forces, detected again only when the boundary can
     have changed.
@@ -106,28 +129,49 @@ class Membranes:
 
     def __init__(self, state: dict):
         self.state = state
+        self._sides = None  # the last detection as sides() returns it (rebuilt only when the state's changed)
+        self._r_min = None  # (the radius array, its minimum): the radii do not change in a stage
 
     def sides(self) -> dict | None:
         """The last detection: per side (index [b], height [b] m, normal [b, 2], force N)."""
         st = self.state
         if "membrane_sigma" not in st:
             return None
-        return {name: (np.asarray(st[f"membrane_{name}_index"], dtype=np.int64),
-                       np.asarray(st[f"membrane_{name}_height"], dtype=np.float64),
-                       np.asarray(st[f"membrane_{name}_normal"], dtype=np.float64).reshape(-1, 2),
-                       float(st[f"membrane_{name}_force"])) for name, _ in SIDES}
+        # rebuilt only when the state holds other objects (a detection, a new pressure, a resume)
+        key = tuple(st[f"membrane_{name}_{what}"] for name, _ in SIDES for what in ("index", "height", "normal", "force"))
+        if self._sides is not None and len(key) == len(self._sides[0]) and all(
+                a is b for a, b in zip(key, self._sides[0])):
+            return self._sides[1]
+        sides = {name: (np.asarray(st[f"membrane_{name}_index"], dtype=np.int64),
+                        np.asarray(st[f"membrane_{name}_height"], dtype=np.float64),
+                        np.asarray(st[f"membrane_{name}_normal"], dtype=np.float64).reshape(-1, 2),
+                        float(st[f"membrane_{name}_force"])) for name, _ in SIDES}
+        self._sides = (key, sides)
+        return sides
 
-    def update(self, sim: Simulation, cfg, sigma: float) -> dict:
-        """The membranes now (as :func:`apply_pressure` returns them), detected again if needed."""
+    def reference(self) -> np.ndarray | None:
+        """The positions [n, 2] (m) of the last detection, or None."""
+        return self.state.get("membrane_ref_positions")
+
+    def _smallest_radius(self, radius: np.ndarray) -> float:
+        if self._r_min is None or self._r_min[0] is not radius:
+            self._r_min = (radius, float(radius.min()))
+        return self._r_min[1]
+
+    def update(self, sim: Simulation, cfg, sigma: float, moved: float | None = None) -> dict:
+        """The membranes now (as :func:`apply_pressure` returns them), detected again if needed.
+        ``moved``: the largest particle displacement (m) since the last detection, when the caller
+        has it (:func:`position_scan` against :meth:`reference`), else computed here."""
         st = self.state
         p = sim.particles
         y0, y1 = platens(sim)
-        limit = cfg.boundary.redetect_fraction * cfg.boundary.slice_factor * float(p.radius.min())
+        limit = cfg.boundary.redetect_fraction * cfg.boundary.slice_factor * self._smallest_radius(p.radius)
         cached = self.sides()
         if cached is not None and limit > 0.0 and st["membrane_ref_positions"].shape == p.positions.shape:
             ref_y = st["membrane_ref_platens"]
-            moved = max(_max_displacement(p.positions, st["membrane_ref_positions"]),
-                        abs(y0 - float(ref_y[0])), abs(y1 - float(ref_y[1])))
+            if moved is None:
+                moved = _max_displacement(p.positions, st["membrane_ref_positions"])
+            moved = max(moved, abs(y0 - float(ref_y[0])), abs(y1 - float(ref_y[1])))
             if moved <= limit:
                 if float(st["membrane_sigma"]) == sigma:
                     return cached
