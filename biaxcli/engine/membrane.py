@@ -121,6 +121,9 @@ SLICE_FACTOR: float = BoundaryConfig.model_fields["slice_factor"].default
 #: fraction of (rp + r_min) that the bound of step 2 may reach from a slice centre
 _REACH = 0.75
 
+#: rows per group in the bound of step 2 (:func:`_probe_kernel`)
+_GROUP = 4
+
 
 def slice_grid(y_bottom: float, y_top: float, slice_height: float) -> tuple[int, float]:
     """Number of probe slices and their height: ``ns = ceil(H / slice_height)``, ``dy = H / ns``.
@@ -194,7 +197,25 @@ def _probe_kernel(pos, radius, flip, y0, ns, dy, rp):
         for q in range(Q + 1):
             d = (q + 0.5) * dy
             ahead[q] = math.sqrt(big_r_min * big_r_min - d * d)
-        for q in range(Q + 1):  # q outer: the inner loop has no carried dependence
+        # rows q = g G .. g G + G - 1 in groups of G (the last partial group row by row): the
+        # outermost disk of a group's G rows, with the stop of the group's farthest row, is a
+        # bound too, a little looser; it takes a G-th of the row-by-row work, which was ~2/3 of a
+        # detection at 10k disks (docs/engine.md, "Where the load stage's interval goes")
+        G = _GROUP
+        full = (Q + 1) // G
+        if full > 0:
+            grouped = np.empty(nb - G + 1)  # grouped[b] = min(row_min[b .. b + G - 1])
+            for b in range(nb - G + 1):
+                v = row_min[b]
+                for k in range(1, G):
+                    v = min(v, row_min[b + k])
+                grouped[b] = v
+            for g in range(full):
+                a = ahead[g * G + G - 1]
+                up, down = K + g * G, K - g * G - G + 1
+                for s in range(ns):
+                    ub[s] = min(ub[s], min(grouped[s + up], grouped[s + down]) - a)
+        for q in range(full * G, Q + 1):  # q outer: the inner loop has no carried dependence
             a = ahead[q]
             for s in range(ns):
                 ub[s] = min(ub[s], min(row_min[s + K - q], row_min[s + K + q]) - a)
