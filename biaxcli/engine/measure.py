@@ -156,16 +156,53 @@ def segment_fraction_in_rectangle(a: np.ndarray, b: np.ndarray, region) -> np.nd
     """Fraction [m] of each segment a -> b (``a``, ``b`` [m, 2], m) that lies inside the rectangle
     ``region = (x0, x1, y0, y1)``: the clipped parameter interval of Liang & Barsky (1984)."""
     x0, x1, y0, y1 = region
-    d = b - a
-    t0 = np.zeros(a.shape[0])
-    t1 = np.ones(a.shape[0])
-    for p, q in ((-d[:, 0], a[:, 0] - x0), (d[:, 0], x1 - a[:, 0]), (-d[:, 1], a[:, 1] - y0), (d[:, 1], y1 - a[:, 1])):
-        flat = p == 0.0
-        t = np.divide(q, p, out=np.zeros_like(q), where=~flat)
-        t0 = np.where(p < 0.0, np.maximum(t0, t), t0)
-        t1 = np.where(p > 0.0, np.minimum(t1, t), t1)
-        t1 = np.where(flat & (q < 0.0), 0.0, t1)  # parallel to this edge and outside it
-    return np.clip(t1 - t0, 0.0, 1.0)
+    return _segment_fraction(np.ascontiguousarray(a, dtype=np.float64), np.ascontiguousarray(b, dtype=np.float64),
+                             float(x0), float(x1), float(y0), float(y1))
+
+
+@njit(cache=True)
+def _np_max(a, b):
+    """np.maximum of two floats: NaN wins, and of two equal ones (0 and -0) the second."""
+    return a if (a > b or a != a) else b
+
+
+@njit(cache=True)
+def _np_min(a, b):
+    """np.minimum of two floats, as :func:`_np_max`."""
+    return a if (a < b or a != a) else b
+
+
+@njit(cache=True)
+def _segment_fraction(a, b, x0, x1, y0, y1):
+    """:func:`segment_fraction_in_rectangle` in one pass, the same operations per segment as the
+    numpy version it replaced (bit for bit; ~15x faster at 25k contacts, docs/engine.md, "Where
+    the load stage's interval goes")."""
+    m = a.shape[0]
+    out = np.empty(m)
+    for k in range(m):
+        dx, dy = b[k, 0] - a[k, 0], b[k, 1] - a[k, 1]
+        t0, t1 = 0.0, 1.0
+        for e in range(4):
+            if e == 0:
+                p, q = -dx, a[k, 0] - x0
+            elif e == 1:
+                p, q = dx, x1 - a[k, 0]
+            elif e == 2:
+                p, q = -dy, a[k, 1] - y0
+            else:
+                p, q = dy, y1 - a[k, 1]
+            if p == 0.0:
+                if q < 0.0:  # parallel to this edge and outside it
+                    t1 = 0.0
+            else:
+                t = q / p
+                if p < 0.0:
+                    t0 = _np_max(t0, t)
+                else:
+                    t1 = _np_min(t1, t)
+        v = t1 - t0  # np.clip(v, 0, 1): a value equal to a bound (-0 at 0) is kept
+        out[k] = 0.0 if v < 0.0 else (1.0 if v > 1.0 else v)
+    return out
 
 
 def branch_stresses(particles: Particles, walls: Walls, c: Contacts, thickness: float, regions) -> list[np.ndarray]:

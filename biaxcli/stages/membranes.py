@@ -30,17 +30,25 @@ def wall_contacts(sim: Simulation, name: str) -> tuple[np.ndarray, np.ndarray]:
     return idx[order].astype(np.int64), fx[order].astype(np.float64)
 
 
-def probe(sim: Simulation, cfg, side: int):
-    """The membrane of one side now: (index [b], tributary height [b] m, normal [b, 2])."""
+def radii(particles) -> tuple[float, float]:
+    """(mean, smallest) radius of the particles, m: what the probe's size and slices scale with."""
+    return float(np.mean(particles.radius)), float(particles.radius.min())
+
+
+def probe(sim: Simulation, cfg, side: int, sizes: tuple[float, float] | None = None):
+    """The membrane of one side now: (index [b], tributary height [b] m, normal [b, 2]).
+    ``sizes``: :func:`radii` of the particles, when the caller keeps them."""
     y0, y1 = platens(sim)
     p = sim.particles
-    rp = cfg.boundary.probe_radius_factor * float(np.mean(p.radius))
+    r_mean, r_min = radii(p) if sizes is None else sizes
+    rp = cfg.boundary.probe_radius_factor * r_mean
     return membrane(p.positions, p.radius, side, y0, y1, probe_radius=rp,
-                    slice_height=cfg.boundary.slice_factor * float(p.radius.min()))
+                    slice_height=cfg.boundary.slice_factor * r_min)
 
 
-def apply_pressure(sim: Simulation, cfg, sigma: float) -> dict:
-    """Replace the particles' external forces by a pressure ``sigma`` (Pa) on both membranes.
+def apply_pressure(sim: Simulation, cfg, sigma: float, sizes: tuple[float, float] | None = None) -> dict:
+    """Replace the particles' external forces by a pressure ``sigma`` (Pa) on both membranes
+    (``sizes`` as :func:`probe`).
 
     Returns per side (``left``/``right``): the membrane (index, height, normal) and the total
     horizontal force on the specimen (N, inward positive)."""
@@ -48,7 +56,7 @@ def apply_pressure(sim: Simulation, cfg, sigma: float) -> dict:
     p.external_force[:] = 0.0
     out = {}
     for name, side in SIDES:
-        idx, h, nrm = probe(sim, cfg, side)
+        idx, h, nrm = probe(sim, cfg, side, sizes)
         membrane_forces(idx, h, nrm, sigma, sim.thickness, p.n, out=p.external_force)
         out[name] = (idx, h, nrm, float(np.sum(h)) * sigma * sim.thickness)
     return out
@@ -130,7 +138,7 @@ class Membranes:
     def __init__(self, state: dict):
         self.state = state
         self._sides = None  # the last detection as sides() returns it (rebuilt only when the state's changed)
-        self._r_min = None  # (the radius array, its minimum): the radii do not change in a stage
+        self._sizes = None  # (the radius array, its radii()): the radii do not change in a stage
 
     def sides(self) -> dict | None:
         """The last detection: per side (index [b], height [b] m, normal [b, 2], force N)."""
@@ -153,10 +161,10 @@ class Membranes:
         """The positions [n, 2] (m) of the last detection, or None."""
         return self.state.get("membrane_ref_positions")
 
-    def _smallest_radius(self, radius: np.ndarray) -> float:
-        if self._r_min is None or self._r_min[0] is not radius:
-            self._r_min = (radius, float(radius.min()))
-        return self._r_min[1]
+    def _radii(self, particles) -> tuple[float, float]:
+        if self._sizes is None or self._sizes[0] is not particles.radius:
+            self._sizes = (particles.radius, radii(particles))
+        return self._sizes[1]
 
     def update(self, sim: Simulation, cfg, sigma: float, moved: float | None = None) -> dict:
         """The membranes now (as :func:`apply_pressure` returns them), detected again if needed.
@@ -165,7 +173,7 @@ class Membranes:
         st = self.state
         p = sim.particles
         y0, y1 = platens(sim)
-        limit = cfg.boundary.redetect_fraction * cfg.boundary.slice_factor * self._smallest_radius(p.radius)
+        limit = cfg.boundary.redetect_fraction * cfg.boundary.slice_factor * self._radii(p)[1]
         cached = self.sides()
         if cached is not None and limit > 0.0 and st["membrane_ref_positions"].shape == p.positions.shape:
             ref_y = st["membrane_ref_platens"]
@@ -176,7 +184,7 @@ class Membranes:
                 if float(st["membrane_sigma"]) == sigma:
                     return cached
                 return self._repressure(sim, sigma, cached)
-        sides = apply_pressure(sim, cfg, sigma)
+        sides = apply_pressure(sim, cfg, sigma, self._radii(p))
         st["membrane_sigma"] = float(sigma)
         st["membrane_ref_positions"] = p.positions.copy()
         st["membrane_ref_platens"] = np.array([y0, y1])
