@@ -1,5 +1,6 @@
 """biax: DEM simulation of the biaxial compression test with flexible lateral boundaries."""
 
+import ctypes
 import os
 import sys
 
@@ -24,7 +25,6 @@ def _one_blas_thread() -> None:
     os.environ["OPENBLAS_NUM_THREADS"] = "1"
     if "numpy" not in sys.modules:
         return
-    import ctypes
     try:
         with open("/proc/self/maps") as maps:
             libs = {line.split()[-1] for line in maps if "openblas" in line.lower()}

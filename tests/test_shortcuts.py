@@ -167,6 +167,29 @@ def test_membranes_detect_again_only_after_enough_motion():
     assert state["membrane_detections"] == 5
 
 
+def test_position_scan_equals_the_separate_passes():
+    """The load stage's one pass per control interval (membranes.position_scan) gives what the
+    numpy passes it replaced gave: the blow-up check, the re-detection test's displacement and the
+    specimen's x-range, bit for bit."""
+    from biaxcli.stages import membranes
+
+    rng = np.random.default_rng(3)
+    pos = rng.uniform(-1.0, 1.0, (1001, 2))
+    ref = pos + rng.normal(0.0, 1e-3, pos.shape)
+    mask = rng.random(1001) < 0.7
+    finite, moved, lo, hi = membranes.position_scan(pos, ref, mask)
+    assert finite
+    assert moved == membranes._max_displacement(pos, ref) == float(np.sqrt(np.max(np.sum((pos - ref) ** 2, axis=1))))
+    assert (lo, hi) == (float(pos[mask, 0].min()), float(pos[mask, 0].max()))
+    assert membranes.position_scan(pos, None, None)[1:] == (0.0, float(pos[:, 0].min()), float(pos[:, 0].max()))
+    for bad_value in (np.nan, np.inf, -np.inf):
+        for col in (0, 1):
+            bad = pos.copy()
+            bad[500, col] = bad_value
+            assert not membranes.position_scan(bad, None, None)[0]
+            assert not membranes.position_scan(bad, ref, mask)[0]
+
+
 # ------------------------------------------------------------------------------------------------
 # no damping or work accounts where alpha = 0 and nothing is applied (kernels.gather_and_integrate)
 
