@@ -1,6 +1,5 @@
 """biax: DEM simulation of the biaxial compression test with flexible lateral boundaries."""
 
-import ctypes
 import os
 import sys
 
@@ -17,29 +16,16 @@ def _one_blas_thread() -> None:
     its idle workers then spin ~0.1 s: after each history sample of a 10k-disk specimen they took
     the core of numba's second thread (docs/engine.md, "Where the load stage's interval goes").
     biax's BLAS calls are small, so one BLAS thread; this also makes such a dot's rounding the same
-    whatever the core count.  The environment variable counts when numpy loads OpenBLAS; if numpy
-    was imported before biaxcli, the already loaded library is told at run time.  A value the user
-    set is kept."""
+    whatever the core count.  The environment variable counts when numpy loads its BLAS; if numpy
+    was imported before biaxcli, threadpoolctl tells the loaded library at run time.  A value the
+    user set is kept."""
     if "OPENBLAS_NUM_THREADS" in os.environ:
         return
     os.environ["OPENBLAS_NUM_THREADS"] = "1"
-    if "numpy" not in sys.modules:
-        return
-    try:
-        with open("/proc/self/maps") as maps:
-            libs = {line.split()[-1] for line in maps if "openblas" in line.lower()}
-    except OSError:
-        return
-    for path in libs:
-        try:
-            lib = ctypes.CDLL(path)
-        except OSError:
-            continue
-        for name in ("scipy_openblas_set_num_threads64_", "openblas_set_num_threads64_", "openblas_set_num_threads"):
-            setter = getattr(lib, name, None)
-            if setter is not None:
-                setter(ctypes.c_int(1))
-                break
+    if "numpy" in sys.modules:
+        from threadpoolctl import threadpool_limits
+
+        threadpool_limits(limits=1, user_api="blas")
 
 
 _one_blas_thread()
