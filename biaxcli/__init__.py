@@ -3,6 +3,8 @@
 import os
 import sys
 
+from threadpoolctl import threadpool_limits
+
 # numba's OpenMP threading layer (GNU libgomp) reads OMP_WAIT_POLICY once, when it is loaded at the
 # first parallel call.  With the default (active) policy an idle worker spins for a while between
 # parallel regions; on shared cores that spin takes the core from the thread that has work, and a
@@ -23,8 +25,6 @@ def _one_blas_thread() -> None:
         return
     os.environ["OPENBLAS_NUM_THREADS"] = "1"
     if "numpy" in sys.modules:
-        from threadpoolctl import threadpool_limits
-
         threadpool_limits(limits=1, user_api="blas")
 
 
