@@ -162,11 +162,17 @@ def falls(st: dict) -> str:
 def threshold_note(st: dict) -> str:
     """Whether the detection's secondary-band threshold decides the count in this variant."""
     two, left, k, t = st["second_contrast_ratio"], st["left_out_contrast_ratio"], E.NEAR_THRESHOLD, B.SECONDARY_CONTRAST
-    parts = [f"A second band must reach {t:g} of the primary's contrast (`band.SECONDARY_CONTRAST`)."]
+    parts = [f"A band's run must hold {B.MIN_RUN_SIGMAS:g} background sigmas x nodes (`band.MIN_RUN_SIGMAS`, set from "
+             f"the noise model: docs/report.md) and be {B.MIN_LENGTH_WIDTHS:g} of the width long "
+             f"(`band.MIN_LENGTH_WIDTHS`). A second band must reach {t:g} of the primary's contrast "
+             "(`band.SECONDARY_CONTRAST`)."]
     parts.append(f" The second bands found reach {_pm(two, '.2f')}." if two["n"] else " No run has a second band.")
     parts.append(f" The strongest candidates it left out reach {_pm(left, '.2f')}." if left["n"] else
                  " It left no candidate out (the search stops at a candidate that is not localised: those are not "
                  "counted here).")
+    parts.append(f" {st['near_length']} band(s) are shorter than {k:g} x that length: "
+                 "the length threshold could decide them." if st["near_length"] else
+                 f" No band is shorter than {k:g} x that length: the length threshold decides no band.")
     near = st["near_threshold"]
     parts.append(f" {near} of {st['runs']} run(s) lie within a factor {k:g} of the threshold on either side: "
                  "their band count is decided by it." if near else
@@ -185,7 +191,7 @@ def detection_note(members: list) -> str:
     if not none:
         return f"It found a band in every one of the {len(members)} runs."
     return (f"It found no band in {len(none)} of the {len(members)} runs ({', '.join(none)}); whether those hold "
-            "a wedge, a diffuse pattern or nothing is for the fields figure to show, not for this count.")
+            "a diffuse pattern or nothing is for the fields figure to show, not for this count.")
 
 
 def _agreement(a: dict, b: dict, what: str) -> str:
@@ -220,7 +226,7 @@ def page_values(runs: list[dict], args, doc: Path, total_s: float, fragments: di
             "runs": str(st["runs"]), "wall": f"{r['wall_s'] / 60:.1f}", "left_out": left,
             "table": "\n".join(E.summary_table(st)), "run_table": "\n".join(E.run_table(ens["members"])),
             "figures": "\n\n".join(figs), "falls": falls(st), "threshold": threshold_note(st),
-            "detection_note": detection_note(ens["members"]),
+            "detection_note": detection_note(ens["members"]), "wedges": str(st["wedge"]),
             "run_wall": f"{run_wall(ens['members']) / 60:.1f}"}))
     by = {r["variant"]: r["result"]["statistics"] for r in runs}
     if "large" in by and ("none" in by):

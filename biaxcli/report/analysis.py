@@ -87,7 +87,8 @@ def no_band(reason: str) -> dict:
     """The ``shear_band`` of a run that has no load to look at: detected None, with the reason."""
     return {"detected": None, "count": None, "inclination_deg": None, "direction_deg": None,
             "thickness_m": None, "thickness_d": None, "position": None, "offset_m": None, "contrast": None,
-            "line": None, "bands": [], "left_out_contrast_ratio": None, "pattern": None, "conjugate": None, "cross": None, "intersection": None,
+            "line": None, "length_m": None, "ends": None, "half": None, "bands": [], "left_out_contrast_ratio": None,
+            "pattern": None, "shape": None, "meet_at": None, "wedge": None, "conjugate": None, "cross": None, "intersection": None,
             "angle_between_deg": None, "reason": reason}
 
 
@@ -119,14 +120,16 @@ def _load_fields(fr: RunFrames, start: Frame, end: Frame, opt: Options, a: Analy
 
 def band_membership(grid: F.Grid, band: dict) -> np.ndarray:
     """[ny, nx] bool: cells whose centre lies within half a thickness of any detected band's
-    centre line."""
+    centre segment (between its end points along the line)."""
     cx, cy = grid.centres()
     X, Y = np.meshgrid(cx, cy)
     out = np.zeros(X.shape, dtype=bool)
     for b in band.get("bands", []):
         a = np.radians(b["direction_deg"])
-        s = -np.sin(a) * (X - b["position"]["x"]) + np.cos(a) * (Y - b["position"]["y"])
-        out |= np.abs(s) <= 0.5 * b["thickness_m"]
+        (x0, y0), (x1, y1) = b["line"]
+        s = -np.sin(a) * (X - x0) + np.cos(a) * (Y - y0)
+        t = np.cos(a) * (X - x0) + np.sin(a) * (Y - y0)
+        out |= (np.abs(s) <= 0.5 * b["thickness_m"]) & (t >= 0) & (t <= math.hypot(x1 - x0, y1 - y0))
     return out
 
 

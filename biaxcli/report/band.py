@@ -1,35 +1,58 @@
 """Shear-band detection from a local shear-strain field (physics only, no I/O).
 
 The field is the coarse-grained maximum shear strain gamma on a node grid
-(:func:`biaxcli.report.fields.cg_fields`), inside the specimen.  A band is a straight strip where
-gamma is larger than around it, so (a discrete Radon transform):
+(:func:`biaxcli.report.fields.cg_fields`, spacing h = w / 2 for a kernel width w), inside the
+specimen.  A band is a straight strip where gamma is larger than around it; it may run from
+boundary to boundary, or be a half-band that ends at a platen, at a membrane or at another band
+(the V of a wedge at a platen, the branch of a Y).  So the search is over segments, not lines:
 
-1. for each direction alpha of a candidate band line (0 to 180 deg, counter-clockwise from +x,
-   every :data:`ANGLE_STEP` deg, refined to :data:`ANGLE_REFINE` deg), bin the nodes by their
-   distance s = n . x across the line (n = (-sin alpha, cos alpha), bins of one node spacing) and
-   take the mean gamma per bin: the profile P_alpha(s).  Bins crossing less than
-   :data:`MIN_BIN_FRACTION` of the fullest bin's nodes (corners) are left out;
-2. the band's direction is first the alpha whose profile is sharpest (largest mean square about
-   its median: a line along the band collects the band's strain, any other direction smears
-   it), then refined by a straight-line fit through the band's centre line (:func:`_refine`,
-   :data:`REFINE_PASSES` passes);
-3. its thickness is the full width of the peak at half its height above the median (linear
-   interpolation between bins), its centre line midway between those half-height points (a
-   wide band's profile is flat-topped, so its maximum is a poor centre);
-4. it is a band (localised) when that peak exceeds the profile's median by
-   :data:`LOCALISATION_RATIO` times the median and by :data:`NOISE_SIGMAS` robust standard
-   deviations (1.4826 MAD) of the profile, and is at least :data:`MIN_THICKNESS_WIDTHS` kernel
-   widths thick; else none is detected, a valid answer;
-5. the nodes of the band (|s - s_centre| < thickness) are removed and steps 1-4 repeated, for a
-   conjugate band, up to :data:`MAX_BANDS`; the bands found are ranked by contrast (peak over
-   median, minus 1), the **primary band is the one of largest contrast** (not the first found:
-   the sharpest profile can be a wide, weaker band), and a further band must reach
-   :data:`SECONDARY_CONTRAST` of the primary's contrast;
-6. two bands form a pattern (:func:`pattern`): ``conjugate`` when they lean to opposite sides
-   of the vertical; they ``cross`` when their centre lines meet inside the specimen and each
-   band's strain continues past that point on both sides (an X), they ``meet`` (a V or Y) when
-   the lines meet inside but at least one band stops there, and are ``parallel`` when the lines
-   do not meet inside the specimen.
+1. background (:func:`_background`): the median and sigma of the strain outside the bands, read
+   from the 10th and 25th percentiles of the nodes as those of a normal distribution (bands can
+   hold half the nodes); the search level is that median + :data:`SEARCH_SIGMAS` sigma;
+2. search (:func:`_search`): for every direction (:data:`ANGLE_STEP` deg, then
+   :data:`ANGLE_REFINE` around the best), the nodes binned h across and h along the lines, summed
+   across a strip of :data:`MIN_THICKNESS_WIDTHS` w (the thinnest band); along each strip the
+   run of stations holding the most strain above the level (Kadane's maximum subarray,
+   :func:`_runs`), which may not cross more than :data:`GAP_WIDTHS` w below the level (the
+   kernel's FWHM: a shorter dip is not resolved) -- so two arms of a V, or an arm and a strained
+   platen zone, are not bridged into one line.  A run holding less than :data:`MIN_RUN_SIGMAS`
+   background sigmas x nodes is noise: none is detected;
+3. measure (:func:`_candidate`): the profile across the run's stretch only (a half-band is not
+   diluted by the rest of its line): thickness = full width at half height above the profile's
+   median, centre midway between those points; the extent along the line where the centre strip
+   holds strain above median + :data:`EXTENT_LEVEL` x the peak's excess (with the same gap rule):
+   the band's end points; the direction refined by a straight-line fit through the centre line
+   over that extent; :data:`REFINE_PASSES` passes;
+4. accept: localised (peak over median above :data:`LOCALISATION_RATIO` x median), at least
+   :data:`MIN_THICKNESS_WIDTHS` w thick, else the search stops.  A run shorter than
+   :data:`MIN_LENGTH_WIDTHS` of the specimen's width (a corner strip), or whose profile does not
+   fall below half height on one side (a strip along a platen or membrane, whose other flank is
+   the boundary), is not a band: the lines through it are left out of the next searches.  A band's
+   footprint (its segment widened by a thickness each way) is removed and the search repeated,
+   up to :data:`MAX_BANDS` bands of :data:`MAX_CANDIDATES` candidates;
+5. the bands are ranked by contrast (peak over median of the profile over the band's stretch,
+   minus 1): the **primary band is the one of largest contrast**; a further band must reach
+   :data:`SECONDARY_CONTRAST` of it;
+6. each end is classified (:func:`_end_kinds`: "platen", "membrane", "band", "inside") and two
+   bands form a :func:`pattern`: ``cross`` (X), ``meet`` (Y or V, with ``wedge`` a V at a
+   platen), ``parallel`` or ``apart``.
+
+Thresholds and where they come from (the noise model of tests/test_report_band.py, measured on
+the band study's runs: log-normal background, median about 0.012, log sd 0.78, correlated over
+1.2 w; bands of strain about 1, 10-14 d thick):
+
+* SEARCH_SIGMAS = 6: the level a background node rarely reaches (the lower-quartile sigma
+  under-reads a log-normal's upper tail);
+* MIN_RUN_SIGMAS = 5000: 2.5 x the largest run found in 30 noise-only fields of that model
+  (1,400-1,900); band runs in the study's 16 specimens hold 9,000-130,000, the leftovers after
+  their bands 300-4,900;
+* GAP_WIDTHS = 2.35 (the Gaussian kernel's FWHM); MIN_THICKNESS_WIDTHS = 2 (a narrower peak
+  than the kernel's own spread is an artefact); LOCALISATION_RATIO = 1 (peak at least twice the
+  background);
+* MIN_LENGTH_WIDTHS = 0.25: an arm from a V's apex at the platen a quarter width from the
+  membrane, at 45 deg, is 0.35 W; a corner concentration over a few diameters is shorter;
+* EXTENT_LEVEL = 0.25: the centre strip's mean of a Gaussian band is 0.76 of its peak, and the
+  band's own scatter (log sd 0.35) dips it below half height over short stretches.
 
 The thickness is resolved for bands wider than about three kernel widths; a thinner band reads
 as about 2.4 kernel widths (the FWHM of the kernel itself).  The inclination is reported from
@@ -42,35 +65,22 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 
-ANGLE_STEP = 0.5
-ANGLE_REFINE = 0.05
+ANGLE_STEP = 1.0
+ANGLE_REFINE = 0.1
 MIN_BIN_FRACTION = 0.3
+SEARCH_SIGMAS = 6.0
 LOCALISATION_RATIO = 1.0
-NOISE_SIGMAS = 5.0
 MAX_BANDS = 2
-#: a peak narrower than this many kernel widths is not a band: the kernel alone spreads a line of
-#: strain over 2.35 widths (its FWHM), so a narrower peak is an artefact (a specimen edge, a node row)
 MIN_THICKNESS_WIDTHS = 2.0
-#: a further band must reach this fraction of the first band's contrast (peak over median - 1)
 SECONDARY_CONTRAST = 0.2
-#: passes of the centre-line fit that refines the direction (:func:`_refine`)
 REFINE_PASSES = 2
-#: an arm of a band past the intersection of two bands: the nodes within half a thickness of the
-#: centre line, from one thickness past the intersection (clear of the other band) to the edge;
-#: it is there when the mean strain along it reaches this fraction of the band's half-height
-#: level above the background (the FWHM level, med + excess / 2) and it is at least
-#: ARM_MIN_THICKNESSES thicknesses long
-ARM_LEVEL = 1.0
-ARM_MIN_THICKNESSES = 1.0
-#: a band crosses the specimen: the length of its strip inside the specimen (its nodes within
-#: half a thickness of the centre line, times the node area, over the thickness) is at least this
-#: many specimen widths (the inside nodes' x extent).  A shorter strip is a corner (where a platen
-#: meets the membrane the strain concentrates over a few diameters, and the short lines there
-#: have a high mean): it is skipped and the search goes on
-MIN_LENGTH_WIDTHS = 1.0
-#: candidates examined (bands and skipped corner strips)
-MAX_CANDIDATES = 4
+MIN_LENGTH_WIDTHS = 0.25
+MAX_CANDIDATES = 6
+MIN_RUN_SIGMAS = 5000.0
+GAP_WIDTHS = 2.35
+EXTENT_LEVEL = 0.25
 
 
 def profile(x: np.ndarray, y: np.ndarray, g: np.ndarray, alpha_deg: float, h: float):
@@ -103,66 +113,25 @@ def _score(mean: np.ndarray, valid: np.ndarray) -> tuple[float, int, float, floa
 def _half_width(s: np.ndarray, mean: np.ndarray, valid: np.ndarray, k: int, level: float) -> tuple[float, float]:
     """(left, right) s where the profile falls below ``level`` on each side of bin ``k``
     (linear interpolation; the last valid bin where it never does)."""
+    return _flanks(s, mean, valid, k, level)[:2]
+
+
+def _flanks(s, mean, valid, k, level) -> tuple[float, float, bool]:
+    """(left, right, closed) of :func:`_half_width`; ``closed``: the profile falls below ``level``
+    on both sides (False when one side runs to the profile's end: a strip along the specimen's
+    edge, whose other flank is the boundary itself)."""
     def walk(step):
         j = k
         while True:
             nxt = j + step
             if nxt < 0 or nxt >= mean.size or not valid[nxt]:
-                return s[j]
+                return s[j], False
             if mean[nxt] < level:
                 t = (mean[j] - level) / (mean[j] - mean[nxt])
-                return s[j] + t * (s[nxt] - s[j])
+                return s[j] + t * (s[nxt] - s[j]), True
             j = nxt
-    return walk(-1), walk(1)
-
-
-def _energy(mean: np.ndarray, valid: np.ndarray) -> float:
-    """Sharpness of a profile: the mean square of its valid bins about their median."""
-    v = mean[valid]
-    return float(np.mean((v - np.median(v)) ** 2)) if v.size >= 5 else -math.inf
-
-
-def _best_direction(x, y, g, h):
-    """(alpha deg, score) of the sharpest profile: a coarse scan over [0, 180), then a fine one."""
-    def scan(angles):
-        scores = [(_energy(*profile(x, y, g, a, h)[1:]), a) for a in angles]
-        return max(scores)
-    best, alpha = scan(np.arange(0.0, 180.0, ANGLE_STEP))
-    fine = np.arange(alpha - ANGLE_STEP, alpha + ANGLE_STEP + 1e-9, ANGLE_REFINE) % 180.0
-    best, alpha = scan(fine)
-    return float(alpha), float(best)
-
-
-def _refine(x, y, g, alpha, s_centre, thickness, background, h) -> float:
-    """The band's direction (deg) from its centre line: along the band, in stations one
-    thickness long (at least 4 node spacings), the centroid across it of the strain above the
-    background within a thickness of the centre; a weighted straight-line fit through the
-    centroids of the stations whose window lies wholly in the specimen (the ends, cut by its
-    edges, left out) turns ``alpha`` by its slope.  (The profile's peak alone is flat within about
-    thickness / length of the true direction.)"""
-    a = math.radians(alpha)
-    t = math.cos(a) * x + math.sin(a) * y
-    s = -math.sin(a) * x + math.cos(a) * y
-    near = np.abs(s - s_centre) < thickness
-    w = np.where(near, np.maximum(g - background, 0.0), 0.0)
-    if not np.any(w > 0):
-        return alpha
-    step = max(thickness, 4.0 * h)
-    st = np.floor((t - t.min()) / step).astype(np.int64)
-    W = np.bincount(st, weights=w)
-    # only stations whose window lies wholly in the specimen: one cut by its edge (the band's
-    # ends) loses nodes on one side and pulls the centroid sideways
-    nodes = np.bincount(st, weights=near.astype(float))
-    keep = (nodes >= 0.95 * nodes.max()) & (W > 0)
-    if np.count_nonzero(keep) < 3:
-        return alpha
-    with np.errstate(invalid="ignore", divide="ignore"):
-        tc = np.bincount(st, weights=w * t)[keep] / W[keep]
-        sc = np.bincount(st, weights=w * s)[keep] / W[keep]
-    wk = W[keep]
-    tm, sm = np.average(tc, weights=wk), np.average(sc, weights=wk)
-    slope = float(np.sum(wk * (tc - tm) * (sc - sm)) / np.sum(wk * (tc - tm) ** 2))
-    return (alpha + math.degrees(math.atan(slope))) % 180.0
+    (left, lc), (right, rc) = walk(-1), walk(1)
+    return left, right, lc and rc
 
 
 def clip_line(point, direction, bounds):
@@ -190,6 +159,268 @@ def inclination(alpha_deg: float) -> float:
     return a if a <= 90.0 else 180.0 - a
 
 
+
+
+@njit(cache=True)
+def _runs(tot, cnt, level, gap):
+    """For each row i of station sums ``tot`` [ns, nt] and node counts ``cnt`` [ns, nt]: the
+    contiguous run of stations j0..j1 that maximises sum(tot - level cnt), the strain above
+    ``level`` that the run holds (Kadane's maximum-subarray scan), where the run may not cross
+    more than ``gap`` stations in a row below ``level`` (two bands in line, or a band and a strained
+    platen zone, are not bridged); empty stations (outside the specimen, or another band's
+    footprint) are skipped.  Returns (score [ns], j0 [ns], j1 [ns]); -inf, -1, -1 for a row with
+    no node."""
+    ns, nt = tot.shape
+    score = np.full(ns, -np.inf)
+    j0 = np.full(ns, -1, dtype=np.int64)
+    j1 = np.full(ns, -1, dtype=np.int64)
+    for i in range(ns):
+        run = 0.0
+        start = -1
+        below = 0
+        for j in range(nt):
+            if cnt[i, j] == 0:
+                continue
+            v = tot[i, j] - level * cnt[i, j]
+            below = below + 1 if v < 0.0 else 0
+            if start < 0 or run <= 0.0 or below > gap:
+                run = v
+                start = j
+                if below > gap:
+                    below = 0
+                    run = 0.0
+                    start = -1
+                    continue
+            else:
+                run += v
+            if run > score[i]:
+                score[i] = run
+                j0[i] = start
+                j1[i] = j
+    return score, j0, j1
+
+
+def _axes(alpha_deg: float):
+    a = math.radians(alpha_deg)
+    return (math.cos(a), math.sin(a)), (-math.sin(a), math.cos(a))
+
+
+def _coords(x, y, alpha_deg):
+    """(s across, t along) the lines of direction ``alpha_deg`` (m)."""
+    (dx, dy), (nx, ny) = _axes(alpha_deg)
+    return nx * x + ny * y, dx * x + dy * y
+
+
+def _strongest_run(x, y, g, alpha, level, h, window, gap, excluded=()):
+    """(score, s centre m, t0 m, t1 m) of the strongest run along the lines of direction
+    ``alpha``: nodes binned h x h across (s) and along (t), summed across ``window`` bins, the
+    run of stations holding the most strain above ``level`` (:func:`_runs`)."""
+    s, t = _coords(x, y, alpha)
+    s0, t0 = s.min(), t.min()
+    i = np.floor((s - s0) / h).astype(np.int64)
+    j = np.floor((t - t0) / h).astype(np.int64)
+    ns, nt = int(i.max()) + 1, int(j.max()) + 1
+    tot = np.bincount(i * nt + j, weights=g, minlength=ns * nt).reshape(ns, nt)
+    cnt = np.bincount(i * nt + j, minlength=ns * nt).reshape(ns, nt).astype(np.float64)
+    if ns > window:   # sums over `window` bins across: a strip of the thinnest band's width
+        ct = np.cumsum(np.vstack([np.zeros((1, nt)), tot]), axis=0)
+        cc = np.cumsum(np.vstack([np.zeros((1, nt)), cnt]), axis=0)
+        tot, cnt = ct[window:] - ct[:-window], cc[window:] - cc[:-window]
+    score, j0, j1 = _runs(tot, cnt, level, gap)
+    w = min(window, ns)
+    centres = s0 + (np.arange(score.size) + 0.5 * w) * h
+    (_, _), (nx, ny) = _axes(alpha)
+    for a, (px, py), half_s, half_a in excluded:   # lines through a strip that was not a band
+        if abs((alpha - a + 90.0) % 180.0 - 90.0) <= half_a:
+            score[np.abs(centres - (nx * px + ny * py)) <= half_s] = -np.inf
+    k = int(np.argmax(score))
+    if not np.isfinite(score[k]) or score[k] <= 0:
+        return -math.inf, 0.0, 0.0, 0.0
+    return float(score[k]), float(centres[k]), t0 + j0[k] * h, t0 + (j1[k] + 1) * h
+
+
+def _search(x, y, g, level, h, window, gap, excluded=()):
+    """(alpha deg, s centre, t0, t1, score) of the strongest run over all directions: a scan
+    every :data:`ANGLE_STEP` deg, then every :data:`ANGLE_REFINE` deg around the best."""
+    def scan(angles):
+        return max((_strongest_run(x, y, g, a, level, h, window, gap, excluded) + (float(a),) for a in angles),
+                   key=lambda r: r[0])
+    best = scan(np.arange(0.0, 180.0, ANGLE_STEP))
+    # not wrapped to [0, 180): the stretch t0-t1 is along this alpha's own t axis
+    best = scan(np.arange(best[4] - ANGLE_STEP, best[4] + ANGLE_STEP + 1e-9, ANGLE_REFINE))
+    score, sc, t0, t1, alpha = best
+    return alpha, sc, t0, t1, score
+
+
+def _extent(x, y, g, alpha, s_centre, thickness, level, h, gap):
+    """(t0, t1) m: the run along the band's centre strip (its nodes within half a thickness of
+    the centre line, stations of one node spacing) that holds the most strain above ``level``
+    (the band's half-height level): where the band starts and ends along its line."""
+    s, t = _coords(x, y, alpha)
+    near = np.abs(s - s_centre) <= max(0.5 * thickness, h)
+    if not np.any(near):
+        return None
+    tn = t[near]
+    lo = tn.min()
+    j = np.floor((tn - lo) / h).astype(np.int64)
+    tot = np.bincount(j, weights=g[near])[None, :]
+    cnt = np.bincount(j).astype(np.float64)[None, :]
+    score, j0, j1 = _runs(tot, cnt, level, gap)
+    if not score[0] > 0:
+        return None
+    return lo + j0[0] * h, lo + (j1[0] + 1) * h
+
+
+def _refine(x, y, g, alpha, s_centre, thickness, background, h, t0, t1) -> float:
+    """The band's direction (deg) from its centre line between t0 and t1 along it: in stations
+    one thickness long (at least 4 node spacings), the centroid across it of the strain above
+    the background within a thickness of the centre; a weighted straight-line fit through the
+    centroids of the stations whose window lies wholly in the specimen (the ends, cut by its
+    edges, left out) turns ``alpha`` by its slope.  (The profile's peak alone is flat within about
+    thickness / length of the true direction.)"""
+    s, t = _coords(x, y, alpha)
+    near = (np.abs(s - s_centre) < 0.5 * thickness) & (t >= t0) & (t <= t1)
+    w = np.where(near, np.maximum(g - background, 0.0), 0.0)
+    if not np.any(w > 0):
+        return alpha
+    step = max(thickness, 4.0 * h)
+    st = np.floor((t - t.min()) / step).astype(np.int64)
+    W = np.bincount(st, weights=w)
+    # only stations whose window lies wholly in the specimen: one cut by its edge (the band's
+    # ends) loses nodes on one side and pulls the centroid sideways
+    nodes = np.bincount(st, weights=near.astype(float))
+    keep = (nodes >= 0.95 * nodes.max()) & (W > 0)
+    if np.count_nonzero(keep) < 3:
+        return alpha
+    tc = np.bincount(st, weights=w * t)[keep] / W[keep]
+    sc = np.bincount(st, weights=w * s)[keep] / W[keep]
+    wk = W[keep]
+    tm, sm = np.average(tc, weights=wk), np.average(sc, weights=wk)
+    den = float(np.sum(wk * (tc - tm) ** 2))
+    if not den > 0:
+        return alpha
+    slope = float(np.sum(wk * (tc - tm) * (sc - sm)) / den)
+    return alpha + math.degrees(math.atan(slope))   # not wrapped: t0, t1 keep their sense
+
+
+def _measure(x, y, g, alpha, t0, t1, h):
+    """The profile across the lines of direction ``alpha`` of the nodes between t0 and t1 along
+    them (the band's stretch: a half-band is not diluted by the rest of its line): None when it
+    has no peak, else (excess, med, sigma, thickness, s centre, closed: both flanks
+    inside, :func:`_flanks`)."""
+    s, t = _coords(x, y, alpha)
+    sel = (t >= t0) & (t <= t1)
+    if np.count_nonzero(sel) < 25:
+        return None
+    sb, mean, valid = profile(x[sel], y[sel], g[sel], alpha, h)
+    excess, k, med, sigma = _score(mean, valid)
+    if k < 0:
+        return None
+    left, right, closed = _flanks(sb, mean, valid, k, med + 0.5 * excess)
+    return excess, med, sigma, float(right - left), 0.5 * (left + right), closed
+
+
+def _background(g) -> tuple[float, float]:
+    """(median, sigma) of the strain outside the bands, from the lower quartile of the nodes only
+    (bands can hold half the nodes, which would lift a plain median): the 10th and 25th
+    percentiles read as those of a normal distribution, sigma = (P25 - P10) / 0.6071 and median =
+    P25 + 0.6745 sigma."""
+    p10, p25 = np.percentile(g, [10.0, 25.0])
+    sigma = float(p25 - p10) / 0.6071
+    return float(p25) + 0.6745 * sigma, sigma
+
+
+def _localised(m) -> bool:
+    """The stretch's profile peaks above its median by :data:`LOCALISATION_RATIO` times it."""
+    excess, med, sigma = m[0], m[1], m[2]
+    return excess > LOCALISATION_RATIO * med
+
+
+def _candidate(x, y, g, noise, level, h, width, excluded=()):
+    """One candidate band in the nodes x, y, g: the strongest run (:func:`_search`), then
+    :data:`REFINE_PASSES` passes of measure (:func:`_measure` over its stretch), extent at its
+    half-height (:func:`_extent`) and direction (:func:`_refine`).  None when the search finds
+    no run or its profile is not localised; else a dict of alpha, s, t0, t1, thickness, the
+    profile's excess, median and sigma."""
+    window = max(1, int(round(MIN_THICKNESS_WIDTHS * width / h)))
+    gap = max(1, int(round(GAP_WIDTHS * width / h)))
+    alpha, sk, t0, t1, score = _search(x, y, g, level, h, window, gap, excluded)
+    if not score > MIN_RUN_SIGMAS * noise:
+        return None
+    for it in range(REFINE_PASSES + 1):
+        m = _measure(x, y, g, alpha, t0, t1, h)
+        if m is None or not _localised(m):
+            return None
+        excess, med, sigma, thickness, sk, closed = m
+        ext = _extent(x, y, g, alpha, sk, thickness, med + EXTENT_LEVEL * excess, h, gap)
+        if ext is None:
+            return None
+        t0, t1 = ext
+        if it < REFINE_PASSES:
+            alpha = _refine(x, y, g, alpha, sk, thickness, med, h, t0, t1)
+    return {"alpha": alpha, "s": sk, "t0": t0, "t1": t1, "thickness": thickness, "excess": excess, "med": med,
+            "sigma": sigma, "closed": closed}
+
+
+def _inside_at(grid, inside, px, py) -> bool:
+    """Whether the node nearest (px, py) is in the grid and inside the specimen."""
+    i = int(round((px - grid.x0) / grid.dx))
+    j = int(round((py - grid.y0) / grid.dy))
+    return 0 <= i < grid.nx and 0 <= j < grid.ny and bool(inside[j, i])
+
+
+def _boundary(grid, inside, end, direction, reach, ylim):
+    """What the band's end at ``end`` meets going on along ``direction`` (unit, outward) for
+    ``reach`` (m): "platen" or "membrane" when it leaves the specimen within that (a platen when
+    the point where it leaves is within ``reach`` of the inside nodes' lowest or highest y,
+    ``ylim``), else None."""
+    h = min(grid.dx, grid.dy)
+    for r in np.arange(0.0, reach + 0.5 * h, 0.5 * h):
+        px, py = end[0] + r * direction[0], end[1] + r * direction[1]
+        if not _inside_at(grid, inside, px, py):
+            return "platen" if py <= ylim[0] + reach or py >= ylim[1] - reach else "membrane"
+    return None
+
+
+def _segment_distance(p, a, b) -> float:
+    """Distance from point p to the segment a-b (m)."""
+    p, a, b = (np.asarray(v, dtype=float) for v in (p, a, b))
+    ab = b - a
+    den = float(ab @ ab)
+    u = 0.0 if den == 0 else min(1.0, max(0.0, float((p - a) @ ab) / den))
+    return float(np.linalg.norm(p - (a + u * ab)))
+
+
+def _end_kinds(bands, grid, inside, ylim) -> None:
+    """Each band's ``ends``: what each end of its ``line`` meets: "platen", "membrane" (it
+    reaches the specimen's boundary within one thickness), "band" (it is within the two
+    thicknesses of another band's centre segment: their footprints overlap) or "inside" (a
+    free end); and ``half`` (it does not run from boundary to boundary)."""
+    for b in bands:
+        (ax_, ay), (bx, by) = b["line"]
+        d = np.array([bx - ax_, by - ay])
+        d = d / max(np.linalg.norm(d), 1e-300)
+        kinds = []
+        for end, out in (((ax_, ay), -d), ((bx, by), d)):
+            kind = _boundary(grid, inside, end, out, b["thickness_m"], ylim)
+            if kind is None and any(_segment_distance(end, *o["line"]) <= b["thickness_m"] + o["thickness_m"]
+                                    for o in bands if o is not b):
+                kind = "band"
+            kinds.append(kind or "inside")
+        b["ends"] = kinds
+        b["half"] = not all(k in ("platen", "membrane") for k in kinds)
+
+
+def _empty() -> dict:
+    return {"detected": False, "count": 0, **{k: None for k in BAND_KEYS}, "bands": [],
+            "left_out_contrast_ratio": None, **pattern([], None)}
+
+
+#: the keys of the primary band copied to the top level of :func:`detect`'s result
+BAND_KEYS = ("inclination_deg", "direction_deg", "thickness_m", "thickness_d", "position", "offset_m", "contrast",
+             "line", "length_m", "ends", "half")
+
+
 def detect(grid, shear: np.ndarray, inside: np.ndarray, mean_diameter: float, width: float) -> dict:
     """Shear bands in the field ``shear`` [ny, nx] on the nodes of ``grid`` (a
     :class:`fields.Grid`), over the nodes where ``inside`` [ny, nx] is True; ``width`` (m) is
@@ -202,89 +433,90 @@ def detect(grid, shear: np.ndarray, inside: np.ndarray, mean_diameter: float, wi
     rises to the right), ``thickness_m``, ``thickness_d`` (in mean diameters), ``position``
     {"x", "y"} (m, the point of the centre line nearest the grid's centre), ``offset_m`` (that
     point's signed distance from the grid centre along the band normal), ``contrast`` (peak over
-    median of the profile, minus 1), ``line`` (the centre line's end points in the grid),
+    median of the profile along its stretch, minus 1), ``line`` (the end points of the band's
+    centre segment, m), ``length_m`` (its length), ``ends`` (what each end of ``line`` meets:
+    "platen", "membrane", "band" or "inside"), ``half`` (not boundary to boundary);
     ``bands``: the same for each band found (largest contrast first), ``left_out_contrast_ratio``
     (the contrast over the primary's of the strongest candidate that :data:`SECONDARY_CONTRAST`
-    left out; None when none was), and the :func:`pattern` of
-    the first two (``pattern``, ``conjugate``, ``cross``, ``intersection``,
-    ``angle_between_deg``).
+    left out; None when none was), and the :func:`pattern` of the first two.
     """
     xs, ys = grid.nodes()
     X, Y = np.meshgrid(xs, ys)
     ok = inside & np.isfinite(shear)
     x, y, g = X[ok], Y[ok], shear[ok]
+    if x.size < 25:
+        return _empty()
     h = min(grid.dx, grid.dy)
     cx, cy = 0.5 * (xs[0] + xs[-1]), 0.5 * (ys[0] + ys[-1])
-    bounds = (xs[0], xs[-1], ys[0], ys[-1])
-    bands = []
+    # the specimen's width: the median over the grid's rows of the inside nodes' extent (a bulge
+    # or a notch at the membrane moves it little)
+    rows = np.count_nonzero(ok, axis=1)
+    span = float(np.median(rows[rows > 0])) * grid.dx
+    background, sigma = _background(g)
+    level = background + SEARCH_SIGMAS * sigma
+    bands, excluded = [], []
     keep = np.ones(x.size, dtype=bool)
-    span = float(x.max() - x.min()) if x.size else 0.0
     for _ in range(MAX_CANDIDATES):
         if len(bands) == MAX_BANDS or np.count_nonzero(keep) < 25:
             break
-        xk, yk, gk = x[keep], y[keep], g[keep]
-        alpha, _ = _best_direction(xk, yk, gk, h)
-        for it in range(REFINE_PASSES + 1):
-            s, mean, valid = profile(xk, yk, gk, alpha, h)
-            excess, k, med, sigma = _score(mean, valid)
-            if k < 0 or not (excess > LOCALISATION_RATIO * med and excess > NOISE_SIGMAS * sigma):
-                break
-            left, right = _half_width(s, mean, valid, k, med + 0.5 * excess)
-            thickness = float(right - left)
-            sk = 0.5 * (left + right)
-            if it < REFINE_PASSES:
-                alpha = _refine(xk, yk, gk, alpha, sk, thickness, med, h)
-        if k < 0 or not (excess > LOCALISATION_RATIO * med and excess > NOISE_SIGMAS * sigma):
+        c = _candidate(x[keep], y[keep], g[keep], sigma, level, h, width, excluded)
+        if c is None or c["thickness"] < MIN_THICKNESS_WIDTHS * width:
             break
-        if thickness < MIN_THICKNESS_WIDTHS * width:
-            break
-        a = math.radians(alpha)
-        sb = -math.sin(a) * x + math.cos(a) * y
-        length = np.count_nonzero(np.abs(sb - sk) <= 0.5 * thickness) * h * h / thickness
-        if length < MIN_LENGTH_WIDTHS * span:  # a corner strip, not a band: skip it, search on
-            keep &= np.abs(sb - sk) > max(thickness, h)
+        alpha, sk, t0, t1, thickness = c["alpha"], c["s"], c["t0"], c["t1"], c["thickness"]
+        (dx, dy), (nx, ny) = _axes(alpha)
+        length = t1 - t0
+        if length < MIN_LENGTH_WIDTHS * span or not c["closed"]:
+            # a corner strip (short) or a strip along a platen or membrane (one flank is the
+            # boundary): not a band; the lines through it are left out of the next searches
+            tm = 0.5 * (t0 + t1)
+            excluded.append((alpha, (tm * dx + sk * nx, tm * dy + sk * ny), thickness,
+                             max(ANGLE_STEP, math.degrees(math.atan2(2.0 * thickness, length)))))
             continue
-        # every band's contrast on the profile of all nodes, so that the bands' contrasts compare
-        contrast = _full_contrast(x, y, g, alpha, sk, thickness, h)
-        direction, normal = (math.cos(a), math.sin(a)), (-math.sin(a), math.cos(a))
-        off = sk - (normal[0] * cx + normal[1] * cy)
-        point = (cx + off * normal[0], cy + off * normal[1])
+        s, t = _coords(x, y, alpha)
+        # the band's footprint: its centre segment widened by a thickness each way (removed before
+        # the next search, so that the next candidate is another band)
+        keep &= ~((np.abs(s - sk) <= max(thickness, h)) & (t >= t0 - thickness) & (t <= t1 + thickness))
+        contrast = _stretch_contrast(x, y, g, alpha, sk, thickness, h, t0, t1)
+        off = sk - (nx * cx + ny * cy)
+        point = (cx + off * nx, cy + off * ny)
+        line = [[float(tt * dx + sk * nx), float(tt * dy + sk * ny)] for tt in (t0, t1)]
+        if math.cos(math.radians(alpha - alpha % 180.0)) < 0:   # listed along direction_deg
+            line.reverse()
         bands.append({"inclination_deg": inclination(alpha), "direction_deg": float(alpha % 180.0),
                       "thickness_m": thickness, "thickness_d": thickness / mean_diameter,
                       "position": {"x": float(point[0]), "y": float(point[1])}, "offset_m": float(off),
-                      "contrast": float(contrast) if math.isfinite(contrast) else None,
-                      "line": clip_line(point, direction, bounds), "_level": med + 0.5 * excess,
-                      "_contrast": contrast, "length_m": float(length)})
-        keep &= np.abs(sb - sk) > max(thickness, h)
+                      "contrast": float(contrast) if math.isfinite(contrast) else None, "line": line,
+                      "length_m": float(length), "_contrast": contrast})
     # the primary band is the one of largest contrast; the others must reach a fraction of it
     bands.sort(key=lambda b: -b["_contrast"])
     ratios = [b["_contrast"] / bands[0]["_contrast"] for b in bands[1:]] \
         if bands and 0 < bands[0]["_contrast"] < math.inf else []
     left_out = [r for r in ratios if r < SECONDARY_CONTRAST]
     bands = [b for b in bands if b["_contrast"] >= SECONDARY_CONTRAST * bands[0]["_contrast"]] if bands else []
-    pat = pattern(bands, x, y, g, bounds)
     for b in bands:
-        del b["_level"], b["_contrast"]
+        del b["_contrast"]
+    _end_kinds(bands, grid, ok, (float(y.min()), float(y.max())))
     out = {"detected": bool(bands), "count": len(bands)}
     first = bands[0] if bands else {}
-    for key in ("inclination_deg", "direction_deg", "thickness_m", "thickness_d", "position", "offset_m",
-                "contrast", "line"):
+    for key in BAND_KEYS:
         out[key] = first.get(key)
     out["bands"] = bands
     # how near the count came to another: the strongest candidate the secondary threshold left out
     out["left_out_contrast_ratio"] = float(max(left_out)) if left_out else None
-    out.update(pat)
+    out.update(pattern(bands, (xs[0], xs[-1], ys[0], ys[-1])))
     return out
 
 
-def _full_contrast(x, y, g, alpha, s_centre, thickness, h) -> float:
-    """The contrast of the band of direction ``alpha`` (deg) centred at ``s_centre`` in the
-    profile over all nodes: the largest bin within half a thickness of the centre over the
-    profile's median, minus 1 (a band found after another's nodes were removed is measured on
-    the same nodes as the first, so their contrasts compare)."""
-    s, mean, valid = profile(x, y, g, alpha, h)
+def _stretch_contrast(x, y, g, alpha, s_centre, thickness, h, t0, t1) -> float:
+    """The contrast of the band of direction ``alpha`` (deg) centred at ``s_centre`` between t0
+    and t1 along it, in the profile of all nodes of that stretch: the largest bin within half a
+    thickness of the centre over the profile's median, minus 1 (a band found after another's
+    nodes were removed is measured on the same nodes as the first, so their contrasts compare)."""
+    s, t = _coords(x, y, alpha)
+    sel = (t >= t0) & (t <= t1)
+    sb, mean, valid = profile(x[sel], y[sel], g[sel], alpha, h)
     med = float(np.median(mean[valid]))
-    near = valid & (np.abs(s - s_centre) <= max(0.5 * thickness, h))
+    near = valid & (np.abs(sb - s_centre) <= max(0.5 * thickness, h))
     if not np.any(near) or not med > 0:
         return math.inf if med <= 0 else 0.0
     return float(np.max(mean[near])) / med - 1.0
@@ -303,51 +535,60 @@ def _intersection(b1: dict, b2: dict):
     return p1 + t[0] * d1
 
 
-def _arms(b: dict, x, y, g, at, clear: float) -> int:
-    """How many arms (0-2) of band ``b`` continue past the point ``at`` on its centre line: the
-    nodes within half a thickness of the line, from ``clear`` (m, clear of the other band) past
-    ``at`` on each side, whose mean strain reaches :data:`ARM_LEVEL` of the band's half-height
-    level, along at least :data:`ARM_MIN_THICKNESSES` thicknesses."""
-    a = math.radians(b["direction_deg"])
-    t = math.cos(a) * (x - at[0]) + math.sin(a) * (y - at[1])
-    s = -math.sin(a) * (x - at[0]) + math.cos(a) * (y - at[1])
-    w = b["thickness_m"]
-    near = np.abs(s) <= 0.5 * w
-    count = 0
-    for side in (t > clear, t < -clear):
-        sel = near & side
-        if np.count_nonzero(sel) and np.ptp(t[sel]) >= ARM_MIN_THICKNESSES * w and \
-                float(np.mean(g[sel])) >= ARM_LEVEL * b["_level"]:
-            count += 1
-    return count
+def _along(b: dict, at) -> tuple[float, float, float]:
+    """(t of ``at``, t0, t1) along band ``b``'s centre line (m, from its ``line``'s first end)."""
+    (ax_, ay), (bx, by) = b["line"]
+    d = np.array([bx - ax_, by - ay])
+    length = float(np.linalg.norm(d))
+    return float((np.asarray(at) - (ax_, ay)) @ d) / max(length, 1e-300), 0.0, length
 
 
-def pattern(bands: list, x, y, g, bounds) -> dict:
-    """The pattern of the (up to two) strongest bands: ``pattern`` ("single", "X": two bands
-    crossing, each continuing past the intersection; "V": two bands meeting, at least one
-    stopping there; "parallel": centre lines that do not meet inside the specimen; None with no
-    band), ``conjugate`` (two bands leaning to opposite sides of the vertical, one rising to the
-    right and one to the left), ``cross`` (the X), ``intersection`` {"x", "y"} (m, inside the
-    specimen, else None) and ``angle_between_deg`` (the acute angle between the two lines)."""
-    out = {"pattern": None, "conjugate": None, "cross": None, "intersection": None, "angle_between_deg": None}
+def pattern(bands: list, bounds) -> dict:
+    """The pattern of the (up to two) strongest bands (each with ``line`` and ``ends``):
+    ``pattern`` ("single"; "cross": two bands crossing, each going on past the point where they
+    meet; "meet": two bands that touch where at least one of them ends, a V, a Y or a wedge at a
+    platen; "parallel": two bands that do not touch and whose lines do not meet inside the grid
+    ``bounds`` (x0, x1, y0, y1); "apart": two that do not touch though their lines meet inside;
+    None with no band), ``shape`` ("X", "Y": one goes on past the point, the other ends there,
+    "V": both end there; None otherwise), ``meet_at`` (where a V's or Y's meeting point is:
+    "platen" or "membrane" when an end there is at that boundary, else "inside"), ``wedge``
+    (a V at a platen), ``conjugate`` (two bands leaning to opposite sides of the vertical, one
+    rising to the right and one to the left), ``cross`` (the X), ``intersection`` {"x", "y"}
+    (m, where the centre lines meet when the bands touch, else None) and ``angle_between_deg``
+    (the acute angle between the two lines)."""
+    out = {"pattern": None, "shape": None, "meet_at": None, "wedge": None, "conjugate": None, "cross": None,
+           "intersection": None, "angle_between_deg": None}
     if not bands:
         return out
     if len(bands) == 1:
-        out.update(pattern="single", conjugate=False, cross=False)
+        out.update(pattern="single", conjugate=False, cross=False, wedge=False)
         return out
     b1, b2 = bands[0], bands[1]
     d = abs(b1["direction_deg"] - b2["direction_deg"]) % 180.0
     out["angle_between_deg"] = float(min(d, 180.0 - d))
     out["conjugate"] = bool((b1["direction_deg"] - 90.0) * (b2["direction_deg"] - 90.0) < 0)
+    out.update(cross=False, wedge=False)
     at = _intersection(b1, b2)
-    x0, x1, y0, y1 = bounds
-    if at is None or not (x0 <= at[0] <= x1 and y0 <= at[1] <= y1):
-        out.update(pattern="parallel", cross=False)
+    reach = b1["thickness_m"] + b2["thickness_m"]   # the two footprints overlap within this
+    spans = [_along(b, at) for b in (b1, b2)] if at is not None else []
+    if at is None or not all(t0 - reach <= t <= t1 + reach for t, t0, t1 in spans):
+        x0, x1, y0, y1 = bounds
+        inside = at is not None and x0 <= at[0] <= x1 and y0 <= at[1] <= y1
+        out["pattern"] = "apart" if inside else "parallel"
         return out
     out["intersection"] = {"x": float(at[0]), "y": float(at[1])}
-    # along one band, the other covers |t| < (its thickness / sin + this thickness / tan) / 2
+    # an arm goes on past the point when it reaches beyond the other band's footprint (its
+    # thickness either side, over sin of the angle between them) by at least its own thickness
     sin = max(math.sin(math.radians(out["angle_between_deg"])), 0.3)
-    clear = (b1["thickness_m"] + b2["thickness_m"]) / sin
-    crosses = _arms(b1, x, y, g, at, clear) == 2 and _arms(b2, x, y, g, at, clear) == 2
-    out.update(pattern="X" if crosses else "V", cross=bool(crosses))
+    arms, near_ends = [], []
+    for b, o, (t, t0, t1) in ((b1, b2, spans[0]), (b2, b1, spans[1])):
+        clear = o["thickness_m"] / sin + b["thickness_m"]
+        arms.append(int(t1 - t > clear) + int(t - t0 > clear))
+        near_ends.append(b["ends"][0] if t - t0 < t1 - t else b["ends"][1])
+    shape = "X" if min(arms) == 2 else "Y" if max(arms) == 2 else "V"
+    at_ends = [k for k, a in zip(near_ends, arms) if a < 2]
+    meet_at = None if shape == "X" else "platen" if "platen" in at_ends else \
+        "membrane" if "membrane" in at_ends else "inside"
+    out.update(pattern="cross" if shape == "X" else "meet", shape=shape, meet_at=meet_at, cross=shape == "X",
+               wedge=shape == "V" and meet_at == "platen")
     return out

@@ -6,7 +6,8 @@ that differ in ``generate.seed``, say).  :func:`collect` reads the finished runs
 directories (run directories, or a sweep's directory: its ``runs/``), :func:`statistics` gives
 the distributions, :func:`write` the files of ``biax report --ensemble``:
 
-* the band count (how many runs have 0, 1, 2 bands) and pattern (single, X, V, parallel);
+* the band count (how many runs have 0, 1, 2 bands), pattern (single, cross, meet, parallel, apart)
+  and shape (X, Y, V), the wedges (a V meeting at a platen) and the half-bands;
 * the inclination from sigma_3 (the horizontal, :func:`band.inclination`), of the primary band
   of each run and of all bands: mean, sample standard deviation (ddof 1), extremes;
 * the thickness in d50 (:func:`d50`) and in mean diameters;
@@ -214,6 +215,12 @@ def statistics(members: list[Member]) -> dict:
         "pattern": dict(sorted(pattern.items())),
         "conjugate": sum(bool(sb.get("conjugate")) for sb in two),
         "cross": sum(bool(sb.get("cross")) for sb in two),
+        "shape": {k: sum(sb.get("shape") == k for sb in two) for k in ("X", "Y", "V")},
+        "wedge": sum(bool(sb.get("wedge")) for sb in two),
+        "half_bands": sum(bool(b.get("half")) for sb in sbs for b in (sb.get("bands") or [])),
+        # bands within NEAR_THRESHOLD of the shortest band the detection takes (its length hangs on it)
+        "near_length": sum(b.get("length_m") is not None and b["length_m"] < NEAR_THRESHOLD * B.MIN_LENGTH_WIDTHS *
+                           (m.bounds[1] - m.bounds[0]) for m in members if m.bounds for b in _bands(m)),
         "two_bands": len(two),
         "angle_between_deg": describe(sb.get("angle_between_deg") for sb in two),
         "second_contrast_ratio": describe(ratios),
@@ -348,6 +355,9 @@ def summary_table(st: dict) -> list[str]:
         ("band count (runs with 0 / 1 / 2 bands)", _counts(st["band_count"])),
         ("pattern", _counts(st["pattern"])),
         ("two-band runs: conjugate / crossing (X)", f"{st['conjugate']} / {st['cross']} of {st['two_bands']}"),
+        ("two-band runs: X / Y / V", " / ".join(str(st["shape"][k]) for k in ("X", "Y", "V"))),
+        ("wedges (a V meeting at a platen)", str(st["wedge"])),
+        ("half-bands (a band not running boundary to boundary)", str(st["half_bands"])),
         ("angle between two bands (deg)", _pm(st["angle_between_deg"])),
         ("second band's contrast over the primary's", _pm(st["second_contrast_ratio"], ".2f")),
         ("left-out candidate's contrast over the primary's", _pm(st["left_out_contrast_ratio"], ".2f")),
@@ -454,12 +464,8 @@ def figure_bands(members: list[Member], path: Path, title: str) -> Path:
             continue
         mx, my = 0.5 * (m.bounds[0] + m.bounds[1]), 0.5 * (m.bounds[2] + m.bounds[3])
         for k, b in enumerate(_bands(m)):
-            a = math.radians(b["direction_deg"])
-            p = (b["position"]["x"] - mx + cx, b["position"]["y"] - my + cy)
-            line = B.clip_line(p, (math.cos(a), math.sin(a)), ref.bounds)
-            if line is None:
-                continue
-            ln = np.asarray(line) * MM
+            # the band's centre segment, moved with its run's centre onto the reference outline
+            ln = (np.asarray(b["line"]) + [cx - mx, cy - my]) * MM
             ax.plot(ln[:, 0], ln[:, 1], "-" if k == 0 else "--", color=colours(i % colours.N), lw=1.6, alpha=0.8,
                     label=m.name if k == 0 else None)
             nb += 1
@@ -496,13 +502,11 @@ def figure_fields(members: list[Member], path: Path, title: str) -> Path:
                               shading="nearest", rasterized=True)
         bounds = (f["x"][0], f["x"][-1], f["y"][0], f["y"][-1])
         for k, b in enumerate(_bands(m)):
-            a = math.radians(b["direction_deg"])
-            line = B.clip_line((b["position"]["x"], b["position"]["y"]), (math.cos(a), math.sin(a)), bounds)
-            if line is not None:
-                ln = np.asarray(line) * MM
-                ax.plot(ln[:, 0], ln[:, 1], "-" if k == 0 else "--", color="c", lw=1.0)
+            ln = np.asarray(b["line"]) * MM   # the band's centre segment, end to end
+            ax.plot(ln[:, 0], ln[:, 1], "-" if k == 0 else "--", color="c", lw=1.0)
         n = len(_bands(m))
-        ax.set_title(f"{m.name}: {n} band{'s' if n != 1 else ''}", fontsize=8)
+        shape = (m.summary.get("shear_band") or {}).get("shape")
+        ax.set_title(f"{m.name}: {n} band{'s' if n != 1 else ''}{', ' + shape if shape else ''}", fontsize=8)
         ax.set_aspect("equal")
         ax.tick_params(labelsize=6)
     for ax in list(axes.flat)[len(shown):]:

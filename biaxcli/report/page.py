@@ -420,8 +420,10 @@ def page(summary: dict, written: dict, a: Analysis) -> str:
     sb = s["shear_band"]
     L += ["## Shear band", ""]
     if sb.get("detected"):
-        shape = {"single": "one band", "X": "two bands crossing (an X)", "V": "two bands meeting (a V)",
-                 "parallel": "two bands that do not meet"}.get(sb.get("pattern"), f"{sb['count']} band(s)")
+        shape = {"single": "one band", "cross": "two bands crossing (an X)",
+                 "meet": "two bands meeting (a " + str(sb.get("shape")) + (", a wedge at a platen" if sb.get("wedge") else "")
+                 + ")", "parallel": "two bands that do not meet", "apart": "two bands apart"}.get(
+                     sb.get("pattern"), f"{sb['count']} band(s)")
         L += [f"{shape[0].upper() + shape[1:]}{', conjugate' if sb.get('conjugate') else ''}, detected in the "
               f"{sb.get('field', 'local shear strain')}"
               f"{'; the primary band (below) is the one of largest contrast' if sb['count'] > 1 else ''}.", "",
