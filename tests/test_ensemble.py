@@ -31,15 +31,19 @@ D50 = 1e-3
 
 def fake_band(inclination: float, thickness_d50: float, rising: bool = True, contrast: float = 1.0) -> dict:
     direction = inclination if rising else 180.0 - inclination
+    a = math.radians(direction)
+    line = [[0.05 - 0.05 * math.cos(a), 0.1 - 0.05 * math.sin(a)], [0.05 + 0.05 * math.cos(a), 0.1 + 0.05 * math.sin(a)]]
     return {"inclination_deg": inclination, "direction_deg": direction, "thickness_m": thickness_d50 * D50,
-            "thickness_d": thickness_d50 * 0.9, "position": {"x": 0.05, "y": 0.1}, "contrast": contrast}
+            "thickness_d": thickness_d50 * 0.9, "position": {"x": 0.05, "y": 0.1}, "contrast": contrast,
+            "line": line, "length_m": 0.1, "ends": ["platen", "membrane"], "half": False}
 
 
 def fake_member(k: int, phi=40.0, psi=10.0, peak=True, residual=30.0, second=None) -> E.Member:
     bands = [fake_band(ANGLES[k], 8.0 + k)]
     if second is not None:
         bands.append(fake_band(second, 10.0, rising=False, contrast=0.25))
-    sb = {"count": len(bands), "bands": bands, "pattern": "single" if len(bands) == 1 else "X",
+    sb = {"count": len(bands), "bands": bands, "pattern": "single" if len(bands) == 1 else "cross",
+          "shape": None if len(bands) == 1 else "X", "wedge": False,
           "conjugate": len(bands) == 2, "cross": len(bands) == 2,
           "angle_between_deg": None if second is None else 180.0 - ANGLES[k] - second}
     sb.update(band_angles(phi, psi))
@@ -70,7 +74,8 @@ def test_statistics_give_the_known_mean_sd_and_counts(family):
     allb = st["inclination_all_deg"]
     assert allb["n"] == 9 and allb["mean"] == pytest.approx((sum(ANGLES) + 58.0) / 9)
     assert st["band_count"] == {"1": 7, "2": 1}
-    assert st["pattern"] == {"X": 1, "single": 7}
+    assert st["pattern"] == {"cross": 1, "single": 7}
+    assert st["shape"] == {"X": 1, "Y": 0, "V": 0} and st["wedge"] == 0
     assert (st["two_bands"], st["conjugate"], st["cross"]) == (1, 1, 1)
     assert st["second_contrast_ratio"]["mean"] == pytest.approx(0.25) and st["near_threshold"] == 1
     assert st["left_out_contrast_ratio"]["n"] == 0

@@ -37,22 +37,19 @@ boundary to boundary, or be a half-band that ends at a platen, at a membrane or 
    bands form a :func:`pattern`: ``cross`` (X), ``meet`` (Y or V, with ``wedge`` a V at a
    platen), ``parallel`` or ``apart``.
 
-Thresholds and where they come from (the noise model of tests/test_report_band.py, measured on
-the band study's runs: log-normal background, median about 0.012, log sd 0.78, correlated over
-1.2 w; bands of strain about 1, 10-14 d thick):
+Thresholds and where they come from (the noise model of tests/test_report_band.py, taken from
+the band study's fields; the figures are in docs/report.md, "Band detection"):
 
-* SEARCH_SIGMAS = 6: the level a background node rarely reaches (the lower-quartile sigma
-  under-reads a log-normal's upper tail);
-* MIN_RUN_SIGMAS = 5000: 2.5 x the largest run found in 30 noise-only fields of that model
-  (1,400-1,900); band runs in the study's 16 specimens hold 9,000-130,000, the leftovers after
-  their bands 300-4,900;
-* GAP_WIDTHS = 2.35 (the Gaussian kernel's FWHM); MIN_THICKNESS_WIDTHS = 2 (a narrower peak
-  than the kernel's own spread is an artefact); LOCALISATION_RATIO = 1 (peak at least twice the
-  background);
-* MIN_LENGTH_WIDTHS = 0.25: an arm from a V's apex at the platen a quarter width from the
-  membrane, at 45 deg, is 0.35 W; a corner concentration over a few diameters is shorter;
-* EXTENT_LEVEL = 0.25: the centre strip's mean of a Gaussian band is 0.76 of its peak, and the
-  band's own scatter (log sd 0.35) dips it below half height over short stretches.
+* SEARCH_SIGMAS: a level that a background node rarely reaches (the lower-quartile sigma
+  under-reads a log-normal's upper tail, hence more than 3);
+* MIN_RUN_SIGMAS: a few times the largest run that fields of the noise model alone hold;
+* GAP_WIDTHS = 2.35, the Gaussian kernel's FWHM (a shorter dip is not resolved);
+  MIN_THICKNESS_WIDTHS = 2 (a peak narrower than the kernel's own spread is an artefact);
+  LOCALISATION_RATIO = 1 (the peak at least twice its profile's median);
+* MIN_LENGTH_WIDTHS = 0.25: an arm from a V's apex on the platen a quarter width from the
+  membrane, at 45 deg, is 0.35 W long; a corner concentration over a few diameters is shorter;
+* EXTENT_LEVEL = 0.25: a Gaussian band's centre strip averages 0.76 of its peak, and the band's
+  own scatter dips it below half height over short stretches, so its ends are taken at a quarter.
 
 The thickness is resolved for bands wider than about three kernel widths; a thinner band reads
 as about 2.4 kernel widths (the FWHM of the kernel itself).  The inclination is reported from
