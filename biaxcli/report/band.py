@@ -405,7 +405,7 @@ def _end_kinds(bands, grid, inside, ylim) -> None:
                 kind = "band"
             kinds.append(kind or "inside")
         b["ends"] = kinds
-        b["half"] = not all(k in ("platen", "membrane") for k in kinds)
+        b["half"] = not all(k in ("platen", "membrane") for k in kinds)   # and :func:`pattern`'s arms
 
 
 def _empty() -> dict:
@@ -583,6 +583,8 @@ def pattern(bands: list, bounds) -> dict:
         arms.append(int(t1 - t > clear) + int(t - t0 > clear))
         near_ends.append(b["ends"][0] if t - t0 < t1 - t else b["ends"][1])
     shape = "X" if min(arms) == 2 else "Y" if max(arms) == 2 else "V"
+    for b, a in zip((b1, b2), arms):   # an arm of a V, or a Y's branch, is a half-band
+        b["half"] = bool(b["half"] or (shape != "X" and a < 2))
     at_ends = [k for k, a in zip(near_ends, arms) if a < 2]
     meet_at = None if shape == "X" else "platen" if "platen" in at_ends else \
         "membrane" if "membrane" in at_ends else "inside"
