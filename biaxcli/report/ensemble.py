@@ -357,7 +357,7 @@ def summary_table(st: dict) -> list[str]:
         ("two-band runs: conjugate / crossing (X)", f"{st['conjugate']} / {st['cross']} of {st['two_bands']}"),
         ("two-band runs: X / Y / V", " / ".join(str(st["shape"][k]) for k in ("X", "Y", "V"))),
         ("wedges (a V meeting at a platen)", str(st["wedge"])),
-        ("half-bands (a band not running boundary to boundary)", str(st["half_bands"])),
+        ("half-bands (an arm of a V, a Y's branch, a band ending inside)", str(st["half_bands"])),
         ("angle between two bands (deg)", _pm(st["angle_between_deg"])),
         ("second band's contrast over the primary's", _pm(st["second_contrast_ratio"], ".2f")),
         ("left-out candidate's contrast over the primary's", _pm(st["left_out_contrast_ratio"], ".2f")),
