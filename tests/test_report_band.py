@@ -88,7 +88,6 @@ def test_a_single_band_at_several_angles(direction, seed):
     assert found["half"] is False and all(e in ("platen", "membrane") for e in found["ends"])
 
 
-@pytest.mark.xfail(strict=True, reason="the second band of the X is found as a half-band or missed since the profile-sigma test was dropped (work left, docs/report.md)")
 def test_two_crossing_bands_are_both_found_as_a_cross():
     g = field([(58.0, 1.0, CENTRE, None), (122.0, 0.8, CENTRE, None)], seed=3)
     found = detect(g)
@@ -104,7 +103,7 @@ def test_two_crossing_bands_are_both_found_as_a_cross():
         assert b["thickness_m"] == pytest.approx(THICK, abs=2.35 * D)
 
 
-@pytest.mark.xfail(strict=True, reason="each arm's direction is pulled 3-5 deg towards the other arm near the apex by the centre-line fit (work left)")
+@pytest.mark.xfail(strict=True, reason="arm 58 deg read as 53.3 even with the centre line refitted away from the apex (_refit_arms): seed 7 of this arm alone reads 62.9, so the short fit's own scatter, not only the other arm's pull (work left)")
 def test_a_wedge_of_two_half_bands_meeting_at_a_platen():
     """Two half-bands going up from one point on the bottom platen to the membranes (a V, as 5 of
     the 8 band-study specimens without an imperfection form): both found, each with its angle,
@@ -125,7 +124,7 @@ def test_a_wedge_of_two_half_bands_meeting_at_a_platen():
     assert found["intersection"]["y"] == pytest.approx(apex[1], abs=4 * D)
 
 
-@pytest.mark.xfail(strict=True, reason="the branch's direction is pulled towards the main band by the centre-line fit near the junction (work left)")
+@pytest.mark.xfail(strict=True, reason="branch 125 deg read as 122.5 (was 119.9) with the centre line refitted away from the junction (_refit_arms); still outside 2 deg (work left)")
 def test_a_band_with_a_branch_is_a_y():
     """A band across the specimen and a branch that starts on it and runs up to the membrane."""
     g = field([(55.0, 1.0, CENTRE, None), (125.0, 0.8, CENTRE, -1)], seed=6)

@@ -8,7 +8,9 @@ boundary to boundary, or be a half-band that ends at a platen, at a membrane or 
 
 1. background (:func:`_background`): the median and sigma of the strain outside the bands, read
    from the 10th and 25th percentiles of the nodes as those of a normal distribution (bands can
-   hold half the nodes); the search level is that median + :data:`SEARCH_SIGMAS` sigma;
+   hold half the nodes); the search level is that median + :data:`SEARCH_SIGMAS` sigma; both
+   re-read from the nodes left after a band's footprint is removed (the first band's flanks lift
+   the quantiles: an X's second band was measured against a sigma five times the noise's);
 2. search (:func:`_search`): for every direction (:data:`ANGLE_STEP` deg, then
    :data:`ANGLE_REFINE` around the best), the nodes binned h across and h along the lines, summed
    across a strip of :data:`MIN_THICKNESS_WIDTHS` w (the thinnest band); along each strip the
@@ -22,7 +24,9 @@ boundary to boundary, or be a half-band that ends at a platen, at a membrane or 
    median, centre midway between those points; the extent along the line where the centre strip
    holds strain above median + :data:`EXTENT_LEVEL` x the peak's excess (with the same gap rule):
    the band's end points; the direction refined by a straight-line fit through the centre line
-   over that extent; :data:`REFINE_PASSES` passes;
+   over that extent; :data:`REFINE_PASSES` passes; once two bands are found that touch, each
+   one's centre line is refitted (:func:`_refit_arms`) without the part of its stretch within
+   :func:`_clearance` of where they meet, where the other's strain pulls it toward the other;
 4. accept: localised (peak over median above :data:`LOCALISATION_RATIO` x median), at least
    :data:`MIN_THICKNESS_WIDTHS` w thick, else the search stops.  A run shorter than
    :data:`MIN_LENGTH_WIDTHS` of the specimen's width (a corner strip), or whose profile does not
@@ -78,6 +82,7 @@ MAX_CANDIDATES = 6
 MIN_RUN_SIGMAS = 5000.0
 GAP_WIDTHS = 2.35
 EXTENT_LEVEL = 0.25
+ARM_PASSES = 10
 
 
 def profile(x: np.ndarray, y: np.ndarray, g: np.ndarray, alpha_deg: float, h: float):
@@ -268,19 +273,25 @@ def _extent(x, y, g, alpha, s_centre, thickness, level, h, gap):
     return lo + j0[0] * h, lo + (j1[0] + 1) * h
 
 
-def _refine(x, y, g, alpha, s_centre, thickness, background, h, t0, t1) -> float:
+def _refine(x, y, g, alpha, s_centre, thickness, background, h, t0, t1, away=None, line=False):
     """The band's direction (deg) from its centre line between t0 and t1 along it: in stations
     one thickness long (at least 4 node spacings), the centroid across it of the strain above
     the background within a thickness of the centre; a weighted straight-line fit through the
     centroids of the stations whose window lies wholly in the specimen (the ends, cut by its
     edges, left out) turns ``alpha`` by its slope.  (The profile's peak alone is flat within about
-    thickness / length of the true direction.)"""
+    thickness / length of the true direction.)  ``away`` = (t m, r m): leave out the nodes within
+    r along the line of t (where another band meets this one, whose strain pulls the centroids
+    toward it).  With ``line``: (alpha, s centre of the fitted line in the new direction's axes)."""
     s, t = _coords(x, y, alpha)
     near = (np.abs(s - s_centre) < 0.5 * thickness) & (t >= t0) & (t <= t1)
+    if away is not None:
+        near &= np.abs(t - away[0]) > away[1]
+    same = (alpha, s_centre) if line else alpha
     w = np.where(near, np.maximum(g - background, 0.0), 0.0)
     if not np.any(w > 0):
-        return alpha
-    step = max(thickness, 4.0 * h)
+        return same
+    # stations of 4 node spacings where part of the stretch is left out (an arm's few stations)
+    step = 4.0 * h if away is not None else max(thickness, 4.0 * h)
     st = np.floor((t - t.min()) / step).astype(np.int64)
     W = np.bincount(st, weights=w)
     # only stations whose window lies wholly in the specimen: one cut by its edge (the band's
@@ -288,16 +299,22 @@ def _refine(x, y, g, alpha, s_centre, thickness, background, h, t0, t1) -> float
     nodes = np.bincount(st, weights=near.astype(float))
     keep = (nodes >= 0.95 * nodes.max()) & (W > 0)
     if np.count_nonzero(keep) < 3:
-        return alpha
+        return same
     tc = np.bincount(st, weights=w * t)[keep] / W[keep]
     sc = np.bincount(st, weights=w * s)[keep] / W[keep]
     wk = W[keep]
     tm, sm = np.average(tc, weights=wk), np.average(sc, weights=wk)
     den = float(np.sum(wk * (tc - tm) ** 2))
     if not den > 0:
-        return alpha
+        return same
     slope = float(np.sum(wk * (tc - tm) * (sc - sm)) / den)
-    return alpha + math.degrees(math.atan(slope))   # not wrapped: t0, t1 keep their sense
+    new = alpha + math.degrees(math.atan(slope))   # not wrapped: t0, t1 keep their sense
+    if not line:
+        return new
+    (dx, dy), (nx, ny) = _axes(alpha)
+    (_, _), (mx, my) = _axes(new)
+    px, py = tm * dx + sm * nx, tm * dy + sm * ny   # the fitted line's centroid (m)
+    return new, mx * px + my * py
 
 
 def _measure(x, y, g, alpha, t0, t1, h):
@@ -449,13 +466,14 @@ def detect(grid, shear: np.ndarray, inside: np.ndarray, mean_diameter: float, wi
     # or a notch at the membrane moves it little)
     rows = np.count_nonzero(ok, axis=1)
     span = float(np.median(rows[rows > 0])) * grid.dx
-    background, sigma = _background(g)
-    level = background + SEARCH_SIGMAS * sigma
-    bands, excluded = [], []
+    found, excluded = [], []
     keep = np.ones(x.size, dtype=bool)
     for _ in range(MAX_CANDIDATES):
-        if len(bands) == MAX_BANDS or np.count_nonzero(keep) < 25:
+        if len(found) == MAX_BANDS or np.count_nonzero(keep) < 25:
             break
+        # the background of the nodes left: a band found and removed no longer lifts it
+        background, sigma = _background(g[keep])
+        level = background + SEARCH_SIGMAS * sigma
         c = _candidate(x[keep], y[keep], g[keep], sigma, level, h, width, excluded)
         if c is None or c["thickness"] < MIN_THICKNESS_WIDTHS * width:
             break
@@ -473,6 +491,12 @@ def detect(grid, shear: np.ndarray, inside: np.ndarray, mean_diameter: float, wi
         # the band's footprint: its centre segment widened by a thickness each way (removed before
         # the next search, so that the next candidate is another band)
         keep &= ~((np.abs(s - sk) <= max(thickness, h)) & (t >= t0 - thickness) & (t <= t1 + thickness))
+        found.append(c)
+    _refit_arms(found, x, y, g, h)
+    bands = []
+    for c in found:
+        alpha, sk, t0, t1, thickness = c["alpha"], c["s"], c["t0"], c["t1"], c["thickness"]
+        (dx, dy), (nx, ny) = _axes(alpha)
         contrast = _stretch_contrast(x, y, g, alpha, sk, thickness, h, t0, t1)
         off = sk - (nx * cx + ny * cy)
         point = (cx + off * nx, cy + off * ny)
@@ -483,7 +507,7 @@ def detect(grid, shear: np.ndarray, inside: np.ndarray, mean_diameter: float, wi
                       "thickness_m": thickness, "thickness_d": thickness / mean_diameter,
                       "position": {"x": float(point[0]), "y": float(point[1])}, "offset_m": float(off),
                       "contrast": float(contrast) if math.isfinite(contrast) else None, "line": line,
-                      "length_m": float(length), "_contrast": contrast})
+                      "length_m": float(t1 - t0), "_contrast": contrast})
     # the primary band is the one of largest contrast; the others must reach a fraction of it
     bands.sort(key=lambda b: -b["_contrast"])
     ratios = [b["_contrast"] / bands[0]["_contrast"] for b in bands[1:]] \
@@ -502,6 +526,62 @@ def detect(grid, shear: np.ndarray, inside: np.ndarray, mean_diameter: float, wi
     out["left_out_contrast_ratio"] = float(max(left_out)) if left_out else None
     out.update(pattern(bands, (xs[0], xs[-1], ys[0], ys[-1])))
     return out
+
+
+def _clearance(thickness, other_thickness, angle_deg) -> float:
+    """How far (m) along a band from the point where it meets another, of ``other_thickness``
+    crossing it at ``angle_deg``, the other's strain still reaches into its own strip: the other's
+    footprint (its thickness either side, over sin of the angle) and its own thickness."""
+    return other_thickness / max(math.sin(math.radians(angle_deg)), 0.3) + thickness
+
+
+def _refit_arms(found, x, y, g, h) -> None:
+    """For two candidates (dicts of :func:`_candidate`) that touch, each one's centre line
+    refitted (:func:`_refine`, :data:`REFINE_PASSES` passes) on the nodes of its stretch farther
+    than :func:`_clearance` from where the two meet: near that point the other band's strain lies
+    in its strip and pulls its direction toward the other by a few degrees.  In place: alpha, s,
+    t0 and t1 (the end points projected on the new line)."""
+    if len(found) < 2:
+        return
+    b1, b2 = found[0], found[1]
+    at = _line_intersection(b1["alpha"], b1["s"], b2["alpha"], b2["s"])
+    if at is None:
+        return
+    d = abs(b1["alpha"] - b2["alpha"]) % 180.0
+    angle = min(d, 180.0 - d)
+    reach = b1["thickness"] + b2["thickness"]
+    for b in (b1, b2):
+        (dx, dy), _ = _axes(b["alpha"])
+        if not b["t0"] - reach <= dx * at[0] + dy * at[1] <= b["t1"] + reach:
+            return   # they do not touch
+    refits = []
+    for b, o in ((b1, b2), (b2, b1)):
+        alpha, sk = b["alpha"], b["s"]
+        (dx, dy), (nx, ny) = _axes(alpha)
+        ends = [(tt * dx + sk * nx, tt * dy + sk * ny) for tt in (b["t0"], b["t1"])]
+        r = _clearance(b["thickness"], o["thickness"], angle)
+        for _ in range(ARM_PASSES):   # each pass recovers part of the error (the strip cuts the band)
+            (dx, dy), _ = _axes(alpha)
+            t0, t1 = sorted(dx * px + dy * py for px, py in ends)
+            last = alpha
+            alpha, sk = _refine(x, y, g, alpha, sk, b["thickness"], b["med"], h, t0, t1,
+                                away=(dx * at[0] + dy * at[1], r), line=True)
+            if abs(alpha - last) < ANGLE_REFINE:
+                break
+        (dx, dy), _ = _axes(alpha)
+        refits.append((alpha, sk, *(dx * px + dy * py for px, py in ends)))
+    for b, (alpha, sk, t0, t1) in zip((b1, b2), refits):
+        b.update(alpha=alpha, s=sk, t0=t0, t1=t1)
+
+
+def _line_intersection(a1, s1, a2, s2):
+    """(x, y) m where the lines {n(a) . p = s} of directions a1, a2 (deg) meet; None if parallel."""
+    (_, _), n1 = _axes(a1)
+    (_, _), n2 = _axes(a2)
+    m = np.array([n1, n2])
+    if abs(np.linalg.det(m)) < 1e-9:
+        return None
+    return np.linalg.solve(m, [s1, s2])
 
 
 def _stretch_contrast(x, y, g, alpha, s_centre, thickness, h, t0, t1) -> float:
