@@ -103,7 +103,7 @@ def test_two_crossing_bands_are_both_found_as_a_cross():
         assert b["thickness_m"] == pytest.approx(THICK, abs=2.35 * D)
 
 
-@pytest.mark.xfail(strict=True, reason="arm 58 deg read as 53.3 even with the centre line refitted away from the apex (_refit_arms): seed 7 of this arm alone reads 62.9, so the short fit's own scatter, not only the other arm's pull (work left)")
+@pytest.mark.xfail(strict=True, reason="arms read 54.6 and 119.9 deg (58, 122) with the refit away from the apex; over seeds 20-35 the median arm error is 2.5-2.8 deg (scripts/band_thresholds.py notes): still a defect of the segment fit, not a tolerance (work left)")
 def test_a_wedge_of_two_half_bands_meeting_at_a_platen():
     """Two half-bands going up from one point on the bottom platen to the membranes (a V, as 5 of
     the 8 band-study specimens without an imperfection form): both found, each with its angle,
@@ -124,7 +124,7 @@ def test_a_wedge_of_two_half_bands_meeting_at_a_platen():
     assert found["intersection"]["y"] == pytest.approx(apex[1], abs=4 * D)
 
 
-@pytest.mark.xfail(strict=True, reason="branch 125 deg read as 122.5 (was 119.9) with the centre line refitted away from the junction (_refit_arms); still outside 2 deg (work left)")
+@pytest.mark.xfail(strict=True, reason="branch reads 121.4 deg (125) with the refit away from the junction; over seeds 20-35 the median branch error is 2.5 deg: still a defect of the segment fit (work left)")
 def test_a_band_with_a_branch_is_a_y():
     """A band across the specimen and a branch that starts on it and runs up to the membrane."""
     g = field([(55.0, 1.0, CENTRE, None), (125.0, 0.8, CENTRE, -1)], seed=6)

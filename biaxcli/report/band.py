@@ -24,7 +24,8 @@ boundary to boundary, or be a half-band that ends at a platen, at a membrane or 
    median, centre midway between those points; the extent along the line where the centre strip
    holds strain above median + :data:`EXTENT_LEVEL` x the peak's excess (with the same gap rule):
    the band's end points; the direction refined by a straight-line fit through the centre line
-   over that extent; :data:`REFINE_PASSES` passes; once two bands are found that touch, each
+   over that extent, repeated until the direction settles within :data:`ANGLE_REFINE` (at most
+   :data:`REFINE_PASSES` passes); once two bands are found that touch, each
    one's centre line is refitted (:func:`_refit_arms`) without the part of its stretch within
    :func:`_clearance` of where they meet, where the other's strain pulls it toward the other;
 4. accept: localised (peak over median above :data:`LOCALISATION_RATIO` x median), at least
@@ -76,13 +77,12 @@ LOCALISATION_RATIO = 1.0
 MAX_BANDS = 2
 MIN_THICKNESS_WIDTHS = 2.0
 SECONDARY_CONTRAST = 0.2
-REFINE_PASSES = 2
+REFINE_PASSES = 12
 MIN_LENGTH_WIDTHS = 0.25
 MAX_CANDIDATES = 6
 MIN_RUN_SIGMAS = 5000.0
 GAP_WIDTHS = 2.35
 EXTENT_LEVEL = 0.25
-ARM_PASSES = 10
 
 
 def profile(x: np.ndarray, y: np.ndarray, g: np.ndarray, alpha_deg: float, h: float):
@@ -290,8 +290,9 @@ def _refine(x, y, g, alpha, s_centre, thickness, background, h, t0, t1, away=Non
     w = np.where(near, np.maximum(g - background, 0.0), 0.0)
     if not np.any(w > 0):
         return same
-    # stations of 4 node spacings where part of the stretch is left out (an arm's few stations)
-    step = 4.0 * h if away is not None else max(thickness, 4.0 * h)
+    # stations of 4 node spacings: stations a thickness long left a half-band only 2-3 wholly
+    # inside the specimen, whose centroids' scatter turned the fit by 1-2 deg
+    step = 4.0 * h
     st = np.floor((t - t.min()) / step).astype(np.int64)
     W = np.bincount(st, weights=w)
     # only stations whose window lies wholly in the specimen: one cut by its edge (the band's
@@ -352,8 +353,9 @@ def _localised(m) -> bool:
 
 def _candidate(x, y, g, noise, level, h, width, excluded=()):
     """One candidate band in the nodes x, y, g: the strongest run (:func:`_search`), then
-    :data:`REFINE_PASSES` passes of measure (:func:`_measure` over its stretch), extent at its
-    half-height (:func:`_extent`) and direction (:func:`_refine`).  None when the search finds
+    passes of measure (:func:`_measure` over its stretch), extent at its half-height
+    (:func:`_extent`) and direction (:func:`_refine`) until the direction moves less than
+    :data:`ANGLE_REFINE` (at most :data:`REFINE_PASSES`).  None when the search finds
     no run or its profile is not localised; else a dict of alpha, s, t0, t1, thickness, the
     profile's excess, median and sigma."""
     window = max(1, int(round(MIN_THICKNESS_WIDTHS * width / h)))
@@ -361,17 +363,28 @@ def _candidate(x, y, g, noise, level, h, width, excluded=()):
     alpha, sk, t0, t1, score = _search(x, y, g, level, h, window, gap, excluded)
     if not score > MIN_RUN_SIGMAS * noise:
         return None
-    for it in range(REFINE_PASSES + 1):
+    def settle(alpha, t0, t1):
+        """Measure over the stretch, then its extent: (excess, med, sigma, thickness, s, closed,
+        t0, t1), None when the profile is not localised or holds no run."""
         m = _measure(x, y, g, alpha, t0, t1, h)
         if m is None or not _localised(m):
             return None
-        excess, med, sigma, thickness, sk, closed = m
-        ext = _extent(x, y, g, alpha, sk, thickness, med + EXTENT_LEVEL * excess, h, gap)
-        if ext is None:
+        ext = _extent(x, y, g, alpha, m[4], m[3], m[1] + EXTENT_LEVEL * m[0], h, gap)
+        return None if ext is None else (*m, *ext)
+
+    r = settle(alpha, t0, t1)
+    for _ in range(REFINE_PASSES):
+        if r is None:
             return None
-        t0, t1 = ext
-        if it < REFINE_PASSES:
-            alpha = _refine(x, y, g, alpha, sk, thickness, med, h, t0, t1)
+        # each pass recovers only part of the error (the strip of a thickness cuts a band that
+        # leans across it), so passes go on until the direction settles within ANGLE_REFINE
+        last, alpha = alpha, _refine(x, y, g, alpha, r[4], r[3], r[1], h, r[6], r[7])
+        r = settle(alpha, r[6], r[7])
+        if abs(alpha - last) < ANGLE_REFINE:
+            break
+    if r is None:
+        return None
+    excess, med, sigma, thickness, sk, closed, t0, t1 = r
     return {"alpha": alpha, "s": sk, "t0": t0, "t1": t1, "thickness": thickness, "excess": excess, "med": med,
             "sigma": sigma, "closed": closed}
 
@@ -530,16 +543,17 @@ def detect(grid, shear: np.ndarray, inside: np.ndarray, mean_diameter: float, wi
 
 def _clearance(thickness, other_thickness, angle_deg) -> float:
     """How far (m) along a band from the point where it meets another, of ``other_thickness``
-    crossing it at ``angle_deg``, the other's strain still reaches into its own strip: the other's
-    footprint (its thickness either side, over sin of the angle) and its own thickness."""
-    return other_thickness / max(math.sin(math.radians(angle_deg)), 0.3) + thickness
+    crossing it at ``angle_deg``, the two bands' strips (each its thickness wide) overlap: half
+    the sum of the thicknesses over sin of the angle between them (about one thickness)."""
+    return 0.5 * (thickness + other_thickness) / max(math.sin(math.radians(angle_deg)), 0.3)
 
 
 def _refit_arms(found, x, y, g, h) -> None:
     """For two candidates (dicts of :func:`_candidate`) that touch, each one's centre line
-    refitted (:func:`_refine`, :data:`REFINE_PASSES` passes) on the nodes of its stretch farther
-    than :func:`_clearance` from where the two meet: near that point the other band's strain lies
-    in its strip and pulls its direction toward the other by a few degrees.  In place: alpha, s,
+    refitted (:func:`_refine`, passes as in :func:`_candidate`) on the nodes of its stretch farther
+    than :func:`_clearance` from where the two meet, weighting only the strain above its half
+    height (the other band's flank, below it, no longer counts): near that point the other band's
+    strain lies in its strip and pulls its direction toward the other by a few degrees.  In place: alpha, s,
     t0 and t1 (the end points projected on the new line)."""
     if len(found) < 2:
         return
@@ -560,11 +574,11 @@ def _refit_arms(found, x, y, g, h) -> None:
         (dx, dy), (nx, ny) = _axes(alpha)
         ends = [(tt * dx + sk * nx, tt * dy + sk * ny) for tt in (b["t0"], b["t1"])]
         r = _clearance(b["thickness"], o["thickness"], angle)
-        for _ in range(ARM_PASSES):   # each pass recovers part of the error (the strip cuts the band)
+        for _ in range(REFINE_PASSES):   # each pass recovers part of the error (the strip cuts the band)
             (dx, dy), _ = _axes(alpha)
             t0, t1 = sorted(dx * px + dy * py for px, py in ends)
             last = alpha
-            alpha, sk = _refine(x, y, g, alpha, sk, b["thickness"], b["med"], h, t0, t1,
+            alpha, sk = _refine(x, y, g, alpha, sk, b["thickness"], b["med"] + 0.5 * b["excess"], h, t0, t1,
                                 away=(dx * at[0] + dy * at[1], r), line=True)
             if abs(alpha - last) < ANGLE_REFINE:
                 break
