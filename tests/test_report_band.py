@@ -103,7 +103,7 @@ def test_two_crossing_bands_are_both_found_as_a_cross():
         assert b["thickness_m"] == pytest.approx(THICK, abs=2.35 * D)
 
 
-@pytest.mark.xfail(strict=True, reason="arms read 54.6 and 119.9 deg (58, 122) with the refit away from the apex; over seeds 20-35 the median arm error is 2.5-2.8 deg (scripts/band_thresholds.py notes): still a defect of the segment fit, not a tolerance (work left)")
+@pytest.mark.xfail(strict=True, reason="arms read 54.6 and 119.9 deg (58, 122) with the refit away from the apex; over seeds 20-35 the median arm error is 2.5-2.8 deg (scripts/band_arms.py): still a defect of the segment fit, not a tolerance (work left)")
 def test_a_wedge_of_two_half_bands_meeting_at_a_platen():
     """Two half-bands going up from one point on the bottom platen to the membranes (a V, as 5 of
     the 8 band-study specimens without an imperfection form): both found, each with its angle,
@@ -145,7 +145,7 @@ def test_noise_alone_gives_no_band(seed):
     assert found["pattern"] is None
 
 
-@pytest.mark.xfail(strict=True, reason="with the quantile background the search's first run is the thin strong band here, so the premise of the test no longer holds (test to be rebuilt)")
+@pytest.mark.xfail(strict=True, reason="the search's first run is the thin strong band here (its level is 6 quantile sigmas, not MAD), so the test's premise does not hold; a field where the first-found band has the smaller contrast is still to be built (work left)")
 def test_the_primary_band_is_the_one_of_largest_contrast_not_the_first_found():
     """A wide weak band holds more strain (the search finds it first) but a thin strong one has
     the larger contrast: the thin one is the primary."""
@@ -181,13 +181,15 @@ def test_a_corner_strip_is_not_a_band():
     assert found["bands"][0]["length_m"] >= 50 * D
 
 
-@pytest.mark.xfail(strict=True, reason="a weak crossing band is no longer a candidate at all (its run is below MIN_RUN_SIGMAS), so no ratio is kept (test to be rebuilt)")
 def test_a_candidate_under_the_secondary_threshold_is_reported_as_left_out():
     """A weak band crossing a strong one: found as a candidate, left out by SECONDARY_CONTRAST,
-    its contrast ratio kept (the ensemble counts how often the threshold decides the count)."""
-    weak = detect(field([(60.0, 1.0, CENTRE, None), (122.0, 0.12, CENTRE, None)], seed=3))
+    its contrast ratio kept (the ensemble counts how often the threshold decides the count).
+    (The weak band's amplitude was 0.12-0.16 of the strong one's: under the segment search such a
+    band holds a run below MIN_RUN_SIGMAS, noise by the threshold's own derivation, so it is no
+    candidate at all; 0.25-0.3 is the weakest that is one and is still under SECONDARY_CONTRAST.)"""
+    weak = detect(field([(60.0, 1.0, CENTRE, None), (122.0, 0.25, CENTRE, None)], seed=3))
     assert weak["count"] == 1 and 0.0 < weak["left_out_contrast_ratio"] < B.SECONDARY_CONTRAST
-    stronger = detect(field([(60.0, 1.0, CENTRE, None), (122.0, 0.16, CENTRE, None)], seed=3))
+    stronger = detect(field([(60.0, 1.0, CENTRE, None), (122.0, 0.3, CENTRE, None)], seed=3))
     assert stronger["left_out_contrast_ratio"] > weak["left_out_contrast_ratio"]
     both = detect(field([(60.0, 1.0, CENTRE, None), (122.0, 0.5, CENTRE, None)], seed=3))
     assert both["count"] == 2 and both["left_out_contrast_ratio"] is None

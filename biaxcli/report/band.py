@@ -42,19 +42,25 @@ boundary to boundary, or be a half-band that ends at a platen, at a membrane or 
    bands form a :func:`pattern`: ``cross`` (X), ``meet`` (Y or V, with ``wedge`` a V at a
    platen), ``parallel`` or ``apart``.
 
-Thresholds and where they come from (the noise model of tests/test_report_band.py, taken from
-the band study's fields; the figures are in docs/report.md, "Band detection"):
+Thresholds and where they come from.  The search thresholds are read from the synthetic noise
+model of tests/test_report_band.py only (no real run): ``scripts/band_thresholds.py`` runs the
+search on 30 noise-only fields and 30 fields with one planted band of a quarter of the real bands'
+amplitude, for several SEARCH_SIGMAS; its figures are in docs/report.md, "Band detection":
 
-* SEARCH_SIGMAS: a level that a background node rarely reaches (the lower-quartile sigma
-  under-reads a log-normal's upper tail, hence more than 3);
-* MIN_RUN_SIGMAS: a few times the largest run that fields of the noise model alone hold;
+* MIN_RUN_SIGMAS = 5000: 3.6 times the largest run that noise alone holds (1,401 at
+  SEARCH_SIGMAS = 6; none of 30 noise fields detected) and 2.2 times below the weakest planted
+  band's (10,860; all 30 detected);
+* SEARCH_SIGMAS = 6: the noise/planted separation of the runs grows slowly with it over 3-8
+  (6.1 to 8.5 times), so the sweep does not decide it; the lower-quartile sigma under-reads a
+  log-normal's upper tail (7.5 % of noise nodes lie above 6 sigma), hence more than 3;
 * GAP_WIDTHS = 2.35, the Gaussian kernel's FWHM (a shorter dip is not resolved);
   MIN_THICKNESS_WIDTHS = 2 (a peak narrower than the kernel's own spread is an artefact);
   LOCALISATION_RATIO = 1 (the peak at least twice its profile's median);
-* MIN_LENGTH_WIDTHS = 0.25: an arm from a V's apex on the platen a quarter width from the
-  membrane, at 45 deg, is 0.35 W long; a corner concentration over a few diameters is shorter;
-* EXTENT_LEVEL = 0.25: a Gaussian band's centre strip averages 0.76 of its peak, and the band's
-  own scatter dips it below half height over short stretches, so its ends are taken at a quarter.
+* MIN_LENGTH_WIDTHS = 0.25 and EXTENT_LEVEL = 0.25 are NOT yet read from the noise model (the
+  sweep's planted bands are 0.71 W long or more and its noise runs 0.27 W at most, all below
+  MIN_RUN_SIGMAS, so it does not decide them): an arm from a V's apex on the platen a quarter
+  width from the membrane, at 45 deg, is 0.35 W long; a Gaussian band's centre strip averages
+  0.76 of its peak, and its scatter dips it below half height over short stretches.
 
 The thickness is resolved for bands wider than about three kernel widths; a thinner band reads
 as about 2.4 kernel widths (the FWHM of the kernel itself).  The inclination is reported from

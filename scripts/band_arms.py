@@ -1,0 +1,52 @@
+"""Direction errors of planted V and Y arms over an ensemble of noise seeds (the xfail tests of
+tests/test_report_band.py judged on many fields, not one): for each planted pattern, the median
+and 80th percentile of |found - planted| (deg) of each band and the fraction of seeds where both
+lie within 2 deg.
+
+    PYTHONPATH=$PWD NUMBA_NUM_THREADS=1 nice -n 19 python3 scripts/band_arms.py V Y
+"""
+
+from __future__ import annotations
+
+import pathlib
+import sys
+
+import numpy as np
+
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "tests"))
+
+import test_report_band as T  # noqa: E402  the noise model
+
+APEX = (25 * T.D, 1 * T.D)
+PATTERNS = {
+    "V": ([(58.0, 1.0, APEX, +1), (122.0, 0.9, APEX, +1)], [58.0, 122.0]),
+    "Y": ([(55.0, 1.0, T.CENTRE, None), (125.0, 0.8, T.CENTRE, -1)], [55.0, 125.0]),
+    "X": ([(58.0, 1.0, T.CENTRE, None), (122.0, 0.8, T.CENTRE, None)], [58.0, 122.0]),
+    "half": ([(58.0, 1.0, APEX, +1)], [58.0]),
+    "single": ([(58.0, 1.0, T.CENTRE, None)], [58.0]),
+}
+
+
+def errors(found, truth):
+    """|direction - planted| (deg) of the band found nearest each planted one (99 when none)."""
+    out = []
+    for tr in truth:
+        if not found["bands"]:
+            out.append(99.0)
+            continue
+        b = min(found["bands"], key=lambda b: abs((b["direction_deg"] - tr + 90) % 180 - 90))
+        out.append(abs((b["direction_deg"] - tr + 90) % 180 - 90))
+    return out
+
+
+def main():
+    for kind in sys.argv[1:] or ["V", "Y"]:
+        bands, truth = PATTERNS[kind]
+        e = np.array([errors(T.detect(T.field(bands, seed=s)), truth) for s in range(20, 36)])
+        print(f"{kind} (seeds 20-35): median error {np.round(np.median(e, axis=0), 2).tolist()} deg, "
+              f"80th percentile {np.round(np.percentile(e, 80, axis=0), 2).tolist()}, "
+              f"all within 2 deg in {np.mean(np.all(e <= 2, axis=1)):.0%}", flush=True)
+
+
+if __name__ == "__main__":
+    main()
