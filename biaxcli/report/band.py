@@ -279,7 +279,8 @@ def _extent(x, y, g, alpha, s_centre, thickness, level, h, gap):
     return lo + j0[0] * h, lo + (j1[0] + 1) * h
 
 
-def _refine(x, y, g, alpha, s_centre, thickness, background, h, t0, t1, away=None, line=False):
+def _refine(x, y, g, alpha, s_centre, thickness, background, h, t0, t1, away=None, line=False, peaks=False,
+            share=None):
     """The band's direction (deg) from its centre line between t0 and t1 along it: in stations
     one thickness long (at least 4 node spacings), the centroid across it of the strain above
     the background within a thickness of the centre; a weighted straight-line fit through the
@@ -294,6 +295,8 @@ def _refine(x, y, g, alpha, s_centre, thickness, background, h, t0, t1, away=Non
         near &= np.abs(t - away[0]) > away[1]
     same = (alpha, s_centre) if line else alpha
     w = np.where(near, np.maximum(g - background, 0.0), 0.0)
+    if share is not None:
+        w = w * share
     if not np.any(w > 0):
         return same
     # stations of 4 node spacings: stations a thickness long left a half-band only 2-3 wholly
@@ -307,14 +310,26 @@ def _refine(x, y, g, alpha, s_centre, thickness, background, h, t0, t1, away=Non
     keep = (nodes >= 0.95 * nodes.max()) & (W > 0)
     if np.count_nonzero(keep) < 3:
         return same
-    tc = np.bincount(st, weights=w * t)[keep] / W[keep]
-    sc = np.bincount(st, weights=w * s)[keep] / W[keep]
-    wk = W[keep]
-    tm, sm = np.average(tc, weights=wk), np.average(sc, weights=wk)
-    den = float(np.sum(wk * (tc - tm) ** 2))
-    if not den > 0:
-        return same
-    slope = float(np.sum(wk * (tc - tm) * (sc - sm)) / den)
+    if peaks is True:
+        sel = (t >= t0) & (t <= t1)
+        if away is not None:
+            sel &= np.abs(t - away[0]) > away[1]
+        tc, sc = _station_peaks(s, t, g, s_centre, thickness, background, h, sel, step)
+        if tc.size < 3 or np.ptp(tc) <= 0:
+            return same
+        slope, tm, sm = _theil_sen(tc, sc)
+    else:
+        tc = np.bincount(st, weights=w * t)[keep] / W[keep]
+        sc = np.bincount(st, weights=w * s)[keep] / W[keep]
+        wk = W[keep]
+        if peaks == "ts":
+            slope, tm, sm = _theil_sen(tc, sc)
+        tm, sm = np.average(tc, weights=wk), np.average(sc, weights=wk)
+        den = float(np.sum(wk * (tc - tm) ** 2))
+        if not den > 0:
+            return same
+        if peaks != "ts":
+            slope = float(np.sum(wk * (tc - tm) * (sc - sm)) / den)
     new = alpha + math.degrees(math.atan(slope))   # not wrapped: t0, t1 keep their sense
     if not line:
         return new
@@ -322,6 +337,55 @@ def _refine(x, y, g, alpha, s_centre, thickness, background, h, t0, t1, away=Non
     (_, _), (mx, my) = _axes(new)
     px, py = tm * dx + sm * nx, tm * dy + sm * ny   # the fitted line's centroid (m)
     return new, mx * px + my * py
+
+
+def _station_peaks(s, t, g, s_centre, thickness, background, h, sel, step):
+    """(t [k], s [k]) m of the band's centre at each station ``step`` long along it: the centre
+    of the full width at half height (above ``background``) of the across-profile (bins h) of
+    the station's nodes ``sel`` within a thickness of ``s_centre``, around its largest bin
+    within half a thickness.  A peak's FWHM centre is not pulled by another band's strain on
+    one flank beyond half height, as a strain centroid is.  Stations whose profile does not
+    fall below half height on both sides, or holds too few bins, are left out."""
+    win = sel & (np.abs(s - s_centre) <= thickness)
+    if not np.any(win):
+        return np.empty(0), np.empty(0)
+    tw, sw, gw = t[win], s[win], g[win]
+    st = np.floor((tw - tw.min()) / step).astype(np.int64)
+    s0 = s_centre - thickness
+    sb = np.clip(np.floor((sw - s0) / h).astype(np.int64), 0, None)
+    nb = int(sb.max()) + 1
+    ns = int(st.max()) + 1
+    tot = np.bincount(st * nb + sb, weights=gw, minlength=ns * nb).reshape(ns, nb)
+    cnt = np.bincount(st * nb + sb, minlength=ns * nb).reshape(ns, nb)
+    full = np.bincount(st, minlength=ns)
+    centres = s0 + (np.arange(nb) + 0.5) * h
+    core = np.abs(centres - s_centre) <= 0.5 * thickness
+    tc = np.bincount(st, weights=tw, minlength=ns) / np.maximum(full, 1)
+    out_t, out_s = [], []
+    for i in range(ns):   # a few tens of stations per band
+        valid = cnt[i] > 0
+        if full[i] < 0.95 * full.max() or np.count_nonzero(valid & core) < 3:
+            continue
+        mean = np.where(valid, tot[i] / np.maximum(cnt[i], 1), 0.0)
+        k = int(np.argmax(np.where(valid & core, mean, -np.inf)))
+        if not mean[k] > background:
+            continue
+        left, right, closed = _flanks(centres, mean, valid, k, 0.5 * (mean[k] + background))
+        if closed:
+            out_t.append(tc[i])
+            out_s.append(0.5 * (left + right))
+    return np.asarray(out_t), np.asarray(out_s)
+
+
+def _theil_sen(t, s) -> tuple[float, float, float]:
+    """(slope, t0, s0) of the Theil-Sen line through the points (t [k], s [k]): the median of
+    the pairwise slopes and the median intercept (Sen 1968); robust to up to 29 % outliers."""
+    i, j = np.triu_indices(t.size, 1)
+    dt = t[j] - t[i]
+    ok = np.abs(dt) > 0
+    slope = float(np.median((s[j] - s[i])[ok] / dt[ok]))
+    tm = float(np.median(t))
+    return slope, tm, float(np.median(s - slope * (t - tm)))
 
 
 def _measure(x, y, g, alpha, t0, t1, h):
@@ -574,6 +638,9 @@ def _refit_arms(found, x, y, g, h) -> None:
         (dx, dy), _ = _axes(b["alpha"])
         if not b["t0"] - reach <= dx * at[0] + dy * at[1] <= b["t1"] + reach:
             return   # they do not touch
+    if JOINT:
+        _refit_joint(b1, b2, x, y, g, h)
+        return
     refits = []
     for b, o in ((b1, b2), (b2, b1)):
         alpha, sk = b["alpha"], b["s"]
@@ -585,13 +652,53 @@ def _refit_arms(found, x, y, g, h) -> None:
             t0, t1 = sorted(dx * px + dy * py for px, py in ends)
             last = alpha
             alpha, sk = _refine(x, y, g, alpha, sk, b["thickness"], b["med"] + 0.5 * b["excess"], h, t0, t1,
-                                away=(dx * at[0] + dy * at[1], r), line=True)
+                                away=(dx * at[0] + dy * at[1], r), line=True, peaks="ts")
             if abs(alpha - last) < ANGLE_REFINE:
                 break
         (dx, dy), _ = _axes(alpha)
         refits.append((alpha, sk, *(dx * px + dy * py for px, py in ends)))
     for b, (alpha, sk, t0, t1) in zip((b1, b2), refits):
         b.update(alpha=alpha, s=sk, t0=t0, t1=t1)
+
+
+JOINT = "ts"
+
+
+def _band_model(b, x, y):
+    """The planted-like model of band ``b`` (a dict of :func:`_candidate`) at the nodes x, y [k]:
+    its excess times a Gaussian across its centre line of FWHM its thickness, zero beyond its
+    stretch t0-t1 along it."""
+    s, t = _coords(x, y, b["alpha"])
+    sd = b["thickness"] / 2.3548
+    return np.where((t >= b["t0"]) & (t <= b["t1"]), b["excess"] * np.exp(-0.5 * ((s - b["s"]) / sd) ** 2), 0.0)
+
+
+def _refit_joint(b1, b2, x, y, g, h) -> None:
+    """The two touching bands' centre lines fitted jointly: each node's strain shared between
+    the two in proportion to each band's model there (:func:`_band_model`, an EM step of a
+    two-ridge mixture), then each line refitted (:func:`_refine`) on its share over its whole
+    stretch, and again until both directions settle.  Where the bands meet, the other band's
+    strain no longer pulls a line toward it, and no part of the arm is left out."""
+    bands = (b1, b2)
+    ends = []
+    for b in bands:
+        (dx, dy), (nx, ny) = _axes(b["alpha"])
+        ends.append([(tt * dx + b["s"] * nx, tt * dy + b["s"] * ny) for tt in (b["t0"], b["t1"])])
+    for _ in range(REFINE_PASSES):
+        m = [_band_model(b, x, y) for b in bands]
+        tot = m[0] + m[1]
+        share = [np.divide(mi, tot, out=np.zeros_like(tot), where=tot > 0) for mi in m]
+        moved = 0.0
+        for b, e, sh in zip(bands, ends, share):
+            last = b["alpha"]
+            alpha, sk = _refine(x, y, g, b["alpha"], b["s"], b["thickness"], b["med"], h, b["t0"], b["t1"],
+                                line=True, peaks=JOINT if JOINT == "ts" else False, share=sh)
+            (dx, dy), _ = _axes(alpha)
+            t0, t1 = sorted(dx * px + dy * py for px, py in e)
+            b.update(alpha=alpha, s=sk, t0=t0, t1=t1)
+            moved = max(moved, abs(alpha - last))
+        if moved < ANGLE_REFINE:
+            break
 
 
 def _line_intersection(a1, s1, a2, s2):
