@@ -664,13 +664,12 @@ def _refit_arms(found, x, y, g, h) -> None:
 JOINT = "ts"
 
 
-def _band_model(b, x, y):
-    """The planted-like model of band ``b`` (a dict of :func:`_candidate`) at the nodes x, y [k]:
-    its excess times a Gaussian across its centre line of FWHM its thickness, zero beyond its
-    stretch t0-t1 along it."""
+def _band_model(b, x, y, t0, t1):
+    """The model of band ``b`` (a dict of :func:`_candidate`) at the nodes x, y [k]: its excess
+    times a Gaussian across its centre line of FWHM its thickness, zero beyond t0-t1 (m) along it."""
     s, t = _coords(x, y, b["alpha"])
     sd = b["thickness"] / 2.3548
-    return np.where((t >= b["t0"]) & (t <= b["t1"]), b["excess"] * np.exp(-0.5 * ((s - b["s"]) / sd) ** 2), 0.0)
+    return np.where((t >= t0) & (t <= t1), b["excess"] * np.exp(-0.5 * ((s - b["s"]) / sd) ** 2), 0.0)
 
 
 def _refit_joint(b1, b2, x, y, g, h) -> None:
@@ -685,13 +684,23 @@ def _refit_joint(b1, b2, x, y, g, h) -> None:
         (dx, dy), (nx, ny) = _axes(b["alpha"])
         ends.append([(tt * dx + b["s"] * nx, tt * dy + b["s"] * ny) for tt in (b["t0"], b["t1"])])
     for _ in range(REFINE_PASSES):
-        m = [_band_model(b, x, y) for b in bands]
+        # each stretch reaches the meeting point: the second band's was found on the nodes left
+        # after the first's footprint, so it stops short of it by about a thickness
+        at = _line_intersection(b1["alpha"], b1["s"], b2["alpha"], b2["s"])
+        if at is None:
+            return
+        spans = []
+        for b in bands:
+            (dx, dy), _ = _axes(b["alpha"])
+            ta = dx * at[0] + dy * at[1]
+            spans.append((min(b["t0"], ta), max(b["t1"], ta)))
+        m = [_band_model(b, x, y, *sp) for b, sp in zip(bands, spans)]
         tot = m[0] + m[1]
         share = [np.divide(mi, tot, out=np.zeros_like(tot), where=tot > 0) for mi in m]
         moved = 0.0
-        for b, e, sh in zip(bands, ends, share):
+        for b, e, sh, (t0, t1) in zip(bands, ends, share, spans):
             last = b["alpha"]
-            alpha, sk = _refine(x, y, g, b["alpha"], b["s"], b["thickness"], b["med"], h, b["t0"], b["t1"],
+            alpha, sk = _refine(x, y, g, b["alpha"], b["s"], b["thickness"], b["med"], h, t0, t1,
                                 line=True, peaks=JOINT if JOINT == "ts" else False, share=sh)
             (dx, dy), _ = _axes(alpha)
             t0, t1 = sorted(dx * px + dy * py for px, py in e)
