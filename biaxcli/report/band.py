@@ -25,9 +25,11 @@ boundary to boundary, or be a half-band that ends at a platen, at a membrane or 
    holds strain above median + :data:`EXTENT_LEVEL` x the peak's excess (with the same gap rule):
    the band's end points; the direction refined by a straight-line fit through the centre line
    over that extent, repeated until the direction settles within :data:`ANGLE_REFINE` (at most
-   :data:`REFINE_PASSES` passes); once two bands are found that touch, each
-   one's centre line is refitted (:func:`_refit_arms`) without the part of its stretch within
-   :func:`_clearance` of where they meet, where the other's strain pulls it toward the other;
+   :data:`REFINE_PASSES` passes); once two bands are found that touch, their centre lines
+   are refitted jointly (:func:`_refit_arms`, :func:`_refit_joint`): each node's strain shared
+   between the two in proportion to each band's Gaussian model there, each stretch reaching the
+   meeting point, a Theil-Sen slope through the station centroids -- near that point the other
+   band's strain otherwise pulls each line toward the other;
 4. accept: localised (peak over median above :data:`LOCALISATION_RATIO` x median), at least
    :data:`MIN_THICKNESS_WIDTHS` w thick, else the search stops.  A run shorter than
    :data:`MIN_LENGTH_WIDTHS` of the specimen's width (a corner strip), or whose profile does not
@@ -279,20 +281,18 @@ def _extent(x, y, g, alpha, s_centre, thickness, level, h, gap):
     return lo + j0[0] * h, lo + (j1[0] + 1) * h
 
 
-def _refine(x, y, g, alpha, s_centre, thickness, background, h, t0, t1, away=None, line=False, peaks=False,
-            share=None):
+def _refine(x, y, g, alpha, s_centre, thickness, background, h, t0, t1, line=False, share=None, robust=False):
     """The band's direction (deg) from its centre line between t0 and t1 along it: in stations
     one thickness long (at least 4 node spacings), the centroid across it of the strain above
     the background within a thickness of the centre; a weighted straight-line fit through the
     centroids of the stations whose window lies wholly in the specimen (the ends, cut by its
     edges, left out) turns ``alpha`` by its slope.  (The profile's peak alone is flat within about
-    thickness / length of the true direction.)  ``away`` = (t m, r m): leave out the nodes within
-    r along the line of t (where another band meets this one, whose strain pulls the centroids
-    toward it).  With ``line``: (alpha, s centre of the fitted line in the new direction's axes)."""
+    thickness / length of the true direction.)  ``share`` [k]: the fraction of each node's strain
+    that is this band's (where two bands meet, :func:`_refit_joint`); ``robust``: the slope is
+    Theil-Sen's (:func:`_theil_sen`) instead of least squares'.  With ``line``: (alpha, s centre
+    of the fitted line in the new direction's axes)."""
     s, t = _coords(x, y, alpha)
     near = (np.abs(s - s_centre) < 0.5 * thickness) & (t >= t0) & (t <= t1)
-    if away is not None:
-        near &= np.abs(t - away[0]) > away[1]
     same = (alpha, s_centre) if line else alpha
     w = np.where(near, np.maximum(g - background, 0.0), 0.0)
     if share is not None:
@@ -310,26 +310,15 @@ def _refine(x, y, g, alpha, s_centre, thickness, background, h, t0, t1, away=Non
     keep = (nodes >= 0.95 * nodes.max()) & (W > 0)
     if np.count_nonzero(keep) < 3:
         return same
-    if peaks is True:
-        sel = (t >= t0) & (t <= t1)
-        if away is not None:
-            sel &= np.abs(t - away[0]) > away[1]
-        tc, sc = _station_peaks(s, t, g, s_centre, thickness, background, h, sel, step)
-        if tc.size < 3 or np.ptp(tc) <= 0:
-            return same
-        slope, tm, sm = _theil_sen(tc, sc)
-    else:
-        tc = np.bincount(st, weights=w * t)[keep] / W[keep]
-        sc = np.bincount(st, weights=w * s)[keep] / W[keep]
-        wk = W[keep]
-        if peaks == "ts":
-            slope, tm, sm = _theil_sen(tc, sc)
-        tm, sm = np.average(tc, weights=wk), np.average(sc, weights=wk)
-        den = float(np.sum(wk * (tc - tm) ** 2))
-        if not den > 0:
-            return same
-        if peaks != "ts":
-            slope = float(np.sum(wk * (tc - tm) * (sc - sm)) / den)
+    tc = np.bincount(st, weights=w * t)[keep] / W[keep]
+    sc = np.bincount(st, weights=w * s)[keep] / W[keep]
+    wk = W[keep]
+    tm, sm = np.average(tc, weights=wk), np.average(sc, weights=wk)
+    den = float(np.sum(wk * (tc - tm) ** 2))
+    if not den > 0:
+        return same
+    # the line goes through the weighted centroid; its slope from the stations
+    slope = _theil_sen(tc, sc) if robust else float(np.sum(wk * (tc - tm) * (sc - sm)) / den)
     new = alpha + math.degrees(math.atan(slope))   # not wrapped: t0, t1 keep their sense
     if not line:
         return new
@@ -339,53 +328,14 @@ def _refine(x, y, g, alpha, s_centre, thickness, background, h, t0, t1, away=Non
     return new, mx * px + my * py
 
 
-def _station_peaks(s, t, g, s_centre, thickness, background, h, sel, step):
-    """(t [k], s [k]) m of the band's centre at each station ``step`` long along it: the centre
-    of the full width at half height (above ``background``) of the across-profile (bins h) of
-    the station's nodes ``sel`` within a thickness of ``s_centre``, around its largest bin
-    within half a thickness.  A peak's FWHM centre is not pulled by another band's strain on
-    one flank beyond half height, as a strain centroid is.  Stations whose profile does not
-    fall below half height on both sides, or holds too few bins, are left out."""
-    win = sel & (np.abs(s - s_centre) <= thickness)
-    if not np.any(win):
-        return np.empty(0), np.empty(0)
-    tw, sw, gw = t[win], s[win], g[win]
-    st = np.floor((tw - tw.min()) / step).astype(np.int64)
-    s0 = s_centre - thickness
-    sb = np.clip(np.floor((sw - s0) / h).astype(np.int64), 0, None)
-    nb = int(sb.max()) + 1
-    ns = int(st.max()) + 1
-    tot = np.bincount(st * nb + sb, weights=gw, minlength=ns * nb).reshape(ns, nb)
-    cnt = np.bincount(st * nb + sb, minlength=ns * nb).reshape(ns, nb)
-    full = np.bincount(st, minlength=ns)
-    centres = s0 + (np.arange(nb) + 0.5) * h
-    core = np.abs(centres - s_centre) <= 0.5 * thickness
-    tc = np.bincount(st, weights=tw, minlength=ns) / np.maximum(full, 1)
-    out_t, out_s = [], []
-    for i in range(ns):   # a few tens of stations per band
-        valid = cnt[i] > 0
-        if full[i] < 0.95 * full.max() or np.count_nonzero(valid & core) < 3:
-            continue
-        mean = np.where(valid, tot[i] / np.maximum(cnt[i], 1), 0.0)
-        k = int(np.argmax(np.where(valid & core, mean, -np.inf)))
-        if not mean[k] > background:
-            continue
-        left, right, closed = _flanks(centres, mean, valid, k, 0.5 * (mean[k] + background))
-        if closed:
-            out_t.append(tc[i])
-            out_s.append(0.5 * (left + right))
-    return np.asarray(out_t), np.asarray(out_s)
-
-
-def _theil_sen(t, s) -> tuple[float, float, float]:
-    """(slope, t0, s0) of the Theil-Sen line through the points (t [k], s [k]): the median of
-    the pairwise slopes and the median intercept (Sen 1968); robust to up to 29 % outliers."""
+def _theil_sen(t, s) -> float:
+    """The Theil-Sen slope of the points (t [k], s [k]): the median of the slopes of all pairs
+    (Sen 1968, J. Am. Stat. Assoc. 63: 1379); one station pulled aside by the other band, or by
+    the noise, turns it less than a least-squares slope."""
     i, j = np.triu_indices(t.size, 1)
     dt = t[j] - t[i]
     ok = np.abs(dt) > 0
-    slope = float(np.median((s[j] - s[i])[ok] / dt[ok]))
-    tm = float(np.median(t))
-    return slope, tm, float(np.median(s - slope * (t - tm)))
+    return float(np.median((s[j] - s[i])[ok] / dt[ok]))
 
 
 def _measure(x, y, g, alpha, t0, t1, h):
@@ -611,57 +561,24 @@ def detect(grid, shear: np.ndarray, inside: np.ndarray, mean_diameter: float, wi
     return out
 
 
-def _clearance(thickness, other_thickness, angle_deg) -> float:
-    """How far (m) along a band from the point where it meets another, of ``other_thickness``
-    crossing it at ``angle_deg``, the two bands' strips (each its thickness wide) overlap: half
-    the sum of the thicknesses over sin of the angle between them (about one thickness)."""
-    return 0.5 * (thickness + other_thickness) / max(math.sin(math.radians(angle_deg)), 0.3)
-
-
 def _refit_arms(found, x, y, g, h) -> None:
-    """For two candidates (dicts of :func:`_candidate`) that touch, each one's centre line
-    refitted (:func:`_refine`, passes as in :func:`_candidate`) on the nodes of its stretch farther
-    than :func:`_clearance` from where the two meet, weighting only the strain above its half
-    height (the other band's flank, below it, no longer counts): near that point the other band's
-    strain lies in its strip and pulls its direction toward the other by a few degrees.  In place: alpha, s,
-    t0 and t1 (the end points projected on the new line)."""
+    """For two candidates (dicts of :func:`_candidate`) that touch (their lines meet within the
+    sum of their thicknesses beyond both stretches), their centre lines refitted jointly
+    (:func:`_refit_joint`): near the point where they meet the other band's strain lies in each
+    one's strip and pulled its direction by a few degrees.  In place: alpha, s, t0 and t1 (the
+    end points projected on the new line)."""
     if len(found) < 2:
         return
     b1, b2 = found[0], found[1]
     at = _line_intersection(b1["alpha"], b1["s"], b2["alpha"], b2["s"])
     if at is None:
         return
-    d = abs(b1["alpha"] - b2["alpha"]) % 180.0
-    angle = min(d, 180.0 - d)
     reach = b1["thickness"] + b2["thickness"]
     for b in (b1, b2):
         (dx, dy), _ = _axes(b["alpha"])
         if not b["t0"] - reach <= dx * at[0] + dy * at[1] <= b["t1"] + reach:
             return   # they do not touch
-    if JOINT:
-        _refit_joint(b1, b2, x, y, g, h)
-        return
-    refits = []
-    for b, o in ((b1, b2), (b2, b1)):
-        alpha, sk = b["alpha"], b["s"]
-        (dx, dy), (nx, ny) = _axes(alpha)
-        ends = [(tt * dx + sk * nx, tt * dy + sk * ny) for tt in (b["t0"], b["t1"])]
-        r = _clearance(b["thickness"], o["thickness"], angle)
-        for _ in range(REFINE_PASSES):   # each pass recovers part of the error (the strip cuts the band)
-            (dx, dy), _ = _axes(alpha)
-            t0, t1 = sorted(dx * px + dy * py for px, py in ends)
-            last = alpha
-            alpha, sk = _refine(x, y, g, alpha, sk, b["thickness"], b["med"] + 0.5 * b["excess"], h, t0, t1,
-                                away=(dx * at[0] + dy * at[1], r), line=True, peaks="ts")
-            if abs(alpha - last) < ANGLE_REFINE:
-                break
-        (dx, dy), _ = _axes(alpha)
-        refits.append((alpha, sk, *(dx * px + dy * py for px, py in ends)))
-    for b, (alpha, sk, t0, t1) in zip((b1, b2), refits):
-        b.update(alpha=alpha, s=sk, t0=t0, t1=t1)
-
-
-JOINT = "ts"
+    _refit_joint(b1, b2, x, y, g, h)
 
 
 def _band_model(b, x, y, t0, t1):
@@ -701,7 +618,7 @@ def _refit_joint(b1, b2, x, y, g, h) -> None:
         for b, e, sh, (t0, t1) in zip(bands, ends, share, spans):
             last = b["alpha"]
             alpha, sk = _refine(x, y, g, b["alpha"], b["s"], b["thickness"], b["med"], h, t0, t1,
-                                line=True, peaks=JOINT if JOINT == "ts" else False, share=sh)
+                                line=True, share=sh, robust=True)
             (dx, dy), _ = _axes(alpha)
             t0, t1 = sorted(dx * px + dy * py for px, py in e)
             b.update(alpha=alpha, s=sk, t0=t0, t1=t1)
