@@ -1,7 +1,9 @@
 """Direction errors of planted V and Y arms over an ensemble of noise seeds (the xfail tests of
 tests/test_report_band.py judged on many fields, not one): for each planted pattern, the median
 and 80th percentile of |found - planted| (deg) of each band and the fraction of seeds where both
-lie within 2 deg.
+lie within 2 deg.  For a pattern of two bands, the same for each band planted alone on the same
+noise draws (the other's amplitude set to 0, so that the field's random numbers are unchanged):
+the error an arm has without the other band, the floor a fit at the meeting point can reach.
 
     PYTHONPATH=$PWD NUMBA_NUM_THREADS=1 nice -n 19 python3 scripts/band_arms.py V Y
 """
@@ -39,13 +41,21 @@ def errors(found, truth):
     return out
 
 
+def table(name, e):
+    print(f"{name} (seeds 20-35): median error {np.round(np.median(e, axis=0), 2).tolist()} deg, "
+          f"80th percentile {np.round(np.percentile(e, 80, axis=0), 2).tolist()}, "
+          f"all within 2 deg in {np.mean(np.all(e <= 2, axis=1)):.0%}", flush=True)
+
+
 def main():
+    seeds = range(20, 36)
     for kind in sys.argv[1:] or ["V", "Y"]:
         bands, truth = PATTERNS[kind]
-        e = np.array([errors(T.detect(T.field(bands, seed=s)), truth) for s in range(20, 36)])
-        print(f"{kind} (seeds 20-35): median error {np.round(np.median(e, axis=0), 2).tolist()} deg, "
-              f"80th percentile {np.round(np.percentile(e, 80, axis=0), 2).tolist()}, "
-              f"all within 2 deg in {np.mean(np.all(e <= 2, axis=1)):.0%}", flush=True)
+        table(kind, np.array([errors(T.detect(T.field(bands, seed=s)), truth) for s in seeds]))
+        if len(bands) > 1:
+            alone = [[errors(T.detect(T.field([b if j == i else (b[0], 0.0, *b[2:]) for j, b in enumerate(bands)],
+                                              seed=s)), [tr])[0] for i, tr in enumerate(truth)] for s in seeds]
+            table(f"{kind}, each band alone", np.array(alone))
 
 
 if __name__ == "__main__":

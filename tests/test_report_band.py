@@ -103,7 +103,7 @@ def test_two_crossing_bands_are_both_found_as_a_cross():
         assert b["thickness_m"] == pytest.approx(THICK, abs=2.35 * D)
 
 
-@pytest.mark.xfail(strict=True, reason="arms read 54.6 and 119.9 deg (58, 122) with the refit away from the apex; over seeds 20-35 the median arm error is 2.5-2.8 deg (scripts/band_arms.py): still a defect of the segment fit, not a tolerance (work left)")
+@pytest.mark.xfail(strict=True, reason="arms read 54.2 and 119.8 deg (58, 122) after the joint refit, but each arm planted alone on the same noise draws reads 54.0 and 119.0: this seed's noise puts a lone half-band past 2 deg (its 80th percentile over seeds 20-35 is 2.15 deg; pair 3.3, scripts/band_arms.py V): the test's premise, not the meeting point (work left: the lead's call)")
 def test_a_wedge_of_two_half_bands_meeting_at_a_platen():
     """Two half-bands going up from one point on the bottom platen to the membranes (a V, as 5 of
     the 8 band-study specimens without an imperfection form): both found, each with its angle,
@@ -124,7 +124,7 @@ def test_a_wedge_of_two_half_bands_meeting_at_a_platen():
     assert found["intersection"]["y"] == pytest.approx(apex[1], abs=4 * D)
 
 
-@pytest.mark.xfail(strict=True, reason="branch reads 121.4 deg (125) with the refit away from the junction; over seeds 20-35 the median branch error is 2.5 deg: still a defect of the segment fit (work left)")
+@pytest.mark.xfail(strict=True, reason="branch reads 120.0 deg (125) after the joint refit, but the branch planted alone on the same noise draws reads 119.7: this seed's noise, not the junction (over seeds 20-35 the branch's median error is 1.57 deg, alone 1.05; scripts/band_arms.py Y) (work left: the lead's call)")
 def test_a_band_with_a_branch_is_a_y():
     """A band across the specimen and a branch that starts on it and runs up to the membrane."""
     g = field([(55.0, 1.0, CENTRE, None), (125.0, 0.8, CENTRE, -1)], seed=6)
