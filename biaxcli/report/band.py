@@ -592,8 +592,9 @@ def _band_model(b, x, y, t0, t1):
 def _refit_joint(b1, b2, x, y, g, h) -> None:
     """The two touching bands' centre lines fitted jointly: each node's strain shared between
     the two in proportion to each band's model there (:func:`_band_model`, an EM step of a
-    two-ridge mixture), then each line refitted (:func:`_refine`) on its share over its whole
-    stretch, and again until both directions settle.  Where the bands meet, the other band's
+    two-ridge mixture), then each line refitted (:func:`_refine`, Theil-Sen slope) on its share
+    over its stretch extended to the meeting point, and again until both directions settle
+    (at most :data:`REFINE_PASSES`).  In place: alpha, s, t0, t1 of ``b1`` and ``b2``.  Where the bands meet, the other band's
     strain no longer pulls a line toward it, and no part of the arm is left out."""
     bands = (b1, b2)
     ends = []
