@@ -17,7 +17,7 @@ from typing import Annotated, Literal, Optional
 from pydantic import AfterValidator, BaseModel, BeforeValidator, Field, ValidationInfo, create_model, model_validator
 
 from . import files
-from .checks import specimen_problems, stiffness_problems
+from .checks import specimen_problems, stiffness_problems, velocity_problems
 from .fields import MODEL_CONFIG, NonNegFloat, PosFloat, PosInt, Section, UnitOpen, as_tuple, bounded, param
 from .grading import KINDS, curve_problems
 from .messages import show
@@ -201,6 +201,11 @@ class ServoConfig(Section):
         100, desc="'velocity' mode, membrane-init and load: the columns' integral term adds each column's mean force "
                   "shortfall over this many control intervals to every ball's share (0: off)",
         unit="intervals", symbol="N_I")
+    velocity_limits: bool = param(
+        True, desc="'velocity' mode: refuse a load faster than the columns' servo can follow or than a "
+                   "quasi-static test allows (config check, docs/velocity-mode.md, \"Fast loading\"); false "
+                   "runs it anyway, as the measurements that placed those limits did (its confinement is "
+                   "then not held)", unit="-")
     sustain_cycles: PosInt = param(200, desc="Cycles all servo walls must stay within tolerance, with the "
                                              "assembly in equilibrium, before seating ends", unit="cycles")
     equilibrium_ratio: UnitOpen = param(
@@ -326,6 +331,11 @@ class BoundaryConfig(Section):
     boundary_radius: PosFloat = param(2.5e-4, desc="Radius of the boundary balls of the 'velocity' mode's "
                                                    "columns (Table 2: 2.5e-4)",
                                       unit="m", symbol="R_b")
+    ball_stiffness_factor: bounded(float, 0.0, 1.0, hi_closed=True) = param(
+        1.0, desc="'velocity' mode: the boundary balls' kn and ks as a fraction of the particles' (1: the "
+                  "particles' material, as the paper's columns). Softer balls shorten the force change of one "
+                  "control interval, the servo lag Lambda the config check bounds, and lengthen the time step",
+        unit="1", symbol="beta_b")
     probe_radius_factor: PosFloat = param(
         1.0, desc="Radius of the membrane's probe disk as a fraction of the mean particle radius: gaps "
                   "narrower than twice it are bridged by the membrane ('stress' mode)", unit="1", symbol="r_p")
@@ -403,8 +413,14 @@ class GenerateConfig(_ImportedPacking):
     equilibrium_ratio: UnitOpen = param(
         1e-3, desc="Equilibrium when mean unbalanced force / mean contact force is below this", unit="1")
     max_cycles: PosInt = param(200_000, desc="Safety cap on the cycles of one equilibration", unit="cycles")
+    timestep_factor: Optional[bounded(float, 0.0, 1.0, hi_closed=True)] = param(
+        None, desc="Safety factor on the critical time step of Eq. (9) while generating; unset: "
+                   "engine.timestep_factor. Generation only has to reach a jammed state at rest, so a larger "
+                   "factor reaches it in fewer steps, along another trajectory (another specimen); the stages "
+                   "after it use engine.timestep_factor. Ignored when engine.timestep fixes the step",
+        unit="1", symbol="f_dt,gen")
     spatial_order: bool = param(
-        False, desc="Number the placed disks along the neighbour grid's cells, so that touching disks are "
+        True, desc="Number the placed disks along the neighbour grid's cells, so that touching disks are "
                     "close in memory (the same physics, other rounding: a faster step on large specimens)",
         unit="-")
 
@@ -484,6 +500,19 @@ class Config(BaseModel):
         """Refuse stiffnesses that cannot carry the target stresses with small overlaps, and a
         gravity whose weight the platen servo cannot hold within its tolerance."""
         return _refuse(stiffness_problems(self), self)
+
+    @model_validator(mode="after")
+    def _servo_follows(self, info: ValidationInfo):
+        """Refuse a ``velocity`` mode load faster than its columns' servo can follow (a new run's
+        check: not applied to a stored run's config, see NEW_RUN_CHECKS)."""
+        if (info.context or {}).get("stored"):
+            return self
+        return _refuse(velocity_problems(self), self)
+
+
+#: the checks that refuse what a new run may ask for but leave a stored run readable: a run made
+#: before one of them existed must still report and resume (config_from_dict(stored=True))
+NEW_RUN_CHECKS = ("velocity_problems",)
 
 
 def _refuse(problems: list[str], cfg):

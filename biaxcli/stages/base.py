@@ -18,9 +18,7 @@ import numpy as np
 
 from ..engine import Simulation, Walls
 from ..errors import StageError  # noqa: F401  (defined in errors, importable here)
-
-#: cycles between two servo / control updates (the engine runs this many steps per call)
-CONTROL_INTERVAL = 10
+from .registry import CONTROL_INTERVAL  # noqa: F401  (cycles between two control updates; declared there)
 
 BOX_WALLS = ("bottom", "top", "left", "right")
 
@@ -110,6 +108,16 @@ def inherit(state: dict, before: str, before_state: dict) -> None:
     of stage ``before`` joins ``state``, its own keys prefixed ``"<before>.<key>"``, keys it
     inherited itself (already prefixed) unchanged."""
     state.update({k if "." in k else f"{before}.{k}": v for k, v in before_state.items()})
+
+
+def set_timestep_factor(sim: Simulation, factor: float | None) -> None:
+    """A stage's own safety factor on the critical step of Eq. (9) (``loading.timestep_factor``,
+    ``generate.timestep_factor``): set, with the step, when given and not the current one.  Left
+    alone otherwise, so that a stage without its own factor runs as before bit for bit; the
+    checkpoint stores the factor, so a resumed stage keeps it."""
+    if factor is not None and factor != sim.timestep_factor:
+        sim.timestep_factor = factor
+        sim.rebuild()
 
 
 def box_walls(width: float, height: float, kn_lateral: float, kn_vertical: float, ks_lateral: float,

@@ -15,6 +15,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Callable
 
+#: cycles between two servo / control updates (the engine runs this many steps per call); here,
+#: not in stages/base.py, so that the config's checks can size a servo's interval with it
+CONTROL_INTERVAL = 10
+
 #: the boundary modes (``boundary.mode``), in the order the documentation lists them
 MODES: tuple[str, ...] = ("rigid", "stress", "velocity")
 
@@ -99,6 +103,7 @@ GENERATE = StageSpec(
            # generate.seed: the driver seeds the run's generator with it for the first stage
            "generate.seed", "generate.equilibrium_ratio", "generate.initial_size_factor", "generate.max_cycles",
            "generate.max_expansions", "generate.seating_stress", "generate.spatial_order",
+           "generate.timestep_factor",
            "loading.history_interval"),
     reads_if=(ReadIf("servo.confining_stress", lambda cfg: cfg.generate.seating_stress is None, _SEATING),
               ReadIf("servo.vertical_stress", lambda cfg: cfg.generate.seating_stress is None, _SEATING),
@@ -118,7 +123,7 @@ MEMBRANE_INIT = StageSpec(
     reads_if=tuple(ReadIf(key, _mode("velocity"), _VELOCITY) for key in (
         *_MATERIAL, "specimen.thickness", *_SERVO, "servo.sustain_cycles", "servo.confining_stress",
         "servo.velocity_feedforward", "servo.velocity_integral_intervals", "boundary.boundary_radius",
-        "boundary.settle_cycles", "loading.history_interval")) + (
+        "boundary.ball_stiffness_factor", "boundary.settle_cycles", "loading.history_interval")) + (
         ReadIf("loading.strain_limit", _mode("velocity"),
                "membrane-init sizes the boundary-ball columns of the velocity mode so that neighbours touch "
                "at the strain limit"), *_law("linear", _mode("velocity")), *_law("hertz_mindlin", _mode("velocity"))))
