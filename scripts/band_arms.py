@@ -1,5 +1,5 @@
-"""Direction errors of planted V and Y arms over an ensemble of noise seeds (the xfail tests of
-tests/test_report_band.py judged on many fields, not one): for each planted pattern, the median
+"""Direction errors of planted V and Y arms over an ensemble of noise seeds (the planted fields of
+biaxcli.report.band_fields, judged on many fields, not one): for each planted pattern, the median
 and 80th percentile of |found - planted| (deg) of each band and the fraction of seeds where both
 lie within 2 deg.  For a pattern of two bands, the same for each band planted alone on the same
 noise draws (the other's amplitude set to 0, so that the field's random numbers are unchanged):
@@ -10,35 +10,28 @@ the error an arm has without the other band, the floor a fit at the meeting poin
 
 from __future__ import annotations
 
-import pathlib
 import sys
 
 import numpy as np
 
-sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "tests"))
+from biaxcli.report import band_fields as BF
 
-import test_report_band as T  # noqa: E402  the noise model
-
-APEX = (25 * T.D, 1 * T.D)
+D = 1e-3                       # the kernel width and mean diameter (m)
+APEX = (25 * D, 1 * D)         # on the bottom platen, mid-width
+CENTRE = (25 * D, 45 * D)
 PATTERNS = {
     "V": ([(58.0, 1.0, APEX, +1), (122.0, 0.9, APEX, +1)], [58.0, 122.0]),
-    "Y": ([(55.0, 1.0, T.CENTRE, None), (125.0, 0.8, T.CENTRE, -1)], [55.0, 125.0]),
-    "X": ([(58.0, 1.0, T.CENTRE, None), (122.0, 0.8, T.CENTRE, None)], [58.0, 122.0]),
+    "Y": ([(55.0, 1.0, CENTRE, None), (125.0, 0.8, CENTRE, -1)], [55.0, 125.0]),
+    "X": ([(58.0, 1.0, CENTRE, None), (122.0, 0.8, CENTRE, None)], [58.0, 122.0]),
     "half": ([(58.0, 1.0, APEX, +1)], [58.0]),
-    "single": ([(58.0, 1.0, T.CENTRE, None)], [58.0]),
+    "single": ([(58.0, 1.0, CENTRE, None)], [58.0]),
 }
 
 
 def errors(found, truth):
     """|direction - planted| (deg) of the band found nearest each planted one (99 when none)."""
-    out = []
-    for tr in truth:
-        if not found["bands"]:
-            out.append(99.0)
-            continue
-        b = min(found["bands"], key=lambda b: abs((b["direction_deg"] - tr + 90) % 180 - 90))
-        out.append(abs((b["direction_deg"] - tr + 90) % 180 - 90))
-    return out
+    return [99.0 if not found["bands"] else BF.angle_error(BF.nearest(found, tr)["direction_deg"], tr)
+            for tr in truth]
 
 
 def table(name, e):
@@ -51,9 +44,9 @@ def main():
     seeds = range(20, 36)
     for kind in sys.argv[1:] or ["V", "Y"]:
         bands, truth = PATTERNS[kind]
-        table(kind, np.array([errors(T.detect(T.field(bands, seed=s)), truth) for s in seeds]))
+        table(kind, np.array([errors(BF.detect(BF.field(bands, seed=s)), truth) for s in seeds]))
         if len(bands) > 1:
-            alone = [[errors(T.detect(T.field([b if j == i else (b[0], 0.0, *b[2:]) for j, b in enumerate(bands)],
+            alone = [[errors(BF.detect(BF.field([b if j == i else (b[0], 0.0, *b[2:]) for j, b in enumerate(bands)],
                                               seed=s)), [tr])[0] for i, tr in enumerate(truth)] for s in seeds]
             table(f"{kind}, each band alone", np.array(alone))
 

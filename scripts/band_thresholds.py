@@ -1,6 +1,6 @@
 """The band detector's search thresholds from the synthetic noise model alone (no real run).
 
-Fields are those of tests/test_report_band.py (its noise model: log-normal strain, median 0.012,
+Fields are those of biaxcli.report.band_fields (its noise model: log-normal strain, median 0.012,
 log sd 0.78, correlated over 1.2 w; bands Gaussian across, 10 w FWHM, log sd 0.35 scatter).
 For each search level SEARCH_SIGMAS k (background + k sigma, biaxcli.report.band._background)
 it prints, over noise-only fields and over fields with one planted band (half of them
@@ -18,30 +18,29 @@ from __future__ import annotations
 
 import argparse
 import math
-import pathlib
-import sys
 
 import numpy as np
 
-sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "tests"))
+from biaxcli.report import band as B
+from biaxcli.report import band_fields as BF
 
-import test_report_band as T  # noqa: E402  the noise model
-
-from biaxcli.report import band as B  # noqa: E402
+D = 1e-3          # the kernel width and mean diameter (m)
+H = 0.5 * D       # node spacing
+CENTRE = (25 * D, 45 * D)
 
 
 def run_stats(g, k):
     """(score / sigma, length / width) of the strongest run at level background + k sigma."""
-    xs, ys = T.grid().nodes()
+    xs, ys = BF.grid(D).nodes()
     X, Y = np.meshgrid(xs, ys)
     x, y, gg = X.ravel(), Y.ravel(), g.ravel()
     background, sigma = B._background(gg)
-    window = max(1, int(round(B.MIN_THICKNESS_WIDTHS * T.D / T.H)))
-    gap = max(1, int(round(B.GAP_WIDTHS * T.D / T.H)))
-    alpha, sc, t0, t1, score = B._search(x, y, gg, background + k * sigma, T.H, window, gap)
+    window = max(1, int(round(B.MIN_THICKNESS_WIDTHS * D / H)))
+    gap = max(1, int(round(B.GAP_WIDTHS * D / H)))
+    alpha, sc, t0, t1, score = B._search(x, y, gg, background + k * sigma, H, window, gap)
     if not math.isfinite(score):
         return 0.0, 0.0
-    return score / sigma, (t1 - t0) / (T.NX * T.H)
+    return score / sigma, (t1 - t0) / (BF.NX * H)
 
 
 def planted(i, amp):
@@ -50,9 +49,9 @@ def planted(i, amp):
     rng = np.random.default_rng(1000 + i)
     direction = float(rng.uniform(50.0, 130.0))
     if i % 2 == 0:
-        point = (T.CENTRE[0] + rng.uniform(-8, 8) * T.D, T.CENTRE[1] + rng.uniform(-15, 15) * T.D)
-        return T.field([(direction, amp, point, None)], seed=2000 + i)
-    return T.field([(direction, amp, (rng.uniform(15, 35) * T.D, 1 * T.D), +1)], seed=2000 + i)
+        point = (CENTRE[0] + rng.uniform(-8, 8) * D, CENTRE[1] + rng.uniform(-15, 15) * D)
+        return BF.field([(direction, amp, point, None)], seed=2000 + i)
+    return BF.field([(direction, amp, (rng.uniform(15, 35) * D, 1 * D), +1)], seed=2000 + i)
 
 
 def main():
@@ -67,10 +66,10 @@ def main():
     for k in (float(v) for v in a.levels.split(",")):
         above = []
         for i in range(a.fields):
-            g = T.field([], seed=100 + i).ravel()
+            g = BF.field([], seed=100 + i).ravel()
             background, sigma = B._background(g)
             above.append(float(np.mean(g > background + k * sigma)))
-        noise = [run_stats(T.field([], seed=100 + i), k) for i in range(a.fields)]
+        noise = [run_stats(BF.field([], seed=100 + i), k) for i in range(a.fields)]
         bands = [run_stats(planted(i, a.amp), k) for i in range(a.fields)]
         nmax = max(s for s, _ in noise)
         lmax = max(ln for _, ln in noise)

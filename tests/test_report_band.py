@@ -1,16 +1,9 @@
 """Band detection (biaxcli.report.band.detect) on synthetic shear-strain fields planted on a node
 grid like the report's (spacing w / 2, w = one mean diameter, a 50 d x 90 d specimen), with noise
-of the real fields' level: single bands at several angles, an X, a wedge of two half-bands
-meeting at a platen, a band with a branch (Y), parallel bands, a corner strip, noise alone.
-
-The noise model (:func:`noise`) is measured on the band study's runs (/work/band-study/out,
-5,201 disks, seeds 1-8; docs/shear-bands.md): outside the bands, more than 1.5 thicknesses from
-the band of the seven single-band runs and 6 nodes in from the edge, the coarse-grained shear
-strain is log-normal, median 0.009-0.019 and standard deviation of its log 0.74-0.81 (one run
-with branches: 1.35); the autocorrelation of its log falls to 1/2 at 2 w, a Gaussian smoothing of
-white noise with standard deviation 1.2 w.  Inside a band (its central half-thickness, the
-middle 60 % of its length) the strain has a median of 0.8-1.1 and a log standard deviation of
-0.25-0.48; the bands are 10-14 d thick.
+of the real fields' level (the model of :mod:`biaxcli.report.band_fields`, where its parameters'
+source is given): single bands at several angles, an X, wedges of two half-bands meeting at a
+platen and bands with a branch (Y) over a handful of noise seeds, parallel bands, a corner strip,
+noise alone, the primary band's ranking.
 """
 
 from __future__ import annotations
@@ -21,58 +14,25 @@ import numpy as np
 import pytest
 
 from biaxcli.report import band as B
-from biaxcli.report import fields as F
+from biaxcli.report import band_fields as BF
 
 D = 1e-3          # m, the mean diameter and the coarse-graining width w
 H = 0.5 * D       # node spacing (the report's: w / 2)
-NX, NY = 101, 181  # a 50 d x 90 d specimen
-BACKGROUND = 0.012   # median strain outside the bands
-LOG_SD = 0.78        # sd of its log
-BAND_LOG_SD = 0.35   # sd of the log of the strain inside a band
-CORRELATION = 1.2 * D  # sd of the Gaussian that smooths white noise into the field's noise
-THICK = 10 * D       # planted bands' FWHM
+THICK = BF.THICKNESS_WIDTHS * D   # planted bands' FWHM
 CENTRE = (25 * D, 45 * D)
 
 
 def grid():
-    return F.Grid(0.0, 0.0, H, H, NX, NY)
-
-
-def smooth_noise(rng) -> np.ndarray:
-    """[NY, NX] Gaussian noise of unit sd, correlated by a Gaussian of sd CORRELATION (FFT)."""
-    white = rng.standard_normal((NY, NX))
-    ky = np.fft.fftfreq(NY, H)[:, None]
-    kx = np.fft.fftfreq(NX, H)[None, :]
-    f = np.real(np.fft.ifft2(np.fft.fft2(white) * np.exp(-2 * (math.pi * CORRELATION) ** 2 * (kx ** 2 + ky ** 2))))
-    return (f - f.mean()) / f.std()
+    return BF.grid(D)
 
 
 def field(bands, seed=0, amplitude=1.0):
-    """The real fields' noise (module docstring) + for each (direction deg, amplitude (times
-    ``amplitude``), point (x, y) m, half: None | +1 | -1 (the band only where t > 0 / t < 0 along
-    it from the point), thickness m (FWHM; THICK when left out)) a Gaussian profile across the
-    line, with its own log-normal scatter."""
-    rng = np.random.default_rng(seed)
-    xs, ys = grid().nodes()
-    X, Y = np.meshgrid(xs, ys)
-    g = BACKGROUND * np.exp(LOG_SD * smooth_noise(rng))
-    for direction, amp, (px, py), half, *thick in bands:
-        a = math.radians(direction)
-        s = -math.sin(a) * (X - px) + math.cos(a) * (Y - py)
-        t = math.cos(a) * (X - px) + math.sin(a) * (Y - py)
-        on = np.ones(X.shape) if half is None else 0.5 * (1 + np.tanh(half * t / (2 * D)))
-        w = (thick[0] if thick else THICK) / 2.3548
-        g += amplitude * amp * on * np.exp(-0.5 * (s / w) ** 2) * np.exp(BAND_LOG_SD * smooth_noise(rng) - 0.5 * BAND_LOG_SD ** 2)
-    return g
+    """:func:`band_fields.field` on the tests' grid."""
+    return BF.field(bands, seed=seed, amplitude=amplitude, width=D)
 
 
 def detect(g):
-    return B.detect(grid(), g, np.ones(g.shape, dtype=bool), D, D)
-
-
-def near(found, direction):
-    """The band found nearest to ``direction`` (deg)."""
-    return min(found["bands"], key=lambda b: abs((b["direction_deg"] - direction + 90) % 180 - 90))
+    return BF.detect(g, D)
 
 
 @pytest.mark.parametrize("direction, seed", [(50.0, 1), (58.0, 2), (124.0, 3), (135.0, 4)])
@@ -114,8 +74,8 @@ def test_a_wedge_of_two_half_bands_meeting_at_a_platen():
     assert found["count"] == 2 and found["conjugate"] is True
     assert found["pattern"] == "meet" and found["shape"] == "V" and found["cross"] is False
     assert found["meet_at"] == "platen" and found["wedge"] is True
-    assert near(found, 58.0)["direction_deg"] == pytest.approx(58.0, abs=2.0)
-    assert near(found, 122.0)["direction_deg"] == pytest.approx(122.0, abs=2.0)
+    assert BF.nearest(found, 58.0)["direction_deg"] == pytest.approx(58.0, abs=2.0)
+    assert BF.nearest(found, 122.0)["direction_deg"] == pytest.approx(122.0, abs=2.0)
     for b in found["bands"]:
         assert b["half"] is True or "platen" in b["ends"]
         assert b["thickness_m"] == pytest.approx(THICK, abs=2.35 * D)
@@ -131,7 +91,7 @@ def test_a_band_with_a_branch_is_a_y():
     found = detect(g)
     assert found["count"] == 2 and found["pattern"] == "meet" and found["shape"] == "Y"
     assert found["wedge"] is False and found["meet_at"] == "inside"
-    main, branch = near(found, 55.0), near(found, 125.0)
+    main, branch = BF.nearest(found, 55.0), BF.nearest(found, 125.0)
     assert main["direction_deg"] == pytest.approx(55.0, abs=1.5)
     assert branch["direction_deg"] == pytest.approx(125.0, abs=2.0)
     assert main["half"] is False and branch["half"] is True and "band" in branch["ends"]

@@ -45,7 +45,7 @@ boundary to boundary, or be a half-band that ends at a platen, at a membrane or 
    platen), ``parallel`` or ``apart``.
 
 Thresholds and where they come from.  The search thresholds are read from the synthetic noise
-model of tests/test_report_band.py only (no real run): ``scripts/band_thresholds.py`` runs the
+model of :mod:`biaxcli.report.band_fields` only (no real run): ``scripts/band_thresholds.py`` runs the
 search on 30 noise-only fields and 30 fields with one planted band of a quarter of the real bands'
 amplitude, for several SEARCH_SIGMAS; its figures are in docs/report.md, "Band detection":
 
