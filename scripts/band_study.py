@@ -180,6 +180,39 @@ def threshold_note(st: dict) -> str:
     return "".join(parts)
 
 
+def neighbours() -> list[dict]:
+    """The detection's thresholds one step either side of their values (the step of the sweep
+    that set each, docs/report.md "Band detection"; the secondary contrast and the run score by
+    NEAR_THRESHOLD), one at a time."""
+    k = E.NEAR_THRESHOLD
+    return [{"SEARCH_SIGMAS": 5.0}, {"SEARCH_SIGMAS": 8.0},
+            {"MIN_RUN_SIGMAS": B.MIN_RUN_SIGMAS / k}, {"MIN_RUN_SIGMAS": B.MIN_RUN_SIGMAS * k},
+            {"MIN_LENGTH_WIDTHS": round(B.MIN_LENGTH_WIDTHS - 0.05, 3)},
+            {"MIN_LENGTH_WIDTHS": round(B.MIN_LENGTH_WIDTHS + 0.05, 3)},
+            {"EXTENT_LEVEL": round(B.EXTENT_LEVEL - 0.05, 3)}, {"EXTENT_LEVEL": round(B.EXTENT_LEVEL + 0.05, 3)},
+            {"SECONDARY_CONTRAST": B.SECONDARY_CONTRAST / k}, {"SECONDARY_CONTRAST": B.SECONDARY_CONTRAST * k}]
+
+
+def neighbours_note(members: list, st: dict) -> str:
+    """The band counts of the variant's runs detected again at each threshold's neighbours
+    (:func:`ensemble.recount`), as a table, and which thresholds change a count."""
+    rows = E.recount(members, neighbours())
+    lines = ["| threshold | value (this code's) | band count | runs whose count changes |", "| --- | --- | --- | --- |",
+             f"| (as run) | | {E._counts(st['band_count'])} | |"]
+    moved = []
+    for r in rows:
+        (name, value), = r["setting"].items()
+        lines.append(f"| `band.{name}` | {value:g} ({getattr(B, name):g}) | {E._counts(r['band_count'])} | "
+                     f"{r['changed']} |")
+        if r["changed"]:
+            moved.append(f"`{name}` = {value:g} ({r['changed']})")
+    verdict = (f"A neighbouring value changes the count of some runs: {', '.join(moved)}; those thresholds decide "
+               "part of this distribution." if moved else
+               "No neighbouring value changes any run's count: no threshold decides this distribution.")
+    return ("Each run's stored field detected again with one threshold moved one step (the others as they are):\n\n"
+            + "\n".join(lines) + "\n\n" + verdict)
+
+
 def run_wall(members: list) -> float:
     """The runs' own time, s: every stage's wall time (summary.json's ``wall_time_s``) summed."""
     return sum(t or 0.0 for m in members for t in (m.summary.get("wall_time_s") or {}).values())
@@ -226,6 +259,7 @@ def page_values(runs: list[dict], args, doc: Path, total_s: float, fragments: di
             "runs": str(st["runs"]), "wall": f"{r['wall_s'] / 60:.1f}", "left_out": left,
             "table": "\n".join(E.summary_table(st)), "run_table": "\n".join(E.run_table(ens["members"])),
             "figures": "\n\n".join(figs), "falls": falls(st), "threshold": threshold_note(st),
+            "neighbours": neighbours_note(ens["members"], st),
             "detection_note": detection_note(ens["members"]), "wedges": str(st["wedge"]),
             "run_wall": f"{run_wall(ens['members']) / 60:.1f}"}))
     by = {r["variant"]: r["result"]["statistics"] for r in runs}

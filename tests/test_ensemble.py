@@ -118,6 +118,35 @@ def test_left_out_candidates_near_the_threshold_are_counted():
     assert st["left_out_contrast_ratio"]["n"] == 2 and st["near_threshold"] == 1
 
 
+def test_recount_at_other_thresholds_on_planted_fields():
+    """The stored fields detected again (ensemble.recount): at the module's thresholds no count
+    changes; a secondary threshold above the second band's contrast ratio takes that band away;
+    a run score above what a planted band holds takes every band away; the module's thresholds
+    are back after."""
+    from biaxcli.report import band as B
+    from biaxcli.report import band_fields as BF
+
+    d = 1e-3
+    fields = [BF.field([(58.0, 1.0, (25 * d, 45 * d), None)], seed=2),
+              BF.field([(58.0, 1.0, (25 * d, 45 * d), None), (122.0, 0.5, (25 * d, 45 * d), None)], seed=3)]
+    members = []
+    for k, g in enumerate(fields):
+        inside = np.ones(g.shape, dtype=bool)
+        sb = BF.detect(g, d)
+        members.append(E.Member(f"run{k}", {"shear_band": sb}, d, field={
+            "shear": g, "inside": inside, "grid": BF.grid(d), "mean_diameter": d, "width": d}))
+    assert [m.summary["shear_band"]["count"] for m in members] == [1, 2]
+    ratio = members[1].summary["shear_band"]["bands"][1]["contrast"] / members[1].summary["shear_band"]["bands"][0]["contrast"]
+    same, fewer, none = E.recount(members, [{}, {"SECONDARY_CONTRAST": min(1.0, 1.2 * ratio)}, {"MIN_RUN_SIGMAS": 1e9}])
+    assert same == {"setting": {}, "band_count": {"1": 1, "2": 1}, "changed": 0}
+    assert fewer["band_count"] == {"1": 2} and fewer["changed"] == 1
+    assert none["band_count"] == {"0": 2} and none["changed"] == 2
+    assert B.SECONDARY_CONTRAST == 0.2 and B.MIN_RUN_SIGMAS == 5000.0
+    with pytest.raises(ValueError, match="NO_SUCH"):
+        with B.thresholds(NO_SUCH=1.0):
+            pass
+
+
 def test_a_band_outside_the_theories_and_no_band():
     below = fake_member(0)
     below.summary["shear_band"]["bands"][0]["inclination_deg"] = 45.0   # below Roscoe's 50
@@ -278,7 +307,7 @@ def test_band_study_page_from_the_template(tiny, tmp_path):
     assert "${" not in page and "## No imperfection" in page and "## Weak zone at the centre" in page
     assert "scripts/band_study.sh --fast" in page and "this invocation of the command: 2.0 min" in page
     assert "the runs' own stage times add up to" in page and "partial run" in page
-    assert page.count("**What the detection sees.**") == 2
+    assert page.count("**What the detection sees.**") == 2 and page.count("**The thresholds' neighbours.**") == 2
     for v in ("none", "centre"):
         assert (tmp_path / f"page/{v}-bands.png").exists() and f"(page/{v}-inclinations.png)" in page
         assert (tmp_path / f"page/{v}-fields.png").exists() and f"(page/{v}-fields.png)" in page

@@ -73,6 +73,7 @@ confining stress, along x): inclination = alpha folded into [0, 90] deg.
 from __future__ import annotations
 
 import math
+from contextlib import contextmanager
 
 import numpy as np
 from numba import njit
@@ -86,11 +87,32 @@ MAX_BANDS = 2
 MIN_THICKNESS_WIDTHS = 2.0
 SECONDARY_CONTRAST = 0.2
 REFINE_PASSES = 12
-MIN_LENGTH_WIDTHS = 0.25
+MIN_LENGTH_WIDTHS = 0.5
 MAX_CANDIDATES = 6
 MIN_RUN_SIGMAS = 5000.0
 GAP_WIDTHS = 2.35
-EXTENT_LEVEL = 0.25
+EXTENT_LEVEL = 0.35
+
+#: the module constants :func:`thresholds` may set
+THRESHOLDS = ("SEARCH_SIGMAS", "MIN_RUN_SIGMAS", "MIN_LENGTH_WIDTHS", "EXTENT_LEVEL", "SECONDARY_CONTRAST",
+              "LOCALISATION_RATIO", "MIN_THICKNESS_WIDTHS", "GAP_WIDTHS")
+
+
+@contextmanager
+def thresholds(**values):
+    """Within the block, :func:`detect` runs with these thresholds (names of :data:`THRESHOLDS`)
+    in place of the module's (restored after; one process, not thread-safe): how a count
+    depends on a threshold, on planted fields (scripts/band_thresholds.py) or on stored runs
+    (:func:`biaxcli.report.ensemble.recount`)."""
+    unknown = sorted(set(values) - set(THRESHOLDS))
+    if unknown:
+        raise ValueError(f"band.thresholds: {', '.join(unknown)} not one of {', '.join(THRESHOLDS)}")
+    old = {k: globals()[k] for k in values}
+    globals().update(values)
+    try:
+        yield
+    finally:
+        globals().update(old)
 
 
 def profile(x: np.ndarray, y: np.ndarray, g: np.ndarray, alpha_deg: float, h: float):

@@ -69,8 +69,9 @@ class Member:
     ``d50`` (m, :func:`d50`; None when unknown), ``history`` (the load series), ``bounds`` (x0,
     x1, y0, y1 of the specimen at the end of load, m), ``weak_zone`` ((x, y) as fractions of
     the specimen's box and the radius in m; None without one), ``field`` (the field the band
-    detection read: {"x" [nx] m, "y" [ny] m, "shear" [ny, nx] 1, "inside" [ny, nx] bool}; None
-    without a load)."""
+    detection read: {"x" [nx] m, "y" [ny] m, "shear" [ny, nx] 1, "inside" [ny, nx] bool,
+    "grid" (its :class:`fields.Grid`), "mean_diameter" m, "width" m: the kernel's}; None without a
+    load)."""
 
     name: str
     summary: dict
@@ -246,6 +247,26 @@ def statistics(members: list[Member]) -> dict:
     }
 
 
+def recount(members: list[Member], settings: list[dict]) -> list[dict]:
+    """The band counts of the members' stored fields detected again with other thresholds: for
+    each setting (a dict of :data:`band.THRESHOLDS` names to values, :func:`band.thresholds`),
+    {"setting", "band_count" (as :func:`statistics`'), "changed": runs whose count differs from
+    their summary's}.  Members without a field are left out."""
+    have = [m for m in members if m.field is not None]
+    out = []
+    for setting in settings:
+        count: dict = {}
+        changed = 0
+        with B.thresholds(**setting):
+            for m in have:
+                f = m.field
+                c = B.detect(f["grid"], f["shear"], f["inside"], f["mean_diameter"], f["width"])["count"]
+                count[str(c)] = count.get(str(c), 0) + 1
+                changed += c != (m.summary.get("shear_band") or {}).get("count")
+        out.append({"setting": dict(setting), "band_count": dict(sorted(count.items())), "changed": changed})
+    return out
+
+
 # ------------------------------------------------------------------------------------------------
 # reading the runs
 
@@ -297,7 +318,9 @@ def read_member(run_dir: Path, options=None) -> Member | str:
     shear = None
     if a.cg is not None:
         xs, ys = a.cg_grid.nodes()
-        shear = {"x": xs, "y": ys, "shear": a.cg["shear"], "inside": a.cg["inside"]}
+        shear = {"x": xs, "y": ys, "shear": a.cg["shear"], "inside": a.cg["inside"],
+                 "grid": a.cg_grid, "mean_diameter": a.mean_diameter,
+                 "width": a.options.cg_width * a.mean_diameter}
     return Member(run_dir.name, summary, size, fr.history.get("load", {}), a.bounds, zone, shear)
 
 
