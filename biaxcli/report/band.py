@@ -32,7 +32,8 @@ boundary to boundary, or be a half-band that ends at a platen, at a membrane or 
    band's strain otherwise pulls each line toward the other;
 4. accept: localised (peak over median above :data:`LOCALISATION_RATIO` x median), at least
    :data:`MIN_THICKNESS_WIDTHS` w thick, else the search stops.  A run shorter than
-   :data:`MIN_LENGTH_WIDTHS` of the specimen's width (a corner strip), or whose profile does not
+   :data:`MIN_LENGTH_WIDTHS` of the specimen's width (a corner strip, or a blob too short for its
+   direction to be read), or whose profile does not
    fall below half height on one side (a strip along a platen or membrane, whose other flank is
    the boundary), is not a band: the lines through it are left out of the next searches.  A band's
    footprint (its segment widened by a thickness each way) is removed and the search repeated,
@@ -44,25 +45,32 @@ boundary to boundary, or be a half-band that ends at a platen, at a membrane or 
    bands form a :func:`pattern`: ``cross`` (X), ``meet`` (Y or V, with ``wedge`` a V at a
    platen), ``parallel`` or ``apart``.
 
-Thresholds and where they come from.  The search thresholds are read from the synthetic noise
-model of :mod:`biaxcli.report.band_fields` only (no real run): ``scripts/band_thresholds.py`` runs the
-search on 30 noise-only fields and 30 fields with one planted band of a quarter of the real bands'
-amplitude, for several SEARCH_SIGMAS; its figures are in docs/report.md, "Band detection":
+Thresholds and where they come from.  The thresholds are read from planted fields only (no real
+run): :mod:`biaxcli.report.band_fields` (known bands on the log-normal strain noise measured on
+the band study's runs); ``scripts/band_thresholds.py`` prints the tables, copied with the command
+into docs/report.md, "Band detection":
 
 * MIN_RUN_SIGMAS = 5000: 3.6 times the largest run that noise alone holds (1,401 at
-  SEARCH_SIGMAS = 6; none of 30 noise fields detected) and 2.2 times below the weakest planted
-  band's (10,860; all 30 detected);
-* SEARCH_SIGMAS = 6: the noise/planted separation of the runs grows slowly with it over 3-8
-  (6.1 to 8.5 times), so the sweep does not decide it; the lower-quartile sigma under-reads a
-  log-normal's upper tail (7.5 % of noise nodes lie above 6 sigma), hence more than 3;
+  SEARCH_SIGMAS = 6, 30 noise fields) and 2.2 times below the weakest planted band's (10,860;
+  30 bands of a quarter of the real bands' amplitude);
+* SEARCH_SIGMAS = 6: not decided by the sweep -- over k = 3-8 the noise/planted separation of the
+  runs grows slowly (6.1 to 8.5 times) and the detector's count on those fields does not change
+  (no noise field with a band, the same planted fields with their one band at every k); the
+  lower-quartile sigma under-reads a log-normal's upper tail (7.5 % of noise nodes lie above 6
+  sigma), hence more than 3;
+* EXTENT_LEVEL = 0.35: of 0.15-0.5, the level at which the end of a planted half-band ending
+  inside the specimen is found with the least mean bias over 30 seeds (+0.04 w; 0.25 read it
+  0.56 w too far out), against the planted end where its amplitude is half (the FWHM rule);
+* MIN_LENGTH_WIDTHS = 0.5: the shortest planted segment (from a platen into the specimen, a
+  wedge's arm that stops short; 10 w thick, a real band's amplitude) whose direction is read
+  within 10 deg in at least 90 % of 30 seeds (0.45: 83 %), noise-only fields giving no segment at
+  it: a shorter candidate is a blob as much as a band, its inclination a draw of the noise;
 * GAP_WIDTHS = 2.35, the Gaussian kernel's FWHM (a shorter dip is not resolved);
   MIN_THICKNESS_WIDTHS = 2 (a peak narrower than the kernel's own spread is an artefact);
-  LOCALISATION_RATIO = 1 (the peak at least twice its profile's median);
-* MIN_LENGTH_WIDTHS = 0.25 and EXTENT_LEVEL = 0.25 are NOT yet read from the noise model (the
-  sweep's planted bands are 0.71 W long or more and its noise runs 0.27 W at most, all below
-  MIN_RUN_SIGMAS, so it does not decide them): an arm from a V's apex on the platen a quarter
-  width from the membrane, at 45 deg, is 0.35 W long; a Gaussian band's centre strip averages
-  0.76 of its peak, and its scatter dips it below half height over short stretches.
+  LOCALISATION_RATIO = 1 (the peak at least twice its profile's median).
+
+:func:`thresholds` runs the detection with other values (how a count depends on one: the band
+study page detects its runs again at each threshold's neighbours, docs/shear-bands.md).
 
 The thickness is resolved for bands wider than about three kernel widths; a thinner band reads
 as about 2.4 kernel widths (the FWHM of the kernel itself).  The inclination is reported from
