@@ -71,9 +71,13 @@ VARIANTS = {
                f"of a point drawn from the seed (`seeded_position`: numpy default_rng([{SEEDED_SALT}, seed]), x and y "
                f"uniform in {SEEDED_RANGE[0]:g}-{SEEDED_RANGE[1]:g} of the box)"),
     "large": ("No imperfection, twice the disks", "every disk alike; configs/shear-band.toml's full size"),
+    "large_centre": ("Weak zone at the centre, twice the disks", f"friction x {ZONE_FRICTION:g} within "
+                     f"{ZONE_RADIUS:g} mean diameters of the specimen's centre; configs/shear-band.toml's full size"),
     "ordered": ("No imperfection, disks numbered in space", "every disk alike; the disks numbered cell by cell "
                 "(`generate.spatial_order = true`)"),
 }
+#: the variants on configs/shear-band.toml's full-size specimen (not with --fast)
+LARGE = ("large", "large_centre")
 #: published band thickness in d50 (the page's literature section names the sources)
 LITERATURE_THICKNESS = (7.0, 16.0)
 
@@ -89,7 +93,7 @@ def seeded_position(seed: int) -> tuple[float, float]:
 
 def spec_text(variant: str, specimen: str, seeds: list[int]) -> str:
     """The sweep spec (docs/sweep.md) of one variant over ``seeds``."""
-    base, sets = SPECIMENS["large" if variant == "large" else specimen]
+    base, sets = SPECIMENS["large" if variant in LARGE else specimen]
     sets = list(sets)
     vary = [("seed", "generate.seed", list(seeds))]
     combine = "grid"
@@ -98,7 +102,7 @@ def spec_text(variant: str, specimen: str, seeds: list[int]) -> str:
         sets.append("loading.weak_zone_friction = 1.0")
     else:
         sets += [f"loading.weak_zone_friction = {ZONE_FRICTION}", f"loading.weak_zone_radius = {ZONE_RADIUS}"]
-        if variant == "centre":
+        if variant in ("centre", "large_centre"):
             sets += ["loading.weak_zone_x = 0.5", "loading.weak_zone_y = 0.5"]
         else:
             pos = [seeded_position(s) for s in seeds]
@@ -329,8 +333,9 @@ def main(argv: list[str] | None = None) -> int:
     doc = args.doc or (args.out / "shear-bands.md" if args.fast else ROOT / "docs" / "shear-bands.md")
     variants = (args.variants or "none,centre").split(",")
     unknown = [v for v in variants if v not in VARIANTS]
-    if unknown or (args.fast and "large" in variants):
-        print(f"error: variants {unknown or ['large']}: choose from {', '.join(VARIANTS)} ('large' not with --fast)",
+    large = [v for v in variants if v in LARGE]
+    if unknown or (args.fast and large):
+        print(f"error: variants {unknown or large}: choose from {', '.join(VARIANTS)} ({', '.join(LARGE)} not with --fast)",
               file=sys.stderr)
         return 2
     seeds = list(range(1, args.seeds + 1))
