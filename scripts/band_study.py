@@ -71,9 +71,13 @@ VARIANTS = {
                f"of a point drawn from the seed (`seeded_position`: numpy default_rng([{SEEDED_SALT}, seed]), x and y "
                f"uniform in {SEEDED_RANGE[0]:g}-{SEEDED_RANGE[1]:g} of the box)"),
     "large": ("No imperfection, twice the disks", "every disk alike; configs/shear-band.toml's full size"),
+    "large_centre": ("Weak zone at the centre, twice the disks", f"friction x {ZONE_FRICTION:g} within "
+                     f"{ZONE_RADIUS:g} mean diameters of the specimen's centre; configs/shear-band.toml's full size"),
     "ordered": ("No imperfection, disks numbered in space", "every disk alike; the disks numbered cell by cell "
                 "(`generate.spatial_order = true`)"),
 }
+#: the variants on configs/shear-band.toml's full-size specimen (not with --fast)
+LARGE = ("large", "large_centre")
 #: published band thickness in d50 (the page's literature section names the sources)
 LITERATURE_THICKNESS = (7.0, 16.0)
 
@@ -89,7 +93,7 @@ def seeded_position(seed: int) -> tuple[float, float]:
 
 def spec_text(variant: str, specimen: str, seeds: list[int]) -> str:
     """The sweep spec (docs/sweep.md) of one variant over ``seeds``."""
-    base, sets = SPECIMENS["large" if variant == "large" else specimen]
+    base, sets = SPECIMENS["large" if variant in LARGE else specimen]
     sets = list(sets)
     vary = [("seed", "generate.seed", list(seeds))]
     combine = "grid"
@@ -98,7 +102,7 @@ def spec_text(variant: str, specimen: str, seeds: list[int]) -> str:
         sets.append("loading.weak_zone_friction = 1.0")
     else:
         sets += [f"loading.weak_zone_friction = {ZONE_FRICTION}", f"loading.weak_zone_radius = {ZONE_RADIUS}"]
-        if variant == "centre":
+        if variant in ("centre", "large_centre"):
             sets += ["loading.weak_zone_x = 0.5", "loading.weak_zone_y = 0.5"]
         else:
             pos = [seeded_position(s) for s in seeds]
@@ -162,16 +166,55 @@ def falls(st: dict) -> str:
 def threshold_note(st: dict) -> str:
     """Whether the detection's secondary-band threshold decides the count in this variant."""
     two, left, k, t = st["second_contrast_ratio"], st["left_out_contrast_ratio"], E.NEAR_THRESHOLD, B.SECONDARY_CONTRAST
-    parts = [f"A second band must reach {t:g} of the primary's contrast (`band.SECONDARY_CONTRAST`)."]
+    parts = [f"A band's run must hold {B.MIN_RUN_SIGMAS:g} background sigmas x nodes (`band.MIN_RUN_SIGMAS`, set from "
+             f"the noise model: docs/report.md) and be {B.MIN_LENGTH_WIDTHS:g} of the width long "
+             f"(`band.MIN_LENGTH_WIDTHS`). A second band must reach {t:g} of the primary's contrast "
+             "(`band.SECONDARY_CONTRAST`)."]
     parts.append(f" The second bands found reach {_pm(two, '.2f')}." if two["n"] else " No run has a second band.")
     parts.append(f" The strongest candidates it left out reach {_pm(left, '.2f')}." if left["n"] else
                  " It left no candidate out (the search stops at a candidate that is not localised: those are not "
                  "counted here).")
+    parts.append(f" {st['near_length']} band(s) are shorter than {k:g} x that length: "
+                 "the length threshold could decide them." if st["near_length"] else
+                 f" No band is shorter than {k:g} x that length: the length threshold decides no band.")
     near = st["near_threshold"]
     parts.append(f" {near} of {st['runs']} run(s) lie within a factor {k:g} of the threshold on either side: "
                  "their band count is decided by it." if near else
                  f" No run lies within a factor {k:g} of it: the threshold does not decide these counts.")
     return "".join(parts)
+
+
+def neighbours() -> list[dict]:
+    """The detection's thresholds one step either side of their values (the step of the sweep
+    that set each, docs/report.md "Band detection"; the secondary contrast and the run score by
+    NEAR_THRESHOLD), one at a time."""
+    k = E.NEAR_THRESHOLD
+    return [{"SEARCH_SIGMAS": 5.0}, {"SEARCH_SIGMAS": 8.0},
+            {"MIN_RUN_SIGMAS": B.MIN_RUN_SIGMAS / k}, {"MIN_RUN_SIGMAS": B.MIN_RUN_SIGMAS * k},
+            {"MIN_LENGTH_WIDTHS": round(B.MIN_LENGTH_WIDTHS - 0.05, 3)},
+            {"MIN_LENGTH_WIDTHS": round(B.MIN_LENGTH_WIDTHS + 0.05, 3)},
+            {"EXTENT_LEVEL": round(B.EXTENT_LEVEL - 0.05, 3)}, {"EXTENT_LEVEL": round(B.EXTENT_LEVEL + 0.05, 3)},
+            {"SECONDARY_CONTRAST": B.SECONDARY_CONTRAST / k}, {"SECONDARY_CONTRAST": B.SECONDARY_CONTRAST * k}]
+
+
+def neighbours_note(members: list, st: dict) -> str:
+    """The band counts of the variant's runs detected again at each threshold's neighbours
+    (:func:`ensemble.recount`), as a table, and which thresholds change a count."""
+    rows = E.recount(members, neighbours())
+    lines = ["| threshold | value (this code's) | band count | runs whose count changes |", "| --- | --- | --- | --- |",
+             f"| (as run) | | {E._counts(st['band_count'])} | |"]
+    moved = []
+    for r in rows:
+        (name, value), = r["setting"].items()
+        lines.append(f"| `band.{name}` | {value:g} ({getattr(B, name):g}) | {E._counts(r['band_count'])} | "
+                     f"{r['changed']} |")
+        if r["changed"]:
+            moved.append(f"`{name}` = {value:g} ({r['changed']})")
+    verdict = (f"A neighbouring value changes the count of some runs: {', '.join(moved)}; those thresholds decide "
+               "part of this distribution." if moved else
+               "No neighbouring value changes any run's count: no threshold decides this distribution.")
+    return ("Each run's stored field detected again with one threshold moved one step (the others as they are):\n\n"
+            + "\n".join(lines) + "\n\n" + verdict)
 
 
 def run_wall(members: list) -> float:
@@ -185,7 +228,7 @@ def detection_note(members: list) -> str:
     if not none:
         return f"It found a band in every one of the {len(members)} runs."
     return (f"It found no band in {len(none)} of the {len(members)} runs ({', '.join(none)}); whether those hold "
-            "a wedge, a diffuse pattern or nothing is for the fields figure to show, not for this count.")
+            "a diffuse pattern or nothing is for the fields figure to show, not for this count.")
 
 
 def _agreement(a: dict, b: dict, what: str) -> str:
@@ -220,7 +263,8 @@ def page_values(runs: list[dict], args, doc: Path, total_s: float, fragments: di
             "runs": str(st["runs"]), "wall": f"{r['wall_s'] / 60:.1f}", "left_out": left,
             "table": "\n".join(E.summary_table(st)), "run_table": "\n".join(E.run_table(ens["members"])),
             "figures": "\n\n".join(figs), "falls": falls(st), "threshold": threshold_note(st),
-            "detection_note": detection_note(ens["members"]),
+            "neighbours": neighbours_note(ens["members"], st),
+            "detection_note": detection_note(ens["members"]), "wedges": str(st["wedge"]),
             "run_wall": f"{run_wall(ens['members']) / 60:.1f}"}))
     by = {r["variant"]: r["result"]["statistics"] for r in runs}
     if "large" in by and ("none" in by):
@@ -289,8 +333,9 @@ def main(argv: list[str] | None = None) -> int:
     doc = args.doc or (args.out / "shear-bands.md" if args.fast else ROOT / "docs" / "shear-bands.md")
     variants = (args.variants or "none,centre").split(",")
     unknown = [v for v in variants if v not in VARIANTS]
-    if unknown or (args.fast and "large" in variants):
-        print(f"error: variants {unknown or ['large']}: choose from {', '.join(VARIANTS)} ('large' not with --fast)",
+    large = [v for v in variants if v in LARGE]
+    if unknown or (args.fast and large):
+        print(f"error: variants {unknown or large}: choose from {', '.join(VARIANTS)} ({', '.join(LARGE)} not with --fast)",
               file=sys.stderr)
         return 2
     seeds = list(range(1, args.seeds + 1))

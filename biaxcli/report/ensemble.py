@@ -6,7 +6,8 @@ that differ in ``generate.seed``, say).  :func:`collect` reads the finished runs
 directories (run directories, or a sweep's directory: its ``runs/``), :func:`statistics` gives
 the distributions, :func:`write` the files of ``biax report --ensemble``:
 
-* the band count (how many runs have 0, 1, 2 bands) and pattern (single, X, V, parallel);
+* the band count (how many runs have 0, 1, 2 bands), pattern (single, cross, meet, parallel, apart)
+  and shape (X, Y, V), the wedges (a V meeting at a platen) and the half-bands;
 * the inclination from sigma_3 (the horizontal, :func:`band.inclination`), of the primary band
   of each run and of all bands: mean, sample standard deviation (ddof 1), extremes;
 * the thickness in d50 (:func:`d50`) and in mean diameters;
@@ -68,8 +69,9 @@ class Member:
     ``d50`` (m, :func:`d50`; None when unknown), ``history`` (the load series), ``bounds`` (x0,
     x1, y0, y1 of the specimen at the end of load, m), ``weak_zone`` ((x, y) as fractions of
     the specimen's box and the radius in m; None without one), ``field`` (the field the band
-    detection read: {"x" [nx] m, "y" [ny] m, "shear" [ny, nx] 1, "inside" [ny, nx] bool}; None
-    without a load)."""
+    detection read: {"x" [nx] m, "y" [ny] m, "shear" [ny, nx] 1, "inside" [ny, nx] bool,
+    "grid" (its :class:`fields.Grid`), "mean_diameter" m, "width" m: the kernel's}; None without a
+    load)."""
 
     name: str
     summary: dict
@@ -214,6 +216,12 @@ def statistics(members: list[Member]) -> dict:
         "pattern": dict(sorted(pattern.items())),
         "conjugate": sum(bool(sb.get("conjugate")) for sb in two),
         "cross": sum(bool(sb.get("cross")) for sb in two),
+        "shape": {k: sum(sb.get("shape") == k for sb in two) for k in ("X", "Y", "V")},
+        "wedge": sum(bool(sb.get("wedge")) for sb in two),
+        "half_bands": sum(bool(b.get("half")) for sb in sbs for b in (sb.get("bands") or [])),
+        # bands within NEAR_THRESHOLD of the shortest band the detection takes (its length hangs on it)
+        "near_length": sum(b.get("length_m") is not None and b["length_m"] < NEAR_THRESHOLD * B.MIN_LENGTH_WIDTHS *
+                           (m.bounds[1] - m.bounds[0]) for m in members if m.bounds for b in _bands(m)),
         "two_bands": len(two),
         "angle_between_deg": describe(sb.get("angle_between_deg") for sb in two),
         "second_contrast_ratio": describe(ratios),
@@ -237,6 +245,26 @@ def statistics(members: list[Member]) -> dict:
         "histogram": histogram([b["inclination_deg"] for b in every],
                                extra=[describe(sb.get(k) for sb in sbs)["mean"] for k, _ in THEORIES]),
     }
+
+
+def recount(members: list[Member], settings: list[dict]) -> list[dict]:
+    """The band counts of the members' stored fields detected again with other thresholds: for
+    each setting (a dict of :data:`band.THRESHOLDS` names to values, :func:`band.thresholds`),
+    {"setting", "band_count" (as :func:`statistics`'), "changed": runs whose count differs from
+    their summary's}.  Members without a field are left out."""
+    have = [m for m in members if m.field is not None]
+    out = []
+    for setting in settings:
+        count: dict = {}
+        changed = 0
+        with B.thresholds(**setting):
+            for m in have:
+                f = m.field
+                c = B.detect(f["grid"], f["shear"], f["inside"], f["mean_diameter"], f["width"])["count"]
+                count[str(c)] = count.get(str(c), 0) + 1
+                changed += c != (m.summary.get("shear_band") or {}).get("count")
+        out.append({"setting": dict(setting), "band_count": dict(sorted(count.items())), "changed": changed})
+    return out
 
 
 # ------------------------------------------------------------------------------------------------
@@ -290,7 +318,9 @@ def read_member(run_dir: Path, options=None) -> Member | str:
     shear = None
     if a.cg is not None:
         xs, ys = a.cg_grid.nodes()
-        shear = {"x": xs, "y": ys, "shear": a.cg["shear"], "inside": a.cg["inside"]}
+        shear = {"x": xs, "y": ys, "shear": a.cg["shear"], "inside": a.cg["inside"],
+                 "grid": a.cg_grid, "mean_diameter": a.mean_diameter,
+                 "width": a.options.cg_width * a.mean_diameter}
     return Member(run_dir.name, summary, size, fr.history.get("load", {}), a.bounds, zone, shear)
 
 
@@ -348,6 +378,9 @@ def summary_table(st: dict) -> list[str]:
         ("band count (runs with 0 / 1 / 2 bands)", _counts(st["band_count"])),
         ("pattern", _counts(st["pattern"])),
         ("two-band runs: conjugate / crossing (X)", f"{st['conjugate']} / {st['cross']} of {st['two_bands']}"),
+        ("two-band runs: X / Y / V", " / ".join(str(st["shape"][k]) for k in ("X", "Y", "V"))),
+        ("wedges (a V meeting at a platen)", str(st["wedge"])),
+        ("half-bands (an arm of a V, a Y's branch, a band ending inside)", str(st["half_bands"])),
         ("angle between two bands (deg)", _pm(st["angle_between_deg"])),
         ("second band's contrast over the primary's", _pm(st["second_contrast_ratio"], ".2f")),
         ("left-out candidate's contrast over the primary's", _pm(st["left_out_contrast_ratio"], ".2f")),
@@ -454,12 +487,8 @@ def figure_bands(members: list[Member], path: Path, title: str) -> Path:
             continue
         mx, my = 0.5 * (m.bounds[0] + m.bounds[1]), 0.5 * (m.bounds[2] + m.bounds[3])
         for k, b in enumerate(_bands(m)):
-            a = math.radians(b["direction_deg"])
-            p = (b["position"]["x"] - mx + cx, b["position"]["y"] - my + cy)
-            line = B.clip_line(p, (math.cos(a), math.sin(a)), ref.bounds)
-            if line is None:
-                continue
-            ln = np.asarray(line) * MM
+            # the band's centre segment, moved with its run's centre onto the reference outline
+            ln = (np.asarray(b["line"]) + [cx - mx, cy - my]) * MM
             ax.plot(ln[:, 0], ln[:, 1], "-" if k == 0 else "--", color=colours(i % colours.N), lw=1.6, alpha=0.8,
                     label=m.name if k == 0 else None)
             nb += 1
@@ -496,13 +525,11 @@ def figure_fields(members: list[Member], path: Path, title: str) -> Path:
                               shading="nearest", rasterized=True)
         bounds = (f["x"][0], f["x"][-1], f["y"][0], f["y"][-1])
         for k, b in enumerate(_bands(m)):
-            a = math.radians(b["direction_deg"])
-            line = B.clip_line((b["position"]["x"], b["position"]["y"]), (math.cos(a), math.sin(a)), bounds)
-            if line is not None:
-                ln = np.asarray(line) * MM
-                ax.plot(ln[:, 0], ln[:, 1], "-" if k == 0 else "--", color="c", lw=1.0)
+            ln = np.asarray(b["line"]) * MM   # the band's centre segment, end to end
+            ax.plot(ln[:, 0], ln[:, 1], "-" if k == 0 else "--", color="c", lw=1.0)
         n = len(_bands(m))
-        ax.set_title(f"{m.name}: {n} band{'s' if n != 1 else ''}", fontsize=8)
+        shape = (m.summary.get("shear_band") or {}).get("shape")
+        ax.set_title(f"{m.name}: {n} band{'s' if n != 1 else ''}{', ' + shape if shape else ''}", fontsize=8)
         ax.set_aspect("equal")
         ax.tick_params(labelsize=6)
     for ax in list(axes.flat)[len(shown):]:
