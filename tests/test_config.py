@@ -427,3 +427,22 @@ def test_sweep_spec_messages_use_the_config_wording(tmp_path):
     with pytest.raises(sweep.SweepError) as info:
         sweep.load_spec(tmp_path / "s.toml")
     assert f"{tmp_path / 's.toml'}: base = 3: must be a string" in info.value.problems
+
+
+def test_stored_config_without_a_key_whose_default_changed_reads_as_the_version_that_wrote_it():
+    """A run file's config lacking a key of STORED_DEFAULTS was written before its default changed:
+    read as stored, it takes the old behaviour (placement order; the load at the engine's factor),
+    while a new config without the key takes today's default; a key the stored text has is kept."""
+    cfg = C.load_config(ROOT / "configs" / "table2.toml")
+    text = C.config_to_toml(cfg)
+    old = "\n".join(line for line in text.splitlines()
+                    if not line.startswith(("spatial_order", "timestep_factor = 1.0")))
+    assert "spatial_order" not in old and cfg.loading.timestep_factor == 1.0
+    new = C.config_from_toml_text(old)
+    assert new.generate.spatial_order is True and new.loading.timestep_factor == 1.0
+    stored = C.config_from_toml_text(old, stored=True)
+    assert stored.generate.spatial_order is False and stored.loading.timestep_factor is None
+    assert C.load_timestep_factor(stored) == cfg.engine.timestep_factor
+    assert set(C.STORED_DEFAULTS) == {("generate", "spatial_order"), ("loading", "timestep_factor")}
+    # a key the stored text has wins over its legacy value
+    assert C.config_from_toml_text(text, stored=True) == cfg

@@ -44,14 +44,14 @@ from .derived import (ball_contact_kn, ball_kn, ball_ks, ball_stiffness, boundar
 from .loader import config_from_dict, config_from_toml_text, config_to_toml, load_config, parse_toml, read_toml
 from .overrides import config_with_overrides, parse_value
 from .resources import BASE_MEMORY, BYTES_PER_PARTICLE, check_resources, estimated_memory, machine_memory
-from .schema import (NEW_RUN_CHECKS, SECTIONS, BoundaryConfig, Config, EngineConfig, GenerateConfig, LoadingConfig,
+from .schema import (NEW_RUN_CHECKS, SECTIONS, STORED_DEFAULTS, BoundaryConfig, Config, EngineConfig, GenerateConfig, LoadingConfig,
                      ParticlesConfig, ServoConfig, SpecimenConfig, WallsConfig)
 from .stage_list import DEFAULT_STAGES, MODE_STAGES, STAGES, StageName, default_stages
 
 __all__ = [
     "STAGES", "MODE_STAGES", "DEFAULT_STAGES", "StageName", "default_stages",
     "files", "grading", "ConfigError", "Config", "SpecimenConfig", "ParticlesConfig", "WallsConfig", "ServoConfig",
-    "LoadingConfig", "BoundaryConfig", "EngineConfig", "GenerateConfig", "SECTIONS", "NEW_RUN_CHECKS",
+    "LoadingConfig", "BoundaryConfig", "EngineConfig", "GenerateConfig", "SECTIONS", "NEW_RUN_CHECKS", "STORED_DEFAULTS",
     "load_config", "config_from_dict", "config_from_toml_text", "config_to_toml", "config_with_overrides",
     "parse_value", "parse_toml", "read_toml",
     "ball_kn", "ball_ks", "contact_kn", "contact_modulus", "wall_kn", "wall_ks", "ball_stiffness", "wall_stiffness",

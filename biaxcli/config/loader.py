@@ -15,7 +15,7 @@ from pydantic import ValidationError
 
 from ..errors import ConfigError
 from .messages import problems, show
-from .schema import Config
+from .schema import STORED_DEFAULTS, Config
 
 __all__ = ["parse_toml", "read_text", "read_toml", "config_from_dict", "config_from_toml_text", "load_config",
            "config_to_toml"]
@@ -28,13 +28,27 @@ def config_from_dict(data: Any, source: str | None = None, base_dir: str | Path 
     file's directory; unset: the working directory).  ``stored``: the config of a run already made
     (read from its run file), which skips the refusals of what a *new* run may ask for
     (:data:`~biaxcli.config.schema.NEW_RUN_CHECKS`), so that a run made before such a check was
-    added still reads, reports and resumes."""
+    added still reads, reports and resumes; and the keys of :data:`~biaxcli.config.schema.STORED_DEFAULTS`
+    that it lacks take the value of the version that wrote it, not today's default."""
     if not isinstance(data, dict):
         raise ConfigError([f"the configuration must be a table, got {show(data)}"], source)
+    if stored:
+        data = _with_stored_defaults(data)
     try:
         return Config.model_validate(data, context={"base_dir": base_dir, "stored": stored})
     except ValidationError as exc:
         raise ConfigError(problems(exc, Config), source) from None
+
+
+def _with_stored_defaults(data: dict) -> dict:
+    """``data`` with every key of STORED_DEFAULTS it lacks filled in (a copy; tables that are not
+    tables are left for validation to refuse)."""
+    out = dict(data)
+    for (section, key), value in STORED_DEFAULTS.items():
+        table = out.get(section, {})
+        if isinstance(table, dict) and key not in table:
+            out[section] = {**table, key: value}
+    return out
 
 
 def parse_toml(text: str, source: str | None = None) -> dict:

@@ -514,6 +514,16 @@ class Config(BaseModel):
 #: before one of them existed must still report and resume (config_from_dict(stored=True))
 NEW_RUN_CHECKS = ("velocity_problems",)
 
+#: keys whose default changed, with the value that gives the behaviour of the versions before the
+#: change.  A stored config (the run file's: every key written except those unset) that lacks one
+#: was written before the change, so it is read with this value, not the new default: a run made
+#: in placement order stays so, and resuming a load made at engine.timestep_factor does not switch
+#: its step mid-run (config_from_dict(stored=True)).
+STORED_DEFAULTS = {
+    ("generate", "spatial_order"): False,      # default true since the band ensemble judged it
+    ("loading", "timestep_factor"): None,      # default 1 since the time-step study; before: unset
+}
+
 
 def _refuse(problems: list[str], cfg):
     """A model validator's end: ``cfg``, or one ValueError whose text joins the problems with
