@@ -93,13 +93,19 @@ def assert_no_added_bias(pair, alone):
     standard errors of the lone band's own scatter, 2 sd(alone) / sqrt(n) (sd over the seeds of the
     lone band's signed error; n seeds).  The rule: the joint fit may move an arm by what one
     arm's fit scatters anyway against this noise, not systematically beyond the precision with
-    which n lone draws fix their own mean."""
+    which n lone draws fix their own mean.  And each band's angle in the pair: the median over the
+    seeds of |error| within ARM_TOLERANCE."""
     pair, alone = np.asarray(pair), np.asarray(alone)
     n = pair.shape[0]
     for k in range(pair.shape[1]):
         tol = 2.0 * float(np.std(alone[:, k], ddof=1)) / math.sqrt(n)
         shift = float(np.mean(pair[:, k] - alone[:, k]))
         assert abs(shift) <= tol, (k, shift, tol, pair[:, k], alone[:, k])
+        assert float(np.median(np.abs(pair[:, k]))) <= ARM_TOLERANCE, (k, pair[:, k])
+
+
+#: deg: the bound the single-draw V and Y tests had on each arm, held here by the seeds' median
+ARM_TOLERANCE = 2.0
 
 
 def test_wedges_of_two_half_bands_meeting_at_a_platen():
