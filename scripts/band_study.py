@@ -178,9 +178,10 @@ def threshold_note(st: dict) -> str:
                  "the length threshold could decide them." if st["near_length"] else
                  f" No band is shorter than {k:g} x that length: the length threshold decides no band.")
     near = st["near_threshold"]
-    parts.append(f" {near} of {st['runs']} run(s) lie within a factor {k:g} of the threshold on either side: "
-                 "their band count is decided by it." if near else
-                 f" No run lies within a factor {k:g} of it: the threshold does not decide these counts.")
+    parts.append(f" {near} of {st['runs']} run(s) have a second band or a left-out candidate within a factor {k:g} "
+                 "of the secondary-contrast threshold on either side: their band count is decided by it." if near else
+                 f" No run has a second band or a left-out candidate within a factor {k:g} of the secondary-contrast "
+                 "threshold: that threshold does not decide these counts (the table below moves each threshold).")
     return "".join(parts)
 
 
