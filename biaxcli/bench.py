@@ -136,15 +136,18 @@ def timed_runs(sim: Simulation, steps: int, repeats: int) -> list[float]:
 
 def run_bench(*, particles: int = 20_000, packing: str | None = None, steps: int = 3000, repeats: int = 5,
               kn: float = 1e6, ks: float = 1e6, mu: float = 0.5, density: float = 2630.0,
-              dt: float | None = 2e-6, damping: float = 0.0, threads: int | None = None, seed: int = 0) -> dict:
-    """Time ``repeats`` runs of ``steps`` steps after a JIT warm-up; returns the figures as a dict."""
+              dt: float | None = 2e-6, damping: float = 0.0, threads: int | None = None, seed: int = 0,
+              skin: float | None = None) -> dict:
+    """Time ``repeats`` runs of ``steps`` steps after a JIT warm-up; returns the figures as a dict.
+
+    ``skin`` (m): the Verlet skin; None, the engine's default (:class:`Simulation`'s ``skin``)."""
     if threads is not None:
         numba.set_num_threads(int(threads))
     if packing:
         pos, r = read_packing(packing)
     else:
         pos, r = synthetic_packing(particles, seed=seed)
-    sim = scene(pos, r, kn=kn, ks=ks, mu=mu, density=density, damping=damping, dt=dt)
+    sim = scene(pos, r, kn=kn, ks=ks, mu=mu, density=density, damping=damping, dt=dt, skin=skin)
     times = timed_runs(sim, steps, repeats)
     med = float(np.median(times))
     n = sim.particles.n
@@ -159,6 +162,7 @@ def run_bench(*, particles: int = 20_000, packing: str | None = None, steps: int
         "ns_per_particle_step": med / (steps * n) * 1e9,
         "ns_per_particle_step_all": [t / (steps * n) * 1e9 for t in times],
         "dt": sim.dt,
+        "skin": sim.skin,
         "peak_memory_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
     }
 

@@ -144,3 +144,25 @@ def test_branch_refusal_says_what_works(tmp_path):
                               "-o", str(tmp_path / "c")])
     assert res.exit_code == 2
     assert "branch from a stage before seat (--from generate)" in " ".join(res.stderr.split())
+
+
+def test_bench_skin():
+    """`biax bench --skin` sets the Verlet skin (m) and reports it; without it the engine's default
+    (0.2 mean radii) holds; a negative or non-finite skin is refused naming the value."""
+    import json
+
+    from biaxcli.bench import synthetic_packing
+
+    runner = CliRunner()
+    base = ["bench", "--particles", "200", "--steps", "5", "--repeats", "1", "--threads", "1"]
+    r = runner.invoke(app, [*base, "--skin", "1e-4"])
+    assert r.exit_code == 0, r.output
+    assert json.loads(r.output)["skin"] == 1e-4
+    r = runner.invoke(app, base)
+    assert r.exit_code == 0, r.output
+    assert json.loads(r.output)["skin"] == 0.2 * float(synthetic_packing(200)[1].mean())
+    for bad in ("-1e-4", "nan", "inf"):
+        r = runner.invoke(app, [*base, "--skin", bad])
+        assert r.exit_code == 2 and f"--skin = {float(bad)}" in r.output, r.output
+    r = runner.invoke(app, ["bench", "--study", "--skin", "1e-4"])
+    assert r.exit_code == 2 and "not with --study" in r.output

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from typing import Annotated, Optional
 
 import typer
@@ -23,6 +24,7 @@ def register(app: typer.Typer) -> None:
         density: Annotated[float, typer.Option(help="kg/m^3")] = 2630.0,
         dt: Annotated[float, typer.Option(help="time step, s")] = 2e-6,
         damping: Annotated[float, typer.Option(help="local damping coefficient")] = 0.0,
+        skin: Annotated[Optional[float], typer.Option(help="Verlet skin, m (default: the engine's, 0.2 x the mean radius)")] = None,
         threads: Annotated[Optional[int], typer.Option(help="numba threads (default: all cores; 1 with --study)")] = None,
         write_packing: Annotated[Optional[str], typer.Option(help="also write the scene as CSV here")] = None,
         study: Annotated[bool, typer.Option("--study", help="run the speed-error study instead (writes a page, its figure and its results)")] = False,
@@ -35,10 +37,14 @@ def register(app: typer.Typer) -> None:
         """Nanoseconds per particle-step of the engine (median of repeats, JIT excluded); with
         --study, the speed-error study: wall time against error for each accuracy choice."""
         if study:
+            if skin is not None:
+                fail("--skin: not with --study (the study varies the skin itself)")
             _study(fast, config, output, workdir, 1 if threads is None else threads, from_results)
             return
         if fast:
             fail("--fast: only with --study")
+        if skin is not None and not (math.isfinite(skin) and skin >= 0.0):
+            fail(f"--skin = {skin}: must be a finite length >= 0 (m)")
         from .. import bench as b
 
         if write_packing:
@@ -46,7 +52,8 @@ def register(app: typer.Typer) -> None:
             b.write_packing(write_packing, pos, r)
         try:
             out = b.main_json(particles=particles, packing=packing, steps=steps, repeats=repeats, kn=kn, ks=ks,
-                              mu=mu, density=density, dt=dt, damping=damping, threads=threads)
+                              mu=mu, density=density, dt=dt, damping=damping, threads=threads,
+                              skin=skin)
         except (ValueError, OSError) as exc:
             fail(str(exc))
         typer.echo(out)
