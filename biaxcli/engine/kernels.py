@@ -43,6 +43,10 @@ WOUT_FX, WOUT_FY, WOUT_TQ, WOUT_FN = 0, 1, 2, 3
 #: columns of the per-pair parameter buffer ``pair_par [m, 3]``
 PAR_KN, PAR_KS, PAR_MU = 0, 1, 2
 
+#: pairs of a particle's row (and of its column) that the gather sums in a fixed-trip loop before
+#: a loop over the rest; a row of a dense 2-D packing's half list holds 1-4 candidates (mostly 2-3)
+GATHER_SLOTS = 3
+
 E_FRICTION = 0
 E_LOCAL_DAMPING = 1
 E_VISCOUS = 2
@@ -448,17 +452,50 @@ def gather_and_integrate(pos, vel, omega, theta, mass, inertia, force, acc, mome
             fxp = ext_force[p, 0] + mass[p] * gx
             fyp = ext_force[p, 1] + mass[p] * gy
         mp = 0.0
-        for k in range(row_ptr[p], row_ptr[p + 1]):
-            fxp -= pair_out[k, OUT_FX]
-            fyp -= pair_out[k, OUT_FY]
+        # the first GATHER_SLOTS pairs of the row and of the column in fixed-trip loops: a slot
+        # past the end re-reads the last pair (always in range, never another particle's NaN)
+        # times 0, so no loop exit depends on the row's length, which varies unpredictably
+        # from one particle to the next (docs/engine.md, "Cost"); longer rows finish in a loop
+        lo = row_ptr[p]
+        hi = row_ptr[p + 1]
+        if hi > lo:  # predicted: nearly every particle has candidates
+            fxp -= pair_out[lo, OUT_FX]
+            fyp -= pair_out[lo, OUT_FY]
             if rotation:
-                mp += pair_out[k, OUT_TQI]
-        for c in range(col_ptr[p], col_ptr[p + 1]):
-            k = col_pair[c]
+                mp += pair_out[lo, OUT_TQI]
+            for s in range(1, GATHER_SLOTS):
+                k = min(lo + s, hi - 1)
+                w = 1.0 if lo + s < hi else 0.0  # a select of constants, not a branch
+                fxp -= pair_out[k, OUT_FX] * w
+                fyp -= pair_out[k, OUT_FY] * w
+                if rotation:
+                    mp += pair_out[k, OUT_TQI] * w
+            for k in range(lo + GATHER_SLOTS, hi):
+                fxp -= pair_out[k, OUT_FX]
+                fyp -= pair_out[k, OUT_FY]
+                if rotation:
+                    mp += pair_out[k, OUT_TQI]
+        lo = col_ptr[p]
+        hi = col_ptr[p + 1]
+        if hi > lo:
+            k = col_pair[lo]
             fxp += pair_out[k, OUT_FX]
             fyp += pair_out[k, OUT_FY]
             if rotation:
                 mp += pair_out[k, OUT_TQJ]
+            for s in range(1, GATHER_SLOTS):
+                k = col_pair[min(lo + s, hi - 1)]
+                w = 1.0 if lo + s < hi else 0.0
+                fxp += pair_out[k, OUT_FX] * w
+                fyp += pair_out[k, OUT_FY] * w
+                if rotation:
+                    mp += pair_out[k, OUT_TQJ] * w
+            for c in range(lo + GATHER_SLOTS, hi):
+                k = col_pair[c]
+                fxp += pair_out[k, OUT_FX]
+                fyp += pair_out[k, OUT_FY]
+                if rotation:
+                    mp += pair_out[k, OUT_TQJ]
         for c in range(wall_ptr[p], wall_ptr[p + 1]):
             fxp += wall_out[c, WOUT_FX]
             fyp += wall_out[c, WOUT_FY]
