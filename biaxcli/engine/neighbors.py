@@ -217,9 +217,12 @@ def _wall_counts(pos, radius, skin, w_point, w_normal, w_active, counts):
 
 @njit(parallel=True, cache=True)
 def _wall_fill(pos, radius, skin, w_point, w_normal, w_active, ptr, wp, ww):
-    """The candidates of particle p, by wall, into ``wp``, ``ww`` at ``ptr[p]:ptr[p+1]``."""
+    """The candidates of particle p, by wall, into ``wp``, ``ww`` at ``ptr[p]:ptr[p+1]``; only
+    the particles that have any are tested again (a few along the walls)."""
     for p in prange(pos.shape[0]):
         k = ptr[p]
+        if ptr[p + 1] == k:  # predicted: most particles are far from every wall
+            continue
         for w in range(w_point.shape[0]):
             if w_active[w] != 0 and _wall_near(pos, radius, skin, w_point, w_normal, p, w):
                 wp[k] = p
@@ -252,26 +255,35 @@ def _match_walls(old_p, old_w, new_p, new_w):
 
 
 @njit(parallel=True, cache=True)
-def _gather_rows(old, index, out):
-    """out[k] = old[index[k]], zeros where index[k] is -1 (rows of [*, q] arrays)."""
+def _carry_all(index, f0, f1, f2, rows, o0, o1, o2, out_rows):
+    """The carried arrays of one list in one pass: o_q[k] = f_q[index[k]] for the three [m]
+    arrays and out_rows[k] = rows[index[k]] for the [m, 4] one, zeros where index[k] is -1."""
     for k in prange(index.shape[0]):
         a = index[k]
         if a >= 0:
-            for q in range(out.shape[1]):
-                out[k, q] = old[a, q]
+            o0[k] = f0[a]
+            o1[k] = f1[a]
+            o2[k] = f2[a]
+            for q in range(4):
+                out_rows[k, q] = rows[a, q]
         else:
-            for q in range(out.shape[1]):
-                out[k, q] = 0.0
+            o0[k] = 0.0
+            o1[k] = 0.0
+            o2[k] = 0.0
+            for q in range(4):
+                out_rows[k, q] = 0.0
 
 
-def _carried(old: np.ndarray, index: np.ndarray, width: int = 0) -> np.ndarray:
-    """Rows of ``old`` at ``index`` ([m] or [m, width]; zero where the index is -1)."""
-    out = np.empty((index.shape[0], max(width, 1)))
-    if old.shape[0]:
-        _gather_rows(old.reshape(old.shape[0], -1), index, out)
+def _carried_all(index: np.ndarray, f0, f1, f2, rows) -> tuple:
+    """(f0, f1, f2 [m], rows [m, 4]) at ``index`` (the history of one list, :func:`_carry_all`)."""
+    m = index.shape[0]
+    out = (np.empty(m), np.empty(m), np.empty(m), np.empty((m, 4)))
+    if f0.shape[0]:
+        _carry_all(index, f0, f1, f2, rows.reshape(rows.shape[0], 4), *out)
     else:
-        out[:] = 0.0
-    return out if width else out.reshape(-1)
+        for o in out:
+            o[:] = 0.0
+    return out
 
 
 @njit(cache=True, inline="always")
@@ -301,6 +313,11 @@ def _rows_equal_first(par):
     return differ == 0
 
 
+def _uniform(values: np.ndarray) -> bool:
+    """Whether every entry of ``values`` [n] equals the first (False with a NaN)."""
+    return bool(np.all(values == values[0]))
+
+
 def pair_parameters(particles: Particles, walls: Walls, c: Contacts) -> None:
     """Fill the per-candidate stiffness and friction arrays from the particles and walls.
 
@@ -309,9 +326,16 @@ def pair_parameters(particles: Particles, walls: Walls, c: Contacts) -> None:
     """
     p = particles
     c.pair_par = np.empty((c.n_pairs, 3))
-    _fill_parameters(c.pair_i, c.pair_j, p.kn, p.ks, p.mu, p.kn, p.ks, p.mu, c.pair_par)
-    uniform = c.n_pairs > 0 and _rows_equal_first(c.pair_par)
-    c.pair_par_uniform = c.pair_par[0].copy() if uniform else np.zeros(0)
+    if c.n_pairs and _uniform(p.kn) and _uniform(p.ks) and _uniform(p.mu):
+        # one material: every row is the same (the same operations on the same numbers), so it
+        # is computed once instead of per pair, and the rows need no comparison
+        row = (series(p.kn[0], p.kn[0]), series(p.ks[0], p.ks[0]), min(p.mu[0], p.mu[0]))
+        c.pair_par[:] = row
+        c.pair_par_uniform = np.array(row)
+    else:
+        _fill_parameters(c.pair_i, c.pair_j, p.kn, p.ks, p.mu, p.kn, p.ks, p.mu, c.pair_par)
+        uniform = c.n_pairs > 0 and _rows_equal_first(c.pair_par)
+        c.pair_par_uniform = c.pair_par[0].copy() if uniform else np.zeros(0)
     c.wall_par = np.empty((c.n_wall, 3))
     if c.n_wall:
         _fill_parameters(c.wall_p, c.wall_w, p.kn, p.ks, p.mu, walls.kn, walls.ks, walls.mu, c.wall_par)
@@ -338,10 +362,10 @@ def build_contacts(particles: Particles, walls: Walls, skin: float, previous: Co
     if previous is not None and previous.row_ptr.shape[0] == n + 1:
         pidx = _match_pairs(previous.row_ptr, previous.pair_j, row_ptr, pair_j)
         widx = _match_walls(previous.wall_p, previous.wall_w, wall_p, wall_w)
-        fs, pair_out = _carried(previous.fs, pidx), _carried(previous.pair_out, pidx, 4)
-        pair_fn = _carried(previous.pair_fn, pidx)
-        wall_fs, wall_out = _carried(previous.wall_fs, widx), _carried(previous.wall_out, widx, 4)
-        pair_mr, wall_mr = _carried(previous.pair_mr, pidx), _carried(previous.wall_mr, widx)
+        fs, pair_fn, pair_mr, pair_out = _carried_all(pidx, previous.fs, previous.pair_fn, previous.pair_mr,
+                                                      previous.pair_out)
+        wall_fs, wall_mr, _, wall_out = _carried_all(widx, previous.wall_fs, previous.wall_mr, previous.wall_mr,
+                                                     previous.wall_out)
     else:
         fs, pair_out, wall_fs, wall_out = np.zeros(m), np.zeros((m, 4)), np.zeros(k), np.zeros((k, 4))
         pair_fn, pair_mr, wall_mr = np.zeros(m), np.zeros(m), np.zeros(k)
