@@ -263,8 +263,10 @@ def ball_ball_forces(pos, vel, omega, radius, mass, acc, pair_i, pair_j, pair_pa
     visc_total = 0.0
     roll_total = 0.0
     for k in prange(m):
-        i = pair_i[k]
-        j = pair_j[k]
+        # unsigned: numba compiles an array index of a signed type with a test for negative
+        # (wrap-around) indices, ~4 instructions at each of the eight particle reads
+        i = np.uint64(pair_i[k])
+        j = np.uint64(pair_j[k])
         ri = radius[i]
         rj = radius[j]
         dx = pos[j, 0] - pos[i, 0]
@@ -459,18 +461,20 @@ def gather_and_integrate(pos, vel, omega, theta, mass, inertia, force, acc, mome
         lo = row_ptr[p]
         hi = row_ptr[p + 1]
         if hi > lo:  # predicted: nearly every particle has candidates
-            fxp -= pair_out[lo, OUT_FX]
-            fyp -= pair_out[lo, OUT_FY]
+            k = np.uint64(lo)  # unsigned indices: no wrap-around test (see ball_ball_forces)
+            fxp -= pair_out[k, OUT_FX]
+            fyp -= pair_out[k, OUT_FY]
             if rotation:
-                mp += pair_out[lo, OUT_TQI]
+                mp += pair_out[k, OUT_TQI]
             for s in range(1, GATHER_SLOTS):
-                k = min(lo + s, hi - 1)
+                k = np.uint64(min(lo + s, hi - 1))
                 w = 1.0 if lo + s < hi else 0.0  # a select of constants, not a branch
                 fxp -= pair_out[k, OUT_FX] * w
                 fyp -= pair_out[k, OUT_FY] * w
                 if rotation:
                     mp += pair_out[k, OUT_TQI] * w
-            for k in range(lo + GATHER_SLOTS, hi):
+            for q in range(lo + GATHER_SLOTS, hi):
+                k = np.uint64(q)
                 fxp -= pair_out[k, OUT_FX]
                 fyp -= pair_out[k, OUT_FY]
                 if rotation:
@@ -478,20 +482,20 @@ def gather_and_integrate(pos, vel, omega, theta, mass, inertia, force, acc, mome
         lo = col_ptr[p]
         hi = col_ptr[p + 1]
         if hi > lo:
-            k = col_pair[lo]
+            k = np.uint64(col_pair[np.uint64(lo)])
             fxp += pair_out[k, OUT_FX]
             fyp += pair_out[k, OUT_FY]
             if rotation:
                 mp += pair_out[k, OUT_TQJ]
             for s in range(1, GATHER_SLOTS):
-                k = col_pair[min(lo + s, hi - 1)]
+                k = np.uint64(col_pair[np.uint64(min(lo + s, hi - 1))])
                 w = 1.0 if lo + s < hi else 0.0
                 fxp += pair_out[k, OUT_FX] * w
                 fyp += pair_out[k, OUT_FY] * w
                 if rotation:
                     mp += pair_out[k, OUT_TQJ] * w
             for c in range(lo + GATHER_SLOTS, hi):
-                k = col_pair[c]
+                k = np.uint64(col_pair[np.uint64(c)])
                 fxp += pair_out[k, OUT_FX]
                 fyp += pair_out[k, OUT_FY]
                 if rotation:
