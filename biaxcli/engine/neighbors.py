@@ -118,9 +118,10 @@ def _scan_pairs(ps, rs, skin, x0, y0, size, nx, ny, cell_start, items, buf, coun
             yy = cy + oy
             if yy < 0 or yy >= ny:
                 continue
-            for a in range(cell_start[yy * nx + x_lo], cell_start[yy * nx + x_hi + 1]):
+            for a_ in range(cell_start[yy * nx + x_lo], cell_start[yy * nx + x_hi + 1]):
                 # no branch on whether j is a candidate (unpredictable): the slot is written
                 # either way and counted only if it is
+                a = np.uint64(a_)  # unsigned index: no wrap-around test (kernels.ball_ball_forces)
                 j = items[a]
                 dx = ps[a, 0] - xi
                 dy = ps[a, 1] - yi
