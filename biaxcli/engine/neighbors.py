@@ -104,6 +104,7 @@ def _scan_pairs(ps, rs, skin, x0, y0, size, nx, ny, cell_start, items, buf, coun
     cap = buf.shape[1]
     for a0 in prange(n):
         i = items[a0]
+        iu = np.uint64(i)  # unsigned indices: no wrap-around test (kernels.ball_ball_forces)
         xi = ps[a0, 0]
         yi = ps[a0, 1]
         ri = rs[a0]
@@ -128,17 +129,17 @@ def _scan_pairs(ps, rs, skin, x0, y0, size, nx, ny, cell_start, items, buf, coun
                 cut = ri + rs[a] + skin
                 take = (j > i) & (dx * dx + dy * dy < cut * cut)
                 if c < cap:
-                    buf[i, c] = j
+                    buf[iu, np.uint64(c)] = j
                 c += take
-        counts[i] = c
+        counts[iu] = c
         if c <= cap:  # insertion sort of the row by j (rows are short)
             for a in range(1, c):
-                v = buf[i, a]
+                v = buf[iu, np.uint64(a)]
                 b = a - 1
-                while b >= 0 and buf[i, b] > v:
-                    buf[i, b + 1] = buf[i, b]
+                while b >= 0 and buf[iu, np.uint64(b)] > v:
+                    buf[iu, np.uint64(b + 1)] = buf[iu, np.uint64(b)]
                     b -= 1
-                buf[i, b + 1] = v
+                buf[iu, np.uint64(b + 1)] = v
 
 
 @njit(parallel=True, cache=True)

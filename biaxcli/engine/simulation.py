@@ -47,13 +47,15 @@ def _critical_timestep(mass, inertia, radius, kn, ks, pair_i, pair_j, row_ptr, c
     for p in prange(n):
         t = 0.0
         r = 0.0
+        # unsigned indices: numba compiles a signed one with a wrap-around test for negative values
         for a in range(col_ptr[p], col_ptr[p + 1]):
-            k = col_pair[a]
-            dt_, dr = _pair_stiffness(k, p, pair_i[k], radius, pair_par, kr_factor)
+            k = np.uint64(col_pair[np.uint64(a)])
+            dt_, dr = _pair_stiffness(k, p, np.uint64(pair_i[k]), radius, pair_par, kr_factor)
             t += dt_
             r += dr
-        for k in range(row_ptr[p], row_ptr[p + 1]):
-            dt_, dr = _pair_stiffness(k, p, pair_j[k], radius, pair_par, kr_factor)
+        for q in range(row_ptr[p], row_ptr[p + 1]):
+            k = np.uint64(q)
+            dt_, dr = _pair_stiffness(k, p, np.uint64(pair_j[k]), radius, pair_par, kr_factor)
             t += dt_
             r += dr
         for c in range(wall_ptr[p], wall_ptr[p + 1]):
