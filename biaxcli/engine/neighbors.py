@@ -21,15 +21,16 @@ def _buckets(keys, nbins):
     (ptr [nbins+1], items [len(keys)]), bucket b holding items[ptr[b]:ptr[b+1]] in increasing
     index order."""
     ptr = np.zeros(nbins + 1, dtype=np.int64)
+    # unsigned indices: numba compiles a signed one with a wrap-around test (kernels.ball_ball_forces)
     for k in range(keys.shape[0]):
-        ptr[keys[k] + 1] += 1
+        ptr[np.uint64(keys[k] + 1)] += 1
     for b in range(nbins):
         ptr[b + 1] += ptr[b]
     fill = ptr[:-1].copy()
     items = np.empty(keys.shape[0], dtype=np.int64)
     for k in range(keys.shape[0]):
-        b = keys[k]
-        items[fill[b]] = k
+        b = np.uint64(keys[k])
+        items[np.uint64(fill[b])] = k
         fill[b] += 1
     return ptr, items
 
@@ -85,7 +86,7 @@ def _sorted_copy(pos, radius, items):
     ps = np.empty((n, 2))
     rs = np.empty(n)
     for a in prange(n):
-        q = items[a]
+        q = np.uint64(items[a])
         ps[a, 0] = pos[q, 0]
         ps[a, 1] = pos[q, 1]
         rs[a] = radius[q]
@@ -148,8 +149,8 @@ def _fill_rows(buf, row_ptr, pair_i, pair_j):
     for i in prange(row_ptr.shape[0] - 1):
         lo = row_ptr[i]
         for a in range(row_ptr[i + 1] - lo):
-            pair_i[lo + a] = i
-            pair_j[lo + a] = buf[i, a]
+            pair_i[np.uint64(lo + a)] = i
+            pair_j[np.uint64(lo + a)] = buf[i, np.uint64(a)]
 
 
 #: width of the scan's per-particle row buffer before the first rebuild (wider when a row overflows)
@@ -186,11 +187,11 @@ def _match_pairs(old_ptr, old_j, new_ptr, new_j):
         a = old_ptr[i]
         a_end = old_ptr[i + 1]
         for k in range(new_ptr[i], new_ptr[i + 1]):
-            j = new_j[k]
-            while a < a_end and old_j[a] < j:
+            j = new_j[np.uint64(k)]
+            while a < a_end and old_j[np.uint64(a)] < j:
                 a += 1
-            if a < a_end and old_j[a] == j:
-                out[k] = a
+            if a < a_end and old_j[np.uint64(a)] == j:
+                out[np.uint64(k)] = a
     return out
 
 
@@ -261,8 +262,8 @@ def _carry_all(index, f0, f1, f2, rows, o0, o1, o2, out_rows):
     """The carried arrays of one list in one pass: o_q[k] = f_q[index[k]] for the three [m]
     arrays and out_rows[k] = rows[index[k]] for the [m, 4] one, zeros where index[k] is -1."""
     for k in prange(index.shape[0]):
-        a = index[k]
-        if a >= 0:
+        if index[k] >= 0:
+            a = np.uint64(index[k])  # unsigned: no wrap-around test
             o0[k] = f0[a]
             o1[k] = f1[a]
             o2[k] = f2[a]
