@@ -8,13 +8,13 @@
 OTHER is a checkout of biax (e.g. /work/main): its ``biaxcli`` package is copied to a temporary
 directory and imported under another name, so both engines run in this one process on one numba
 thread, on the same `biax bench` scene (kn = ks = 2e6 N/m, mu = 0.5, dt = 2e-6 s, no damping; the
-packing, or ``--particles`` disks of the synthetic lattice with kn = ks = 1e6).  Each round runs
-``--steps`` steps of each, in turn, timed in CPU time of this process: on a shared machine the
-other processes slow both alike, which separate runs minutes apart do not.  Prints ns per
-particle-step of each, their ratio, and whether the two runs reached the same positions.  With
-``--rebuild``: the neighbour-list rebuild instead (after 300 steps, ``--rounds`` rounds of 5
-rebuilds each, the lists checked equal bit for bit).  The other checkout's numba kernels compile
-on the first run (a minute or two).  Timings, not a test.
+packing, or ``--particles`` disks of the synthetic lattice with kn = ks = 1e6).  After one untimed
+round, each round runs ``--steps`` steps of each, in turn, timed in CPU time of this process: on
+a shared machine the other processes slow both alike, which separate runs minutes apart do not.
+Prints ns per particle-step of each (median of the rounds), their ratio, and whether the two runs
+reached the same positions.  With ``--rebuild``: the neighbour-list rebuild instead (after 300
+steps, ``--rounds`` rounds of 5 rebuilds each, the lists checked equal bit for bit).  The other
+checkout's numba kernels compile on the first run (a minute or two).  Timings, not a test.
 """
 
 from __future__ import annotations
@@ -66,8 +66,7 @@ def main() -> None:
             return
         cpu = {k: [] for k in sims}
         for s in sims.values():
-            s.run(20)  # compilation, the first contacts, and a rebuild carrying history
-            s.rebuild()
+            s.run(a.steps)  # untimed: compilation (of the rebuild's kernels too), the first contacts
         for _ in range(a.rounds):
             for k, s in sims.items():
                 t0 = time.process_time()
@@ -78,8 +77,8 @@ def main() -> None:
     print(f"{n} disks, {a.rounds} rounds x {a.steps} steps, skin {y.skin:.4g} m, rebuilds {x.rebuilds} / "
           f"{y.rebuilds}, same positions: {same}")
     for k, v in cpu.items():
-        print(f"  {k:5s} {np.mean(v):6.1f} ns per particle-step (CPU; rounds {' '.join(f'{t:.1f}' for t in v)})")
-    print(f"  this / other {np.mean(cpu['this']) / np.mean(cpu['other']):.3f}")
+        print(f"  {k:5s} {np.median(v):6.1f} ns per particle-step (CPU, median; rounds {' '.join(f'{t:.1f}' for t in v)})")
+    print(f"  this / other {np.median(cpu['this']) / np.median(cpu['other']):.3f} (medians)")
 
 
 def rebuild_rounds(sim, modules: dict, rounds: int) -> None:
