@@ -333,7 +333,8 @@ def pair_parameters(particles: Particles, walls: Walls, c: Contacts) -> None:
         # one material: every row is the same (the same operations on the same numbers), so it
         # is computed once instead of per pair, and the rows need no comparison
         row = (series(p.kn[0], p.kn[0]), series(p.ks[0], p.ks[0]), min(p.mu[0], p.mu[0]))
-        c.pair_par[:] = row
+        for q in range(3):  # a column at a time (broadcasting the row is several times slower)
+            c.pair_par[:, q] = row[q]
         c.pair_par_uniform = np.array(row)
     else:
         _fill_parameters(c.pair_i, c.pair_j, p.kn, p.ks, p.mu, p.kn, p.ks, p.mu, c.pair_par)
