@@ -21,15 +21,16 @@ def _buckets(keys, nbins):
     (ptr [nbins+1], items [len(keys)]), bucket b holding items[ptr[b]:ptr[b+1]] in increasing
     index order."""
     ptr = np.zeros(nbins + 1, dtype=np.int64)
+    # unsigned indices: numba compiles a signed one with a wrap-around test (kernels.ball_ball_forces)
     for k in range(keys.shape[0]):
-        ptr[keys[k] + 1] += 1
+        ptr[np.uint64(keys[k] + 1)] += 1
     for b in range(nbins):
         ptr[b + 1] += ptr[b]
     fill = ptr[:-1].copy()
     items = np.empty(keys.shape[0], dtype=np.int64)
     for k in range(keys.shape[0]):
-        b = keys[k]
-        items[fill[b]] = k
+        b = np.uint64(keys[k])
+        items[np.uint64(fill[b])] = k
         fill[b] += 1
     return ptr, items
 
@@ -85,7 +86,7 @@ def _sorted_copy(pos, radius, items):
     ps = np.empty((n, 2))
     rs = np.empty(n)
     for a in prange(n):
-        q = items[a]
+        q = np.uint64(items[a])
         ps[a, 0] = pos[q, 0]
         ps[a, 1] = pos[q, 1]
         rs[a] = radius[q]
@@ -104,6 +105,7 @@ def _scan_pairs(ps, rs, skin, x0, y0, size, nx, ny, cell_start, items, buf, coun
     cap = buf.shape[1]
     for a0 in prange(n):
         i = items[a0]
+        iu = np.uint64(i)  # unsigned indices: no wrap-around test (kernels.ball_ball_forces)
         xi = ps[a0, 0]
         yi = ps[a0, 1]
         ri = rs[a0]
@@ -118,26 +120,27 @@ def _scan_pairs(ps, rs, skin, x0, y0, size, nx, ny, cell_start, items, buf, coun
             yy = cy + oy
             if yy < 0 or yy >= ny:
                 continue
-            for a in range(cell_start[yy * nx + x_lo], cell_start[yy * nx + x_hi + 1]):
+            for a_ in range(cell_start[yy * nx + x_lo], cell_start[yy * nx + x_hi + 1]):
                 # no branch on whether j is a candidate (unpredictable): the slot is written
                 # either way and counted only if it is
+                a = np.uint64(a_)  # unsigned index: no wrap-around test (kernels.ball_ball_forces)
                 j = items[a]
                 dx = ps[a, 0] - xi
                 dy = ps[a, 1] - yi
                 cut = ri + rs[a] + skin
                 take = (j > i) & (dx * dx + dy * dy < cut * cut)
                 if c < cap:
-                    buf[i, c] = j
+                    buf[iu, np.uint64(c)] = j
                 c += take
-        counts[i] = c
+        counts[iu] = c
         if c <= cap:  # insertion sort of the row by j (rows are short)
             for a in range(1, c):
-                v = buf[i, a]
+                v = buf[iu, np.uint64(a)]
                 b = a - 1
-                while b >= 0 and buf[i, b] > v:
-                    buf[i, b + 1] = buf[i, b]
+                while b >= 0 and buf[iu, np.uint64(b)] > v:
+                    buf[iu, np.uint64(b + 1)] = buf[iu, np.uint64(b)]
                     b -= 1
-                buf[i, b + 1] = v
+                buf[iu, np.uint64(b + 1)] = v
 
 
 @njit(parallel=True, cache=True)
@@ -146,8 +149,8 @@ def _fill_rows(buf, row_ptr, pair_i, pair_j):
     for i in prange(row_ptr.shape[0] - 1):
         lo = row_ptr[i]
         for a in range(row_ptr[i + 1] - lo):
-            pair_i[lo + a] = i
-            pair_j[lo + a] = buf[i, a]
+            pair_i[np.uint64(lo + a)] = i
+            pair_j[np.uint64(lo + a)] = buf[i, np.uint64(a)]
 
 
 #: width of the scan's per-particle row buffer before the first rebuild (wider when a row overflows)
@@ -184,11 +187,11 @@ def _match_pairs(old_ptr, old_j, new_ptr, new_j):
         a = old_ptr[i]
         a_end = old_ptr[i + 1]
         for k in range(new_ptr[i], new_ptr[i + 1]):
-            j = new_j[k]
-            while a < a_end and old_j[a] < j:
+            j = new_j[np.uint64(k)]
+            while a < a_end and old_j[np.uint64(a)] < j:
                 a += 1
-            if a < a_end and old_j[a] == j:
-                out[k] = a
+            if a < a_end and old_j[np.uint64(a)] == j:
+                out[np.uint64(k)] = a
     return out
 
 
@@ -217,9 +220,12 @@ def _wall_counts(pos, radius, skin, w_point, w_normal, w_active, counts):
 
 @njit(parallel=True, cache=True)
 def _wall_fill(pos, radius, skin, w_point, w_normal, w_active, ptr, wp, ww):
-    """The candidates of particle p, by wall, into ``wp``, ``ww`` at ``ptr[p]:ptr[p+1]``."""
+    """The candidates of particle p, by wall, into ``wp``, ``ww`` at ``ptr[p]:ptr[p+1]``; only
+    the particles that have any are tested again (a few along the walls)."""
     for p in prange(pos.shape[0]):
         k = ptr[p]
+        if ptr[p + 1] == k:  # predicted: most particles are far from every wall
+            continue
         for w in range(w_point.shape[0]):
             if w_active[w] != 0 and _wall_near(pos, radius, skin, w_point, w_normal, p, w):
                 wp[k] = p
@@ -252,26 +258,35 @@ def _match_walls(old_p, old_w, new_p, new_w):
 
 
 @njit(parallel=True, cache=True)
-def _gather_rows(old, index, out):
-    """out[k] = old[index[k]], zeros where index[k] is -1 (rows of [*, q] arrays)."""
+def _carry_all(index, f0, f1, f2, rows, o0, o1, o2, out_rows):
+    """The carried arrays of one list in one pass: o_q[k] = f_q[index[k]] for the three [m]
+    arrays and out_rows[k] = rows[index[k]] for the [m, 4] one, zeros where index[k] is -1."""
     for k in prange(index.shape[0]):
-        a = index[k]
-        if a >= 0:
-            for q in range(out.shape[1]):
-                out[k, q] = old[a, q]
+        if index[k] >= 0:
+            a = np.uint64(index[k])  # unsigned: no wrap-around test
+            o0[k] = f0[a]
+            o1[k] = f1[a]
+            o2[k] = f2[a]
+            for q in range(4):
+                out_rows[k, q] = rows[a, q]
         else:
-            for q in range(out.shape[1]):
-                out[k, q] = 0.0
+            o0[k] = 0.0
+            o1[k] = 0.0
+            o2[k] = 0.0
+            for q in range(4):
+                out_rows[k, q] = 0.0
 
 
-def _carried(old: np.ndarray, index: np.ndarray, width: int = 0) -> np.ndarray:
-    """Rows of ``old`` at ``index`` ([m] or [m, width]; zero where the index is -1)."""
-    out = np.empty((index.shape[0], max(width, 1)))
-    if old.shape[0]:
-        _gather_rows(old.reshape(old.shape[0], -1), index, out)
+def _carried_all(index: np.ndarray, f0, f1, f2, rows) -> tuple:
+    """(f0, f1, f2 [m], rows [m, 4]) at ``index`` (the history of one list, :func:`_carry_all`)."""
+    m = index.shape[0]
+    out = (np.empty(m), np.empty(m), np.empty(m), np.empty((m, 4)))
+    if f0.shape[0]:
+        _carry_all(index, f0, f1, f2, rows.reshape(rows.shape[0], 4), *out)
     else:
-        out[:] = 0.0
-    return out if width else out.reshape(-1)
+        for o in out:
+            o[:] = 0.0
+    return out
 
 
 @njit(cache=True, inline="always")
@@ -301,6 +316,11 @@ def _rows_equal_first(par):
     return differ == 0
 
 
+def _uniform(values: np.ndarray) -> bool:
+    """Whether every entry of ``values`` [n] equals the first (False with a NaN)."""
+    return bool(np.all(values == values[0]))
+
+
 def pair_parameters(particles: Particles, walls: Walls, c: Contacts) -> None:
     """Fill the per-candidate stiffness and friction arrays from the particles and walls.
 
@@ -309,9 +329,17 @@ def pair_parameters(particles: Particles, walls: Walls, c: Contacts) -> None:
     """
     p = particles
     c.pair_par = np.empty((c.n_pairs, 3))
-    _fill_parameters(c.pair_i, c.pair_j, p.kn, p.ks, p.mu, p.kn, p.ks, p.mu, c.pair_par)
-    uniform = c.n_pairs > 0 and _rows_equal_first(c.pair_par)
-    c.pair_par_uniform = c.pair_par[0].copy() if uniform else np.zeros(0)
+    if c.n_pairs and _uniform(p.kn) and _uniform(p.ks) and _uniform(p.mu):
+        # one material: every row is the same (the same operations on the same numbers), so it
+        # is computed once instead of per pair, and the rows need no comparison
+        row = (series(p.kn[0], p.kn[0]), series(p.ks[0], p.ks[0]), min(p.mu[0], p.mu[0]))
+        for q in range(3):  # a column at a time (broadcasting the row is several times slower)
+            c.pair_par[:, q] = row[q]
+        c.pair_par_uniform = np.array(row)
+    else:
+        _fill_parameters(c.pair_i, c.pair_j, p.kn, p.ks, p.mu, p.kn, p.ks, p.mu, c.pair_par)
+        uniform = c.n_pairs > 0 and _rows_equal_first(c.pair_par)
+        c.pair_par_uniform = c.pair_par[0].copy() if uniform else np.zeros(0)
     c.wall_par = np.empty((c.n_wall, 3))
     if c.n_wall:
         _fill_parameters(c.wall_p, c.wall_w, p.kn, p.ks, p.mu, walls.kn, walls.ks, walls.mu, c.wall_par)
@@ -338,10 +366,10 @@ def build_contacts(particles: Particles, walls: Walls, skin: float, previous: Co
     if previous is not None and previous.row_ptr.shape[0] == n + 1:
         pidx = _match_pairs(previous.row_ptr, previous.pair_j, row_ptr, pair_j)
         widx = _match_walls(previous.wall_p, previous.wall_w, wall_p, wall_w)
-        fs, pair_out = _carried(previous.fs, pidx), _carried(previous.pair_out, pidx, 4)
-        pair_fn = _carried(previous.pair_fn, pidx)
-        wall_fs, wall_out = _carried(previous.wall_fs, widx), _carried(previous.wall_out, widx, 4)
-        pair_mr, wall_mr = _carried(previous.pair_mr, pidx), _carried(previous.wall_mr, widx)
+        fs, pair_fn, pair_mr, pair_out = _carried_all(pidx, previous.fs, previous.pair_fn, previous.pair_mr,
+                                                      previous.pair_out)
+        wall_fs, wall_mr, _, wall_out = _carried_all(widx, previous.wall_fs, previous.wall_mr, previous.wall_mr,
+                                                     previous.wall_out)
     else:
         fs, pair_out, wall_fs, wall_out = np.zeros(m), np.zeros((m, 4)), np.zeros(k), np.zeros((k, 4))
         pair_fn, pair_mr, wall_mr = np.zeros(m), np.zeros(m), np.zeros(k)
