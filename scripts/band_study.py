@@ -78,6 +78,13 @@ VARIANTS = {
 }
 #: the variants on configs/shear-band.toml's full-size specimen (not with --fast)
 LARGE = ("large", "large_centre")
+#: the size comparisons: (variant at the study's size, the same rule at full size, what they share)
+SIZE_PAIRS = (("none", "large", "no imperfection"), ("centre", "large_centre", "the centre weak zone"))
+#: compared per pair: the primary band (one value a run: independent samples) and every band
+SIZE_QUANTITIES = (("inclination_primary_deg", "inclination, primary band (deg)"),
+                   ("thickness_primary_d50", "thickness, primary band (d50)"),
+                   ("inclination_all_deg", "inclination, all bands (deg)"),
+                   ("thickness_all_d50", "thickness, all bands (d50)"))
 #: published band thickness in d50 (the page's literature section names the sources)
 LITERATURE_THICKNESS = (7.0, 16.0)
 
@@ -268,12 +275,14 @@ def page_values(runs: list[dict], args, doc: Path, total_s: float, fragments: di
             "detection_note": detection_note(ens["members"]), "wedges": str(st["wedge"]),
             "run_wall": f"{run_wall(ens['members']) / 60:.1f}"}))
     by = {r["variant"]: r["result"]["statistics"] for r in runs}
-    if "large" in by and ("none" in by):
-        a, b = by["none"], by["large"]
-        size = "\n".join(f"- {line}" for line in (
-            _agreement(a["inclination_all_deg"], b["inclination_all_deg"], "inclination (deg)"),
-            _agreement(a["thickness_all_d50"], b["thickness_all_d50"], "thickness (d50)")))
-        size = fill(fragments["size"], {"comparison": size})
+    pairs = [(small, big, what) for small, big, what in SIZE_PAIRS if small in by and big in by]
+    if pairs:
+        lines = []
+        for small, big, what in pairs:
+            a, b = by[small], by[big]
+            lines.append(f"- {what} (`{small}` against `{big}`):")
+            lines += [f"  - {_agreement(a[key], b[key], label)}" for key, label in SIZE_QUANTITIES]
+        size = fill(fragments["size"], {"comparison": "\n".join(lines)})
     else:
         size = fill(fragments["no_size"], {"particles": str(runs[0]["result"]["members"][0].summary.get("particles"))})
     if "ordered" in by and "none" in by:
