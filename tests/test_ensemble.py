@@ -313,7 +313,7 @@ def test_band_study_page_from_the_template(tiny, tmp_path):
         assert (tmp_path / f"page/{v}-fields.png").exists() and f"(page/{v}-fields.png)" in page
     assert "\n".join(E.summary_table(ens["statistics"])) in page
     assert page.count("**Where the bands fall.**") == 2 and "7 to 16 d50" in page
-    assert "did not include the variant with twice the disks" in page
+    assert "did not include a variant with twice the disks" in page
 
 
 def test_an_unreadable_run_is_left_out_with_its_reason(tiny, tmp_path):
