@@ -296,14 +296,19 @@ def series(a, b):
     return a * b / s if s > 0.0 else 0.0
 
 
+@njit(cache=True, inline="always")
+def parameter_row(kn_i, ks_i, mu_i, kn_j, ks_j, mu_j):
+    """(Kn, ks, mu) of a contact between bodies i and j: stiffnesses in series (Eqs. 12-13), the
+    smaller friction."""
+    return series(kn_i, kn_j), series(ks_i, ks_j), min(mu_i, mu_j)
+
+
 @njit(parallel=True, cache=True)
 def _fill_parameters(a, b, kn_a, ks_a, mu_a, kn_b, ks_b, mu_b, out):
     for k in prange(a.shape[0]):
         i = a[k]
         j = b[k]
-        out[k, 0] = series(kn_a[i], kn_b[j])
-        out[k, 1] = series(ks_a[i], ks_b[j])
-        out[k, 2] = min(mu_a[i], mu_b[j])
+        out[k, 0], out[k, 1], out[k, 2] = parameter_row(kn_a[i], ks_a[i], mu_a[i], kn_b[j], ks_b[j], mu_b[j])
 
 
 @njit(parallel=True, cache=True)
@@ -332,7 +337,7 @@ def pair_parameters(particles: Particles, walls: Walls, c: Contacts) -> None:
     if c.n_pairs and _uniform(p.kn) and _uniform(p.ks) and _uniform(p.mu):
         # one material: every row is the same (the same operations on the same numbers), so it
         # is computed once instead of per pair, and the rows need no comparison
-        row = (series(p.kn[0], p.kn[0]), series(p.ks[0], p.ks[0]), min(p.mu[0], p.mu[0]))
+        row = parameter_row(p.kn[0], p.ks[0], p.mu[0], p.kn[0], p.ks[0], p.mu[0])
         for q in range(3):  # a column at a time (broadcasting the row is several times slower)
             c.pair_par[:, q] = row[q]
         c.pair_par_uniform = np.array(row)

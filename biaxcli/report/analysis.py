@@ -85,11 +85,7 @@ class Analysis:
 
 def no_band(reason: str) -> dict:
     """The ``shear_band`` of a run that has no load to look at: detected None, with the reason."""
-    return {"detected": None, "count": None, "inclination_deg": None, "direction_deg": None,
-            "thickness_m": None, "thickness_d": None, "position": None, "offset_m": None, "contrast": None,
-            "line": None, "length_m": None, "ends": None, "half": None, "bands": [], "left_out_contrast_ratio": None,
-            "pattern": None, "shape": None, "meet_at": None, "wedge": None, "conjugate": None, "cross": None, "intersection": None,
-            "angle_between_deg": None, "reason": reason}
+    return {**B.empty_result(), "detected": None, "count": None, "reason": reason}
 
 
 def _no_load(fr: RunFrames) -> dict:

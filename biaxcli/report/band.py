@@ -488,7 +488,8 @@ def _end_kinds(bands, grid, inside, ylim) -> None:
         b["half"] = not all(k in ("platen", "membrane") for k in kinds)   # and :func:`pattern`'s arms
 
 
-def _empty() -> dict:
+def empty_result() -> dict:
+    """:func:`detect`'s result for a field without a band: every key, none set."""
     return {"detected": False, "count": 0, **{k: None for k in BAND_KEYS}, "bands": [],
             "left_out_contrast_ratio": None, **pattern([], None)}
 
@@ -522,7 +523,7 @@ def detect(grid, shear: np.ndarray, inside: np.ndarray, mean_diameter: float, wi
     ok = inside & np.isfinite(shear)
     x, y, g = X[ok], Y[ok], shear[ok]
     if x.size < 25:
-        return _empty()
+        return empty_result()
     h = min(grid.dx, grid.dy)
     cx, cy = 0.5 * (xs[0] + xs[-1]), 0.5 * (ys[0] + ys[-1])
     # the specimen's width: the median over the grid's rows of the inside nodes' extent (a bulge

@@ -203,9 +203,8 @@ class StressBoundary:
 
     def control(self, sim: Simulation, sigma3: float | None = None) -> None:
         """Membrane pressure ``sigma3`` (Pa; None: ``servo.confining_stress``)."""
-        ref = self.membranes.reference()
-        moved = self.scan.at(sim)[1] if self.scan is not None and ref is not None and \
-            ref.shape == sim.particles.positions.shape else None
+        # the scan's displacement is 0 without a comparable reference; update then detects anyway
+        moved = self.scan.at(sim)[1] if self.scan is not None else None
         self.sides = self.membranes.update(sim, self.cfg, self.cfg.servo.confining_stress if sigma3 is None else sigma3,
                                            moved=moved)
 
