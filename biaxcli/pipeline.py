@@ -28,7 +28,7 @@ import numpy as np
 
 from . import checkpoint as ck
 from . import config as C
-from . import guard, lock, safefile
+from . import cpustat, guard, lock, safefile
 from .errors import Interrupted, RunError, RunFailure  # defined in errors, importable here
 from .stages import base, generate, homogenize, load, membrane_init, registry, seat
 
@@ -496,34 +496,21 @@ class _Pending:
 class CpuProbe:
     """CPU time of other processes on this process's cores, per chunk: a sign of shared cores.
 
-    Reads the busy time of the cores in this process's affinity set from /proc/stat (Linux) and
-    subtracts this process's own CPU time (all its threads, :func:`time.process_time`).  ``None``
-    where /proc/stat cannot be read: the thread choice then relies on timing alone."""
+    Reads the busy time of the cores in this process's affinity set from /proc/stat (Linux,
+    :mod:`biaxcli.cpustat`) and subtracts this process's own CPU time (all its threads,
+    :func:`time.process_time`).  ``None`` where /proc/stat cannot be read: the thread choice then
+    relies on timing alone."""
 
-    STAT = "/proc/stat"
+    STAT = cpustat.STAT
 
     def __init__(self):
-        cores = _affinity()
-        self.cpus = None if cores is None else {f"cpu{c}" for c in cores}
-        self.tick = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
+        self.cpus = cpustat.affinity()
         self.last = self._sample()
 
     def _busy(self) -> float | None:
         """Busy seconds of our cores since boot: user, nice, system, irq, softirq, steal."""
-        try:
-            with open(self.STAT) as f:
-                lines = f.read().splitlines()
-        except OSError:
-            return None
-        total, seen = 0, 0
-        for line in lines:
-            name, *fields = line.split()
-            if not name.startswith("cpu") or name == "cpu" or (self.cpus is not None and name not in self.cpus):
-                continue
-            v = [int(x) for x in fields[:8]] + [0] * (8 - len(fields[:8]))
-            total += v[0] + v[1] + v[2] + v[5] + v[6] + v[7]
-            seen += 1
-        return total / self.tick if seen else None
+        now = cpustat.read(self.cpus, self.STAT)
+        return None if now is None else now.busy
 
     def _sample(self):
         return time.perf_counter(), time.process_time(), self._busy()
@@ -641,17 +628,9 @@ class ThreadChooser:
                          for k, n in self.chunks.items())
 
 
-def _affinity() -> set[int] | None:
-    """The cores this process may run on (None where the platform cannot say)."""
-    try:
-        return set(os.sched_getaffinity(0))
-    except (AttributeError, OSError):
-        return None
-
-
 def _cores() -> int:
     """How many cores this process may run on."""
-    cores = _affinity()
+    cores = cpustat.affinity()
     return len(cores) if cores is not None else (os.cpu_count() or 1)
 
 

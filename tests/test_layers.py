@@ -20,7 +20,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "biaxcli"
 #: bottom to top; a module belongs to the layer of the longest prefix that names it
 LAYERS = (
     ("foundation", ("biaxcli", "biaxcli.errors", "biaxcli.config", "biaxcli.stages.registry", "biaxcli.lock",
-                    "biaxcli.safefile")),
+                    "biaxcli.safefile", "biaxcli.cpustat")),
     ("engine", ("biaxcli.engine",)),
     ("over the engine", ("biaxcli.guard", "biaxcli.scenes", "biaxcli.h5schema", "biaxcli.checkpoint",
                          "biaxcli.bench")),
