@@ -16,6 +16,7 @@ from pathlib import Path
 import numba
 import numpy as np
 
+from . import cpustat
 from .config import MAX_OVERLAP_FRACTION
 from .engine import Particles, Simulation, Walls
 from .engine.neighbors import build_contacts
@@ -122,49 +123,146 @@ def scene(pos: np.ndarray, r: np.ndarray, *, kn: float, ks: float, mu: float, de
     return Simulation(p, box_walls(pos, r, kn, ks, mu), local_damping=damping, timestep=dt, **sim_kw)
 
 
-def timed_runs(sim: Simulation, steps: int, repeats: int) -> list[float]:
+def timed_run(sim: Simulation, steps: int) -> tuple[float, float | None]:
+    """Seconds of one run of ``steps`` steps, and the host's steal on this process's cores during
+    it (s of CPU; None without /proc/stat, :mod:`biaxcli.cpustat`)."""
+    s0 = cpustat.read()
+    t0 = time.perf_counter()
+    sim.run(steps)
+    t1 = time.perf_counter()
+    return t1 - t0, cpustat.steal_between(s0, cpustat.read())
+
+
+def timed_runs(sim: Simulation, steps: int, repeats: int, steal: list | None = None) -> list[float]:
     """Seconds of each of ``repeats`` runs of ``steps`` steps, after 20 untimed steps (JIT
-    compilation, the first contacts)."""
+    compilation, the first contacts); each run's steal (s, or None) is appended to ``steal``."""
     sim.run(20)
     times = []
     for _ in range(repeats):
-        t0 = time.perf_counter()
-        sim.run(steps)
-        times.append(time.perf_counter() - t0)
+        t, st = timed_run(sim, steps)
+        times.append(t)
+        if steal is not None:
+            steal.append(st)
     return times
+
+
+def alternating_runs(sims: dict[int, Simulation], steps: int, repeats: int, set_threads=None
+                     ) -> tuple[dict[int, list[float]], dict[int, list[float | None]], list[list[int]]]:
+    """Time the thread counts of ``sims`` (count -> a simulation of the same scene) against each
+    other: after 20 untimed steps on each, ``repeats`` times every count runs ``steps`` steps once,
+    in the given order on even repeats and reversed on odd ones, so that neighbouring runs share
+    the host's pace and a drift of it (or of the scenes' work per step, the same for all counts)
+    weighs on each count alike.  Returns per count the seconds and the steal (s, or None) of each
+    repeat, and each repeat's order.  ``set_threads``: numba's ``set_num_threads`` unless given."""
+    set_threads = set_threads or numba.set_num_threads
+    counts = list(sims)
+    for k in counts:
+        set_threads(k)
+        sims[k].run(20)
+    times: dict[int, list[float]] = {k: [] for k in counts}
+    steal: dict[int, list[float | None]] = {k: [] for k in counts}
+    orders = []
+    for r in range(repeats):
+        order = counts if r % 2 == 0 else counts[::-1]
+        for k in order:
+            set_threads(k)
+            t, st = timed_run(sims[k], steps)
+            times[k].append(t)
+            steal[k].append(st)
+        orders.append(list(order))
+    return times, steal, orders
+
+
+def _total(values: list[float | None]) -> float | None:
+    """The sum of steal figures, None if any is missing."""
+    return None if any(v is None for v in values) else float(sum(values))
+
+
+def parse_threads(text: str) -> int | list[int]:
+    """``--threads``' value: one count (``"2"``) or a comma list of distinct counts (``"1,2"``),
+    each >= 1.  ValueError with a message naming the value otherwise."""
+    parts = [p.strip() for p in str(text).split(",")]
+    try:
+        counts = [int(p) for p in parts]
+    except ValueError:
+        counts = []
+    if not counts or any(k < 1 for k in counts) or len(set(counts)) != len(counts):
+        raise ValueError(f"--threads = {text!r}: must be a thread count >= 1 or a comma list of distinct "
+                         f"counts such as 1,2")
+    return counts[0] if len(counts) == 1 else counts
 
 
 def run_bench(*, particles: int = 20_000, packing: str | None = None, steps: int = 3000, repeats: int = 5,
               kn: float = 1e6, ks: float = 1e6, mu: float = 0.5, density: float = 2630.0,
-              dt: float | None = 2e-6, damping: float = 0.0, threads: int | None = None, seed: int = 0,
+              dt: float | None = 2e-6, damping: float = 0.0, threads: int | list[int] | None = None, seed: int = 0,
               skin: float | None = None) -> dict:
-    """Time ``repeats`` runs of ``steps`` steps after a JIT warm-up; returns the figures as a dict.
+    """Time ``repeats`` runs of ``steps`` steps after a JIT warm-up; returns the figures as a dict,
+    with ``steal_s`` the host's steal over the timed runs (s; None without /proc/stat).
 
+    ``threads``: None (numba's count) or one count: one scene.  A list of counts: one scene per
+    count, timed alternating (:func:`alternating_runs`); the dict then gives, under ``by_threads``
+    and per count, the median ns per particle-step, ``ratio_to_first`` (the median over repeats of
+    that repeat's time on this count over its time on the first count) and each repeat's steal.
     ``skin`` (m): the Verlet skin; None, the engine's default (:class:`Simulation`'s ``skin``)."""
-    if threads is not None:
+    counts = [int(k) for k in threads] if isinstance(threads, (list, tuple)) else None
+    if counts is None and threads is not None:
         numba.set_num_threads(int(threads))
+    for k in counts or ():
+        if not 1 <= k <= numba.config.NUMBA_NUM_THREADS:
+            raise ValueError(f"--threads: {k} is not in [1, {numba.config.NUMBA_NUM_THREADS}] (NUMBA_NUM_THREADS)")
     if packing:
         pos, r = read_packing(packing)
     else:
         pos, r = synthetic_packing(particles, seed=seed)
-    sim = scene(pos, r, kn=kn, ks=ks, mu=mu, density=density, damping=damping, dt=dt, skin=skin)
-    times = timed_runs(sim, steps, repeats)
-    med = float(np.median(times))
+
+    def build() -> Simulation:
+        return scene(pos, r, kn=kn, ks=ks, mu=mu, density=density, damping=damping, dt=dt, skin=skin)
+
+    if counts is None:
+        sim, steal = build(), []
+        times = timed_runs(sim, steps, repeats, steal)
+    else:
+        sims = {k: build() for k in counts}
+        times_k, steal_k, orders = alternating_runs(sims, steps, repeats)
+        sim = sims[counts[0]]  # the scenes' counts and list agree: results do not depend on the thread count
+        steal = [s for k in counts for s in steal_k[k]]
     n = sim.particles.n
-    return {
+
+    def ns(seconds: list[float]) -> list[float]:
+        return [t / (steps * n) * 1e9 for t in seconds]
+
+    def median_ns(seconds: list[float]) -> float:
+        return float(np.median(seconds)) / (steps * n) * 1e9
+
+    out = {
         "particles": n,
         "steps": steps,
         "repeats": repeats,
-        "threads": numba.get_num_threads(),
+        "threads": numba.get_num_threads() if counts is None else counts,
         "contacts_per_particle": sim.coordination(),
         "candidates_per_particle": sim.contacts.n_pairs / n,
         "rebuilds": sim.rebuilds,
-        "ns_per_particle_step": med / (steps * n) * 1e9,
-        "ns_per_particle_step_all": [t / (steps * n) * 1e9 for t in times],
-        "dt": sim.dt,
-        "skin": sim.skin,
-        "peak_memory_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
     }
+    if counts is None:
+        out["ns_per_particle_step"] = median_ns(times)
+        out["ns_per_particle_step_all"] = ns(times)
+    out["dt"], out["skin"] = sim.dt, sim.skin
+    out["peak_memory_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    if counts is not None:
+        out["order"] = orders
+        out["by_threads"] = {}
+        for k in counts:
+            ratios = [t / t0 for t, t0 in zip(times_k[k], times_k[counts[0]])]
+            out["by_threads"][str(k)] = {
+                "ns_per_particle_step": median_ns(times_k[k]),
+                "ns_per_particle_step_all": ns(times_k[k]),
+                "ratio_to_first": float(np.median(ratios)),
+                "ratio_to_first_all": ratios,
+                "steal_s_all": steal_k[k],
+            }
+        out["steal_s_repeats"] = [_total([steal_k[k][i] for k in counts]) for i in range(repeats)]
+    out["steal_s"] = _total(steal)
+    return out
 
 
 def main_json(**kw) -> str:

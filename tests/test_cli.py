@@ -166,3 +166,68 @@ def test_bench_skin():
         assert r.exit_code == 2 and f"--skin = {float(bad)}" in r.output, r.output
     r = runner.invoke(app, ["bench", "--study", "--skin", "1e-4"])
     assert r.exit_code == 2 and "not with --study" in r.output
+
+
+def test_bench_steal_and_thread_list(monkeypatch):
+    """`biax bench` reports the host's steal over the timed runs (null without /proc/stat); with
+    `--threads 1,2` it builds one scene per count and alternates the counts run by run (each
+    repeat runs every count once, the order reversed on odd repeats), reporting per count the
+    median and each repeat's time over the first count's in that repeat.  The thread setting is
+    recorded, not applied (the test's one thread), so both scenes run the same work."""
+    import json
+
+    import numba
+
+    from biaxcli import cpustat
+
+    runner = CliRunner()
+    base = ["bench", "--particles", "200", "--steps", "5", "--repeats", "3"]
+    clock = iter(range(1000))  # steal: 0.5 s more at every reading
+    monkeypatch.setattr(cpustat, "read", lambda: cpustat.CpuTimes(0.0, 0.5 * next(clock), 2))
+    r = runner.invoke(app, [*base, "--threads", "1"])
+    assert r.exit_code == 0, r.output
+    one = json.loads(r.output)
+    assert one["threads"] == 1 and len(one["ns_per_particle_step_all"]) == 3
+    assert one["steal_s"] == pytest.approx(3 * 0.5)  # a reading before and after each run
+    calls = []
+    monkeypatch.setattr(numba, "set_num_threads", calls.append)
+    monkeypatch.setattr(numba.config, "NUMBA_NUM_THREADS", 2)
+    r = runner.invoke(app, [*base, "--threads", "1,2"])
+    assert r.exit_code == 0, r.output
+    out = json.loads(r.output)
+    assert calls == [1, 2, 1, 2, 2, 1, 1, 2]  # warm-up of each scene, then 1 2 | 2 1 | 1 2
+    assert out["threads"] == [1, 2] and out["order"] == [[1, 2], [2, 1], [1, 2]]
+    assert "ns_per_particle_step" not in out  # per count only
+    by = out["by_threads"]
+    assert by["1"]["ratio_to_first_all"] == [1.0] * 3 and by["1"]["ratio_to_first"] == 1.0
+    ns1, ns2 = by["1"]["ns_per_particle_step_all"], by["2"]["ns_per_particle_step_all"]
+    assert by["2"]["ratio_to_first_all"] == pytest.approx([b / a for a, b in zip(ns1, ns2)])
+    assert by["2"]["ratio_to_first"] == pytest.approx(sorted(b / a for a, b in zip(ns1, ns2))[1])
+    assert by["2"]["ns_per_particle_step"] == pytest.approx(sorted(ns2)[1])
+    assert by["1"]["steal_s_all"] == by["2"]["steal_s_all"] == [0.5] * 3
+    assert out["steal_s_repeats"] == [1.0] * 3 and out["steal_s"] == pytest.approx(3.0)
+    monkeypatch.setattr(cpustat, "read", lambda: None)
+    r = runner.invoke(app, [*base, "--threads", "2,1"])
+    out = json.loads(r.output)
+    assert out["steal_s"] is None and out["by_threads"]["2"]["steal_s_all"] == [None] * 3
+    assert out["by_threads"]["2"]["ratio_to_first"] == 1.0  # the first count listed is the reference
+    for bad in ("0", "1,1", "1,", "a", "1,3"):
+        r = runner.invoke(app, [*base, "--threads", bad])
+        assert r.exit_code == 2 and "--threads" in r.output, r.output
+    r = runner.invoke(app, ["bench", "--study", "--threads", "1,2"])
+    assert r.exit_code == 2 and "one count with --study" in r.output
+
+
+def test_bench_alternation_keeps_the_scenes_alike():
+    """The alternating runs advance each count's scene by the same steps: the copies end equal
+    (here on one thread; tests/test_engine.py shows the thread count does not change results)."""
+    import numpy as np
+
+    from biaxcli import bench
+
+    pos, r = bench.synthetic_packing(150)
+    sims = {k: bench.scene(pos, r, kn=1e6, ks=1e6, mu=0.5) for k in (1, 2)}
+    times, steal, orders = bench.alternating_runs(sims, 7, 2, set_threads=lambda k: None)
+    assert orders == [[1, 2], [2, 1]] and all(len(t) == 2 for t in times.values())
+    assert sims[1].step_count == sims[2].step_count == 20 + 2 * 7
+    np.testing.assert_array_equal(sims[1].particles.positions, sims[2].particles.positions)

@@ -25,7 +25,7 @@ def register(app: typer.Typer) -> None:
         dt: Annotated[float, typer.Option(help="time step, s")] = 2e-6,
         damping: Annotated[float, typer.Option(help="local damping coefficient")] = 0.0,
         skin: Annotated[Optional[float], typer.Option(help="Verlet skin, m (default: the engine's, 0.2 x the mean radius)")] = None,
-        threads: Annotated[Optional[int], typer.Option(help="numba threads (default: all cores; 1 with --study)")] = None,
+        threads: Annotated[Optional[str], typer.Option(help="numba threads (default: all cores; 1 with --study), or a comma list such as 1,2: one scene per count, the counts alternating run by run, with each count's time over the first's")] = None,
         write_packing: Annotated[Optional[str], typer.Option(help="also write the scene as CSV here")] = None,
         study: Annotated[bool, typer.Option("--study", help="run the speed-error study instead (writes a page, its figure and its results)")] = False,
         fast: Annotated[bool, typer.Option("--fast", help="with --study: the smoke version (fewer choices, no repeats)")] = False,
@@ -34,25 +34,34 @@ def register(app: typer.Typer) -> None:
         from_results: Annotated[Optional[str], typer.Option(help="with --study: write the page from these results (.json) instead of running the study")] = None,
         workdir: Annotated[Optional[str], typer.Option(help="with --study: keep the specimens' runs here (default: a temporary directory)")] = None,
     ) -> None:
-        """Nanoseconds per particle-step of the engine (median of repeats, JIT excluded); with
-        --study, the speed-error study: wall time against error for each accuracy choice."""
+        """Nanoseconds per particle-step of the engine (median of repeats, JIT excluded) and the
+        host's steal during the timed runs (steal_s); with --threads 1,2 the counts alternate run
+        by run on copies of one scene; with --study, the speed-error study: wall time against
+        error for each accuracy choice."""
+        from .. import bench as b
+
+        try:
+            counts = None if threads is None else b.parse_threads(threads)
+        except ValueError as exc:
+            fail(str(exc))
         if study:
             if skin is not None:
                 fail("--skin: not with --study (the study varies the skin itself)")
-            _study(fast, config, output, workdir, 1 if threads is None else threads, from_results)
+            if isinstance(counts, list):
+                fail(f"--threads = {threads!r}: one count with --study")
+            _study(fast, config, output, workdir, 1 if counts is None else counts, from_results)
             return
         if fast:
             fail("--fast: only with --study")
         if skin is not None and not (math.isfinite(skin) and skin >= 0.0):
             fail(f"--skin = {skin}: must be a finite length >= 0 (m)")
-        from .. import bench as b
 
         if write_packing:
             pos, r = b.read_packing(packing) if packing else b.synthetic_packing(particles)
             b.write_packing(write_packing, pos, r)
         try:
             out = b.main_json(particles=particles, packing=packing, steps=steps, repeats=repeats, kn=kn, ks=ks,
-                              mu=mu, density=density, dt=dt, damping=damping, threads=threads,
+                              mu=mu, density=density, dt=dt, damping=damping, threads=counts,
                               skin=skin)
         except (ValueError, OSError) as exc:
             fail(str(exc))
