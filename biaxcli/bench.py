@@ -180,7 +180,7 @@ def _total(values: list[float | None]) -> float | None:
 
 def parse_threads(text: str) -> int | list[int]:
     """``--threads``' value: one count (``"2"``) or a comma list of distinct counts (``"1,2"``),
-    each >= 1.  ValueError with a message naming the value otherwise."""
+    each in [1, NUMBA_NUM_THREADS].  ValueError with a message naming the value otherwise."""
     parts = [p.strip() for p in str(text).split(",")]
     try:
         counts = [int(p) for p in parts]
@@ -189,6 +189,10 @@ def parse_threads(text: str) -> int | list[int]:
     if not counts or any(k < 1 for k in counts) or len(set(counts)) != len(counts):
         raise ValueError(f"--threads = {text!r}: must be a thread count >= 1 or a comma list of distinct "
                          f"counts such as 1,2")
+    limit = numba.config.NUMBA_NUM_THREADS
+    if max(counts) > limit:
+        raise ValueError(f"--threads = {text!r}: {max(counts)} is more than NUMBA_NUM_THREADS = {limit}, the "
+                         f"most threads numba has")
     return counts[0] if len(counts) == 1 else counts
 
 
@@ -207,9 +211,6 @@ def run_bench(*, particles: int = 20_000, packing: str | None = None, steps: int
     counts = [int(k) for k in threads] if isinstance(threads, (list, tuple)) else None
     if counts is None and threads is not None:
         numba.set_num_threads(int(threads))
-    for k in counts or ():
-        if not 1 <= k <= numba.config.NUMBA_NUM_THREADS:
-            raise ValueError(f"--threads: {k} is not in [1, {numba.config.NUMBA_NUM_THREADS}] (NUMBA_NUM_THREADS)")
     if packing:
         pos, r = read_packing(packing)
     else:

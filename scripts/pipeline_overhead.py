@@ -1,7 +1,8 @@
 #!/usr/bin/env python3
 """What the load stage costs over the bare engine, on the same particles with the same features.
 
-    python3 scripts/pipeline_overhead.py RUN_DIR [--cycles N] [--threads K] [--repeats R]
+    python3 scripts/pipeline_overhead.py RUN_DIR [--cycles N] [--threads K | --threads 1,2] [--repeats R]
+                                         [--parts] [--no-pipeline]
 
 RUN_DIR is a run whose stage before ``load`` has completed (e.g. ``biax run configs/shear-band.toml
 -o runs/sb --set loading.strain_limit=-0.001``, or any finished run).  The script branches it
@@ -27,6 +28,18 @@ of ``base.drive``'s callbacks timed (the control, the engine call, the observati
 what follows them, and the loop's own rest), and the engine alone in 10-step calls with nothing
 between them (what a call costs beyond its steps), and prints them in microseconds per control
 interval (docs/engine.md, "Where the load stage's interval goes").
+
+Each stretch's line ends with the host's steal during it (s of CPU on this process's cores,
+:mod:`biaxcli.cpustat`; "n/a" without /proc/stat): a stretch the hypervisor took time from is
+slower for a reason outside this machine.
+
+``--threads 1,2`` (a comma list) compares thread counts (issue 21 item 7, docs/engine.md, "Measuring
+what a second thread gives"): in each repeat the stage loop and then the engine run once on every
+count, each on its own copy of the same checkpointed state, the order of the counts reversed every
+other repeat; it prints per repeat each count's time over the first count's (wall, and CPU) with
+the steal of each stretch, and their medians.  The pipeline stretch then runs once per repeat with
+the largest count as the ceiling of the driver's own thread choice (as a real run would), or not at
+all with ``--no-pipeline`` (each repeat then starts from the same checkpoint).
 """
 
 from __future__ import annotations
@@ -42,6 +55,7 @@ from pathlib import Path
 
 import numba
 
+from biaxcli import bench, cpustat
 from biaxcli import checkpoint as ck
 from biaxcli import pipeline
 from biaxcli.stages import base, load
@@ -125,15 +139,76 @@ def _parts_stretch(copies, cfg, cycles, rows) -> None:
     rows["engine alone in 10-step calls"].append((w1 - w0, c1 - c0))
 
 
+PIPE, LOOP, ENGINE = "pipeline (load stage)", "stage loop (in memory)", "engine alone"
+
+
+def _ratios(times, stretch, counts) -> dict[int, list[tuple[float, float]]]:
+    """Per count k: each repeat's (wall, CPU) time of ``stretch`` on k over that on the first count."""
+    first = times[stretch, counts[0]]
+    return {k: [(w / w0, c / c0) for (w, c), (w0, c0) in zip(times[stretch, k], first)] for k in counts}
+
+
+def _print_alternating(times, steal, counts, repeats, n, cycles, pipeline_ceiling) -> None:
+    """The report of a ``--threads 1,2`` run: each stretch per count, then per repeat the ratios of
+    the stage loop and the engine on each count to the first count, with the steal of each stretch."""
+    listed = ",".join(map(str, counts))
+    print(f"{n} particles, {cycles} cycles per stretch, threads {listed} alternating within each repeat "
+          f"(the order reversed every other repeat), threading layer {numba.threading_layer()}; pipeline stretch: "
+          + (f"at most {pipeline_ceiling} threads, the driver's thread choice within" if pipeline_ceiling else "skipped"))
+    engine = {k: statistics.median(w for w, _ in times[ENGINE, k]) for k in counts}
+    for (stretch, k), v in times.items():
+        wall, cpu = statistics.median(w for w, _ in v), statistics.median(c for _, c in v)
+        label = f"{stretch}, {'ceiling' if stretch == PIPE else 'threads'} {k}:"
+        versus = "" if stretch == PIPE else f"  wall over the engine on {k}: {wall / engine[k]:.2f}"
+        print(f"{label:36s} wall {wall:6.1f}, CPU {cpu:6.1f} ns per particle-step  "
+              f"[wall {', '.join(f'{w:.1f}' for w, _ in v)}]{versus}")
+    loop, eng = _ratios(times, LOOP, counts), _ratios(times, ENGINE, counts)
+    first = counts[0]
+    for r in range(repeats):
+        order = counts if r % 2 == 0 else counts[::-1]
+        parts = [f"{name} " + ", ".join(f"{k}/{first} {rat[k][r][0]:.2f} (CPU {rat[k][r][1]:.2f})"
+                                       for k in counts[1:])
+                 for name, rat in (("stage loop", loop), ("engine", eng))]
+        st = "; ".join(f"{name} " + ", ".join(cpustat.fmt(steal[stretch, k][r]) for k in order)
+                       for name, stretch in (("stage loop", LOOP), ("engine", ENGINE)))
+        print(f"repeat {r + 1} (order {','.join(map(str, order))}): {'; '.join(parts)}; steal s in run order: {st}")
+    for name, rat in (("stage loop", loop), ("engine", eng)):
+        print(f"median over {repeats} repeats, {name}: " + ", ".join(
+            f"{k}/{first} wall {statistics.median(w for w, _ in rat[k]):.2f} "
+            f"(CPU {statistics.median(c for _, c in rat[k]):.2f})" for k in counts[1:]))
+
+
+def _print_parts(parts, counts, intervals, repeats) -> None:
+    """``--parts``: microseconds per control interval, a wall and a CPU column per count."""
+    print(f"per control interval ({intervals} per stretch), median of {repeats}:")
+    head = "".join(f" {'wall us':>9s} {'CPU us':>9s}" if len(counts) == 1 else
+                   f" {f'wall us {k}':>11s} {f'CPU us {k}':>11s}" for k in counts)
+    print(f"  {'part':44s}{head}")
+    width = 9 if len(counts) == 1 else 11
+    for name in parts[counts[0]]:
+        cells = "".join(f" {statistics.median(w for w, _ in parts[k][name]) / intervals * 1e6:{width}.1f} "
+                        f"{statistics.median(c for _, c in parts[k][name]) / intervals * 1e6:{width}.1f}"
+                        for k in counts)
+        print(f"  {name:44s}{cells}")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("run_dir", type=Path)
     ap.add_argument("--cycles", type=int, default=5000, help="cycles per timed stretch")
-    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--threads", default="1", help="numba threads: one count, or a comma list (1,2) whose counts "
+                    "alternate within each repeat on copies of the same state")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--parts", action="store_true", help="also time the stage loop part by part")
+    ap.add_argument("--no-pipeline", action="store_true", help="skip the pipeline stretch (each repeat then "
+                    "starts from the same checkpoint)")
     args = ap.parse_args(argv)
-    numba.set_num_threads(args.threads)
+    try:
+        threads = bench.parse_threads(args.threads)
+    except ValueError as exc:
+        ap.error(str(exc))
+    counts = [threads] if isinstance(threads, int) else threads
+    numba.set_num_threads(max(counts))  # the pipeline stretch's ceiling: its thread choice picks within it
     before = _stage_before_load(args.run_dir)
     work = Path(tempfile.mkdtemp(prefix="biax-overhead-"))
     try:
@@ -142,48 +217,70 @@ def main(argv=None) -> int:
         path = pipeline.run_file(d)
         pipeline.execute(d, max_cycles=200)  # JIT warm-up, and a first load checkpoint
         sim, *_ = ck.load_checkpoint(path, name=_last_checkpoint(path))
-        sim.run(20)
+        for k in counts:  # each count's thread pool started
+            numba.set_num_threads(k)
+            sim.run(20)
         n = sim.particles.n
         cfg = pipeline.load_config(d)
-        times = {"pipeline (load stage)": [], "stage loop (in memory)": [], "engine alone": []}
-        parts = defaultdict(list)
+        times = defaultdict(list)  # (stretch, count) -> [(wall, CPU) ns per particle-step] per repeat
+        steal = defaultdict(list)  # (stretch, count) -> [host steal s, or None] per repeat
+        parts = {k: defaultdict(list) for k in counts}
 
-        def timed(name, f):
+        def timed(key, f):
+            s0 = cpustat.read()
             w0, c0 = time.perf_counter(), time.process_time()
             f()
             scale = 1e9 / (args.cycles * n)
-            times[name].append(((time.perf_counter() - w0) * scale, (time.process_time() - c0) * scale))
+            times[key].append(((time.perf_counter() - w0) * scale, (time.process_time() - c0) * scale))
+            steal[key].append(cpustat.steal_between(s0, cpustat.read()))
 
-        for _ in range(args.repeats):
+        for r in range(args.repeats):
+            order = counts if r % 2 == 0 else counts[::-1]
             name = _last_checkpoint(path)  # pruned by the next pause
-            sim, *_ = ck.load_checkpoint(path, name=name)
-            staged, state, *_ = ck.load_checkpoint(path, name=name)
-            copies = [ck.load_checkpoint(path, name=name) for _ in range(2)] if args.parts else None
-            timed("pipeline (load stage)", lambda: pipeline.execute(d, max_cycles=args.cycles))
-            timed("stage loop (in memory)", lambda: load.advance(staged, cfg, state, args.cycles))
-            timed("engine alone", lambda: sim.run(args.cycles))
-            if args.parts:
-                _parts_stretch(copies, cfg, args.cycles, parts)
-        print(f"{n} particles, {args.cycles} cycles per stretch, {args.threads} thread(s), "
-              f"threading layer {numba.threading_layer()}")
-        med = {k: (statistics.median(w for w, _ in v), statistics.median(c for _, c in v)) for k, v in times.items()}
-        engine = med["engine alone"]
-        for k, v in times.items():
-            print(f"{k + ':':24s} wall {med[k][0]:6.1f}, CPU {med[k][1]:6.1f} ns per particle-step  "
-                  f"[wall {', '.join(f'{w:.1f}' for w, _ in v)}]  ratio to the engine: wall "
-                  f"{med[k][0] / engine[0]:.2f}, CPU {med[k][1] / engine[1]:.2f}")
-        if parts:
+            sims = {k: ck.load_checkpoint(path, name=name)[0] for k in counts}
+            staged = {k: ck.load_checkpoint(path, name=name)[:2] for k in counts}
+            copies = {k: [ck.load_checkpoint(path, name=name) for _ in range(2)] for k in counts} if args.parts else None
+            if not args.no_pipeline:
+                numba.set_num_threads(max(counts))
+                timed((PIPE, max(counts)), lambda: pipeline.execute(d, max_cycles=args.cycles))
+            for k in order:
+                numba.set_num_threads(k)
+                timed((LOOP, k), lambda: load.advance(staged[k][0], cfg, staged[k][1], args.cycles))
+            for k in order:
+                numba.set_num_threads(k)
+                timed((ENGINE, k), lambda: sims[k].run(args.cycles))
+            for k in order if args.parts else ():
+                numba.set_num_threads(k)
+                _parts_stretch(copies[k], cfg, args.cycles, parts[k])
+        if len(counts) == 1:
+            _print_single(times, steal, counts[0], args, n)
+        else:
+            _print_alternating(times, steal, counts, args.repeats, n, args.cycles,
+                               None if args.no_pipeline else max(counts))
+        if args.parts:
             intervals = args.cycles // base.CONTROL_INTERVAL
-            parts["engine alone in one call"] = [(w * args.cycles * n * 1e-9, c * args.cycles * n * 1e-9)
-                                                 for w, c in times["engine alone"]]
-            print(f"per control interval ({intervals} per stretch), median of {args.repeats}:")
-            print(f"  {'part':44s} {'wall us':>9s} {'CPU us':>9s}")
-            for k, v in parts.items():
-                print(f"  {k:44s} {statistics.median(w for w, _ in v) / intervals * 1e6:9.1f} "
-                      f"{statistics.median(c for _, c in v) / intervals * 1e6:9.1f}")
+            for k in counts:
+                parts[k]["engine alone in one call"] = [(w * args.cycles * n * 1e-9, c * args.cycles * n * 1e-9)
+                                                        for w, c in times[ENGINE, k]]
+            _print_parts(parts, counts, intervals, args.repeats)
     finally:
         shutil.rmtree(work, ignore_errors=True)
     return 0
+
+
+def _print_single(times, steal, k, args, n) -> None:
+    """The report of one thread count: each stretch's medians and its ratio to the engine, then
+    the host's steal during each stretch."""
+    print(f"{n} particles, {args.cycles} cycles per stretch, {k} thread(s), "
+          f"threading layer {numba.threading_layer()}")
+    med = {s: (statistics.median(w for w, _ in v), statistics.median(c for _, c in v)) for (s, _), v in times.items()}
+    engine = med[ENGINE]
+    for (s, _), v in times.items():
+        print(f"{s + ':':24s} wall {med[s][0]:6.1f}, CPU {med[s][1]:6.1f} ns per particle-step  "
+              f"[wall {', '.join(f'{w:.1f}' for w, _ in v)}]  ratio to the engine: wall "
+              f"{med[s][0] / engine[0]:.2f}, CPU {med[s][1] / engine[1]:.2f}")
+    print("host steal during each stretch, s per repeat: " + "; ".join(
+        f"{s} {', '.join(cpustat.fmt(x) for x in v)}" for (s, _), v in steal.items()))
 
 
 if __name__ == "__main__":
