@@ -183,7 +183,7 @@ def test_bench_steal_and_thread_list(monkeypatch):
     runner = CliRunner()
     base = ["bench", "--particles", "200", "--steps", "5", "--repeats", "3"]
     clock = iter(range(1000))  # steal: 0.5 s more at every reading
-    monkeypatch.setattr(cpustat, "read", lambda: cpustat.CpuTimes(0.0, 0.5 * next(clock), 2))
+    monkeypatch.setattr(cpustat, "read", lambda *a: cpustat.CpuTimes(0.0, 0.5 * next(clock), 2))
     r = runner.invoke(app, [*base, "--threads", "1"])
     assert r.exit_code == 0, r.output
     one = json.loads(r.output)
@@ -206,7 +206,7 @@ def test_bench_steal_and_thread_list(monkeypatch):
     assert by["2"]["ns_per_particle_step"] == pytest.approx(sorted(ns2)[1])
     assert by["1"]["steal_s_all"] == by["2"]["steal_s_all"] == [0.5] * 3
     assert out["steal_s_repeats"] == [1.0] * 3 and out["steal_s"] == pytest.approx(3.0)
-    monkeypatch.setattr(cpustat, "read", lambda: None)
+    monkeypatch.setattr(cpustat, "read", lambda *a: None)
     r = runner.invoke(app, [*base, "--threads", "2,1"])
     out = json.loads(r.output)
     assert out["steal_s"] is None and out["by_threads"]["2"]["steal_s_all"] == [None] * 3
