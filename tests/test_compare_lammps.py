@@ -3,22 +3,15 @@ installed, a short trajectory against LAMMPS with a tolerance taken from roundin
 
 from __future__ import annotations
 
-import importlib.util
 import shutil
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "compare_lammps.py"
-
 
 @pytest.fixture(scope="module")
-def cl():
-    spec = importlib.util.spec_from_file_location("compare_lammps", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+def cl(script):
+    return script("compare_lammps")
 
 
 @pytest.fixture(scope="module")

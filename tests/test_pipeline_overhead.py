@@ -5,23 +5,15 @@ checked on injected times, and a tiny real run checks the order of the stretches
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
 import numba
 import pytest
 
 from biaxcli import cpustat
 
-SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "pipeline_overhead.py"
-
 
 @pytest.fixture(scope="module")
-def po():
-    spec = importlib.util.spec_from_file_location("pipeline_overhead", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+def po(script):
+    return script("pipeline_overhead")
 
 
 def test_ratios_within_each_repeat(po, capsys):
