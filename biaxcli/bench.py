@@ -3,6 +3,11 @@
 The scene is either synthetic (a hexagonal lattice of disks whose radii are drawn so that about
 four of the six lattice neighbours overlap) or a packing file (CSV with columns x, y, r), with
 four walls on the bounding box.  The same scene and parameters can be run in another DEM code.
+
+Beside each timing the host's steal on this process's cores (:mod:`biaxcli.cpustat`): on a VM
+the hypervisor's other guests slow a run without any process here being the cause.  Thread
+counts are compared on one scene per count, alternating run by run in this one process
+(:func:`alternating_runs`; docs/engine.md, "Measuring what a second thread gives").
 """
 
 from __future__ import annotations
