@@ -35,23 +35,40 @@ def _buckets(keys, nbins):
     return ptr, items
 
 
+@njit(parallel=True, cache=True)
+def _cell_indices(pos, x0, y0, size, nx, ny, cell_of):
+    """Cell index of every particle into ``cell_of`` [n] (row-major, clamped to the grid)."""
+    for p in prange(pos.shape[0]):
+        cx = min(int((pos[p, 0] - x0) / size), nx - 1)
+        cy = min(int((pos[p, 1] - y0) / size), ny - 1)
+        cell_of[p] = cy * nx + cx
+
+
+@njit(parallel=True, cache=True)
+def _bounding_box(pos):
+    """(x0, x1, y0, y1) m of the positions [n, 2] (n > 0): a parallel min / max reduction."""
+    x0 = np.inf
+    x1 = -np.inf
+    y0 = np.inf
+    y1 = -np.inf
+    for p in prange(pos.shape[0]):
+        x0 = min(x0, pos[p, 0])
+        x1 = max(x1, pos[p, 0])
+        y0 = min(y0, pos[p, 1])
+        y1 = max(y1, pos[p, 1])
+    return x0, x1, y0, y1
+
+
 @njit(cache=True)
 def _cell_sort(pos, cell_size, max_cells):
     """Counting sort of particles into a grid of square cells.
 
     Returns (x0, y0, size, nx, ny, cell_start [nx*ny+1], cell_items [n]).  The cell side is
     enlarged when the bounding box would need more than ``max_cells`` cells (scattered particles).
+    The box and the cell indices are parallel passes; the counting sort is serial (stable).
     """
     n = pos.shape[0]
-    x0 = pos[0, 0]
-    x1 = x0
-    y0 = pos[0, 1]
-    y1 = y0
-    for p in range(n):
-        x0 = min(x0, pos[p, 0])
-        x1 = max(x1, pos[p, 0])
-        y0 = min(y0, pos[p, 1])
-        y1 = max(y1, pos[p, 1])
+    x0, x1, y0, y1 = _bounding_box(pos)
     size = cell_size
     while True:
         nx = int((x1 - x0) / size) + 1
@@ -60,10 +77,7 @@ def _cell_sort(pos, cell_size, max_cells):
             break
         size *= 1.5
     cell_of = np.empty(n, dtype=np.int64)
-    for p in range(n):
-        cx = min(int((pos[p, 0] - x0) / size), nx - 1)
-        cy = min(int((pos[p, 1] - y0) / size), ny - 1)
-        cell_of[p] = cy * nx + cx
+    _cell_indices(pos, x0, y0, size, nx, ny, cell_of)
     counts, items = _buckets(cell_of, nx * ny)
     return x0, y0, size, nx, ny, counts, items
 
@@ -321,6 +335,16 @@ def _rows_equal_first(par):
     return differ == 0
 
 
+@njit(parallel=True, cache=True)
+def _fill_constant_rows(out, a, b, c):
+    """Every row of ``out`` [m, 3] set to (a, b, c): a parallel pass (numpy's column fills are
+    serial and strided)."""
+    for k in prange(out.shape[0]):
+        out[k, 0] = a
+        out[k, 1] = b
+        out[k, 2] = c
+
+
 def _uniform(values: np.ndarray) -> bool:
     """Whether every entry of ``values`` [n] equals the first (False with a NaN)."""
     return bool(np.all(values == values[0]))
@@ -338,8 +362,7 @@ def pair_parameters(particles: Particles, walls: Walls, c: Contacts) -> None:
         # one material: every row is the same (the same operations on the same numbers), so it
         # is computed once instead of per pair, and the rows need no comparison
         row = parameter_row(p.kn[0], p.ks[0], p.mu[0], p.kn[0], p.ks[0], p.mu[0])
-        for q in range(3):  # a column at a time (broadcasting the row is several times slower)
-            c.pair_par[:, q] = row[q]
+        _fill_constant_rows(c.pair_par, *row)
         c.pair_par_uniform = np.array(row)
     else:
         _fill_parameters(c.pair_i, c.pair_j, p.kn, p.ks, p.mu, p.kn, p.ks, p.mu, c.pair_par)
@@ -348,6 +371,10 @@ def pair_parameters(particles: Particles, walls: Walls, c: Contacts) -> None:
     c.wall_par = np.empty((c.n_wall, 3))
     if c.n_wall:
         _fill_parameters(c.wall_p, c.wall_w, p.kn, p.ks, p.mu, walls.kn, walls.ks, walls.mu, c.wall_par)
+
+
+#: the parameter arrays' placeholder until pair_parameters fills them (no zeroed [m, 3] arrays)
+_NO_PARAMETERS = np.zeros((0, 3))
 
 
 def build_contacts(particles: Particles, walls: Walls, skin: float, previous: Contacts | None = None) -> Contacts:
@@ -380,9 +407,9 @@ def build_contacts(particles: Particles, walls: Walls, skin: float, previous: Co
         pair_fn, pair_mr, wall_mr = np.zeros(m), np.zeros(m), np.zeros(k)
     # history and last forces are carried, so measurements right after a rebuild stay valid
     c = Contacts(pair_i=pair_i, pair_j=pair_j, row_ptr=row_ptr, col_ptr=col_ptr, col_pair=col_pair,
-                 pair_par=np.zeros((m, 3)), fs=fs, pair_out=pair_out, pair_fn=pair_fn, wall_p=wall_p,
+                 pair_par=_NO_PARAMETERS, fs=fs, pair_out=pair_out, pair_fn=pair_fn, wall_p=wall_p,
                  wall_w=wall_w,
-                 wall_ptr=wall_ptr, wall_par=np.zeros((k, 3)), wall_fs=wall_fs, wall_out=wall_out,
+                 wall_ptr=wall_ptr, wall_par=_NO_PARAMETERS, wall_fs=wall_fs, wall_out=wall_out,
                  ref_positions=pos.copy(), ref_wall_points=walls.point.copy(), pair_mr=pair_mr, wall_mr=wall_mr)
     _compact_indices(c)
     pair_parameters(particles, walls, c)
@@ -438,10 +465,10 @@ def contacts_from_arrays(particles: Particles, walls: Walls, stored: dict) -> Co
     col_ptr, col_pair = _columns(n, pair_j)
     f64 = lambda name, shape: np.array(stored[name], dtype=np.float64).reshape(shape)
     c = Contacts(pair_i=pair_i, pair_j=pair_j, row_ptr=row_ptr, col_ptr=col_ptr, col_pair=col_pair,
-                 pair_par=np.zeros((m, 3)), fs=f64("fs", (m,)), pair_out=f64("pair_out", (m, 4)),
+                 pair_par=_NO_PARAMETERS, fs=f64("fs", (m,)), pair_out=f64("pair_out", (m, 4)),
                  pair_fn=f64("pair_fn", (m,)),
                  wall_p=wall_p, wall_w=np.asarray(stored["wall_w"], dtype=np.int64).reshape(-1),
-                 wall_ptr=wall_ptr, wall_par=np.zeros((k, 3)), wall_fs=f64("wall_fs", (k,)),
+                 wall_ptr=wall_ptr, wall_par=_NO_PARAMETERS, wall_fs=f64("wall_fs", (k,)),
                  wall_out=f64("wall_out", (k, 4)), ref_positions=f64("ref_positions", (n, 2)),
                  ref_wall_points=f64("ref_wall_points", (-1, 2)),
                  pair_mr=f64("pair_mr", (m,)) if "pair_mr" in stored else None,
