@@ -6,7 +6,7 @@ import sys
 from threadpoolctl import threadpool_limits
 
 #: spins (libgomp's GOMP_SPINCOUNT) an idle OpenMP worker waits actively before it sleeps
-OMP_SPINS = 1000
+OMP_SPINS = 30000
 
 
 def _bounded_spin() -> None:
