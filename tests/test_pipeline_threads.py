@@ -156,3 +156,26 @@ def test_probe_measures_other_processes(tmp_path, monkeypatch):
     assert probe.others() == pytest.approx(0.5)
     monkeypatch.setattr(P.CpuProbe, "STAT", str(tmp_path / "missing"))
     assert probe.others() is None
+
+
+def _wait_settings(env_extra: dict) -> dict:
+    """GOMP_SPINCOUNT / OMP_WAIT_POLICY as a fresh interpreter sees them after importing biaxcli."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    env = {k: v for k, v in os.environ.items() if k not in ("GOMP_SPINCOUNT", "OMP_WAIT_POLICY")} | env_extra
+    code = ("import json, os, biaxcli; print(json.dumps({k: os.environ.get(k) for k in "
+            "('GOMP_SPINCOUNT', 'OMP_WAIT_POLICY')}))")
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+    return json.loads(out.stdout)
+
+
+def test_bounded_spin_is_the_default_and_a_users_wait_setting_is_kept():
+    import biaxcli
+
+    assert _wait_settings({}) == {"GOMP_SPINCOUNT": str(biaxcli.OMP_SPINS), "OMP_WAIT_POLICY": None}
+    # the user's own setting of either variable wins, and biax adds nothing to it
+    assert _wait_settings({"OMP_WAIT_POLICY": "PASSIVE"}) == {"GOMP_SPINCOUNT": None, "OMP_WAIT_POLICY": "PASSIVE"}
+    assert _wait_settings({"GOMP_SPINCOUNT": "5"}) == {"GOMP_SPINCOUNT": "5", "OMP_WAIT_POLICY": None}
