@@ -5,25 +5,13 @@ import sys
 
 from threadpoolctl import threadpool_limits
 
-#: spins (libgomp's GOMP_SPINCOUNT) an idle OpenMP worker waits actively before it sleeps
-OMP_SPINS = 30000
-
-
-def _bounded_spin() -> None:
-    """numba's OpenMP threading layer (GNU libgomp) reads its wait settings once, when it is loaded
-    at the first parallel call.  Its default lets an idle worker spin ~300,000 times before it
-    sleeps; on shared cores that spin takes the core from the thread that has work, and a second
-    thread then costs more than it gives.  A worker that sleeps at once (OMP_WAIT_POLICY=PASSIVE)
-    must be woken for every parallel region, which costs tens of microseconds on a virtual machine:
-    a step has two regions, a 10-step engine call twenty.  So the worker spins OMP_SPINS times
-    (about a millisecond, long enough to bridge a step's serial parts and a stage's Python between
-    two engine calls) and then sleeps (docs/engine.md, "Shared cores and the thread count").  A
-    value the user set for either variable is kept."""
-    if "OMP_WAIT_POLICY" not in os.environ and "GOMP_SPINCOUNT" not in os.environ:
-        os.environ["GOMP_SPINCOUNT"] = str(OMP_SPINS)
-
-
-_bounded_spin()
+# numba's OpenMP threading layer (GNU libgomp) reads OMP_WAIT_POLICY once, when it is loaded at the
+# first parallel call.  With the default (active) policy an idle worker spins for a while between
+# parallel regions; on shared cores that spin takes the core from the thread that has work, and a
+# second thread then costs more than it gives.  Passive workers sleep at once.  A bounded spin
+# (GOMP_SPINCOUNT) saves their wake-ups but cost more than it saved, on idle and on shared cores
+# (docs/engine.md, "Shared cores and the thread count").  A value the user set is kept.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 
 def _one_blas_thread() -> None:

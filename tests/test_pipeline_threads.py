@@ -172,10 +172,8 @@ def _wait_settings(env_extra: dict) -> dict:
     return json.loads(out.stdout)
 
 
-def test_bounded_spin_is_the_default_and_a_users_wait_setting_is_kept():
-    import biaxcli
-
-    assert _wait_settings({}) == {"GOMP_SPINCOUNT": str(biaxcli.OMP_SPINS), "OMP_WAIT_POLICY": None}
-    # the user's own setting of either variable wins, and biax adds nothing to it
-    assert _wait_settings({"OMP_WAIT_POLICY": "PASSIVE"}) == {"GOMP_SPINCOUNT": None, "OMP_WAIT_POLICY": "PASSIVE"}
-    assert _wait_settings({"GOMP_SPINCOUNT": "5"}) == {"GOMP_SPINCOUNT": "5", "OMP_WAIT_POLICY": None}
+def test_passive_wait_is_the_default_and_a_users_wait_setting_is_kept():
+    assert _wait_settings({}) == {"GOMP_SPINCOUNT": None, "OMP_WAIT_POLICY": "PASSIVE"}
+    # the user's own policy wins; a spin count the user set stays (libgomp reads it over the policy)
+    assert _wait_settings({"OMP_WAIT_POLICY": "ACTIVE"}) == {"GOMP_SPINCOUNT": None, "OMP_WAIT_POLICY": "ACTIVE"}
+    assert _wait_settings({"GOMP_SPINCOUNT": "5"}) == {"GOMP_SPINCOUNT": "5", "OMP_WAIT_POLICY": "PASSIVE"}
