@@ -210,7 +210,7 @@ def run_bench(*, particles: int = 20_000, packing: str | None = None, steps: int
 
     ``threads``: None (numba's count) or one count: one scene.  A list of counts: one scene per
     count, timed alternating (:func:`alternating_runs`); the dict then gives, under ``by_threads``
-    and per count, the median ns per particle-step, ``ratio_to_first`` (the median over repeats of
+    and per count, the median time per particle and step (ns), ``ratio_to_first`` (the median over repeats of
     that repeat's time on this count over its time on the first count) and each repeat's steal.
     ``skin`` (m): the Verlet skin; None, the engine's default (:class:`Simulation`'s ``skin``)."""
     counts = [int(k) for k in threads] if isinstance(threads, (list, tuple)) else None
