@@ -166,6 +166,10 @@ def test_bench_skin():
         assert r.exit_code == 2 and f"--skin = {float(bad)}" in r.output, r.output
     r = runner.invoke(app, ["bench", "--study", "--skin", "1e-4"])
     assert r.exit_code == 2 and "not with --study" in r.output
+    for key in ("--steps", "--repeats"):  # refused before a scene is built
+        for bad in ("0", "-3"):
+            r = runner.invoke(app, ["bench", key, bad])
+            assert r.exit_code == 2 and f"{key} = {bad}: must be an integer >= 1" in r.output, r.output
 
 
 def test_bench_steal_and_thread_list(monkeypatch):

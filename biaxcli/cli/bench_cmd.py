@@ -53,6 +53,9 @@ def register(app: typer.Typer) -> None:
             return
         if fast:
             fail("--fast: only with --study")
+        for key, value in (("--steps", steps), ("--repeats", repeats)):
+            if value < 1:  # 0 steps divided the time by zero; 0 repeats gave a median of nothing
+                fail(f"{key} = {value}: must be an integer >= 1")
         if skin is not None and not (math.isfinite(skin) and skin >= 0.0):
             fail(f"--skin = {skin}: must be a finite length >= 0 (m)")
 
