@@ -65,6 +65,7 @@ _STAGE = r"""
 import resource, shutil, sys, tempfile, time
 from pathlib import Path
 import numba
+SCRIPTS, RUN, CYCLES = sys.argv[1], sys.argv[2], int(sys.argv[3])
 sys.path.insert(0, SCRIPTS)
 from biaxcli import checkpoint as ck, pipeline
 from biaxcli.stages import load
@@ -95,10 +96,11 @@ finally:
 """
 
 
-def _run(code: str, spins: int) -> str:
+def _run(code: str, spins: int, *args: str) -> str:
+    """``code`` in a fresh interpreter with ``GOMP_SPINCOUNT=spins`` and ``args`` as its sys.argv[1:]."""
     env = {k: v for k, v in os.environ.items() if k not in ("OMP_WAIT_POLICY", "GOMP_SPINCOUNT")}
     env["GOMP_SPINCOUNT"] = str(spins)
-    done = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+    done = subprocess.run([sys.executable, "-c", code, *args], env=env, capture_output=True, text=True)
     if done.returncode:
         sys.exit(done.stderr)
     return done.stdout.rstrip()
@@ -114,8 +116,8 @@ def main(argv=None) -> int:
     for spins in (int(s) for s in args.spins.split(",")):
         print(f"GOMP_SPINCOUNT={spins}: per region, 2 threads over 1:  {_run(_REGIONS, spins)}")
         if args.run:
-            code = _STAGE.replace("SCRIPTS", repr(scripts)).replace("RUN", repr(args.run))
-            print(_run(code.replace("CYCLES", str(args.cycles)), spins))
+            # the values go in as arguments: a text substitution would also hit a path holding RUN
+            print(_run(_STAGE, spins, scripts, args.run, str(args.cycles)))
     return 0
 
 
