@@ -15,6 +15,11 @@ fresh process; 0 is ``OMP_WAIT_POLICY=PASSIVE``'s wait) it prints:
    of a worker is one voluntary switch, a count the host's pace does not move), then the same on
    one thread.
 
+3. with ``--scan 2000,10000,20000``: the median time of a control interval's position scan
+   (``membranes.position_scan``, serial) and of the same scan as a parallel reduction, on two
+   threads, each called after a 0.5-ms sleep as between two engine calls: whether a pass over the
+   particles pays for the wake-up of its parallel region.
+
 The figures are costs, not tests; wall times mean something only on an otherwise idle machine
 (docs/engine.md, "Shared cores and the thread count").
 """
@@ -58,6 +63,48 @@ for gap in (0, 4000, 30000, 300000):
             per[th].append((time.perf_counter() - t0) / 2000 * 1e6)
     t1, t2 = sorted(per[1])[1], sorted(per[2])[1]
     out.append(f"gap {t1:6.1f} us: +{t2 - t1:5.1f} us")
+print("  ".join(out))
+"""
+
+_SCANS = r"""
+import math, sys, time, numba, numpy as np
+from numba import njit, prange
+from biaxcli.stages.membranes import position_scan  # the library's (serial) scan
+
+@njit(parallel=True)
+def parallel_scan(pos, ref, specimen):
+    # the same result as position_scan by count / max / min reductions
+    bad = 0
+    worst = 0.0
+    lo, hi = math.inf, -math.inf
+    for p in prange(pos.shape[0]):
+        x, y = pos[p, 0], pos[p, 1]
+        bad += not (math.isfinite(x) and math.isfinite(y))
+        dx = x - ref[p, 0]
+        dy = y - ref[p, 1]
+        worst = max(worst, dx * dx + dy * dy)
+        if specimen[p]:
+            lo = min(lo, x)
+            hi = max(hi, x)
+    return bad == 0, math.sqrt(worst), lo, hi
+
+numba.set_num_threads(2)
+rng = np.random.default_rng(0)
+out = []
+for n in (int(v) for v in sys.argv[1].split(",")):
+    pos = rng.random((n, 2))
+    ref, spec = pos + 1e-6, rng.random(n) < 0.9
+    res = {}
+    for name, f in (("serial", position_scan), ("parallel", parallel_scan)):
+        f(pos, ref, spec)
+        ts = []
+        for _ in range(200):
+            time.sleep(5e-4)  # the worker falls asleep, as between two engine calls
+            t0 = time.perf_counter()
+            f(pos, ref, spec)
+            ts.append(time.perf_counter() - t0)
+        res[name] = sorted(ts)[100] * 1e6
+    out.append(f"{n} disks: serial {res['serial']:.1f} us, parallel {res['parallel']:.1f} us")
 print("  ".join(out))
 """
 
@@ -111,6 +158,7 @@ def main(argv=None) -> int:
     ap.add_argument("--spins", default="0,1000,10000,30000", help="comma-separated GOMP_SPINCOUNT values")
     ap.add_argument("--run", help="a run directory whose stage before load has completed")
     ap.add_argument("--cycles", type=int, default=1000)
+    ap.add_argument("--scan", help="comma-separated particle counts: a position scan, serial and parallel")
     args = ap.parse_args(argv)
     scripts = os.path.dirname(os.path.abspath(__file__))
     for spins in (int(s) for s in args.spins.split(",")):
@@ -118,6 +166,8 @@ def main(argv=None) -> int:
         if args.run:
             # the values go in as arguments: a text substitution would also hit a path holding RUN
             print(_run(_STAGE, spins, scripts, args.run, str(args.cycles)))
+        if args.scan:
+            print(f"    position scan on 2 threads after a 0.5-ms sleep (median of 200):  {_run(_SCANS, spins, args.scan)}")
     return 0
 
 

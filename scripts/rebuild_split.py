@@ -59,7 +59,7 @@ def main() -> None:
     ptr, pi, pj = nb._offsets_and_slots(counts, n)
     pidx = nb._match_pairs(c.row_ptr, c.pair_j, c.row_ptr, c.pair_j)
     parts = {
-        "cell sort (counting sort serial)": lambda: nb._cell_sort(p.positions, cell, 4 * n),
+        "cell sort (serial)": lambda: nb._cell_sort(p.positions, cell, 4 * n),
         "sorted copy": lambda: nb._sorted_copy(p.positions, p.radius, items),
         "pair scan": lambda: nb._scan_pairs(ps, rs, skin, x0, y0, size, gx, gy, cs, items, buf, counts),
         "row offsets (serial)": lambda: nb._offsets_and_slots(counts, n),

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import numba
 import numpy as np
 import pytest
 
@@ -189,45 +188,6 @@ def test_position_scan_equals_the_separate_passes():
             bad[500, col] = bad_value
             assert not membranes.position_scan(bad, None, None)[0]
             assert not membranes.position_scan(bad, ref, mask)[0]
-
-
-@pytest.mark.skipif(numba.config.NUMBA_NUM_THREADS < 2, reason="needs two numba threads")
-def test_parallel_scans_do_not_depend_on_the_thread_count():
-    """The parallel min / max / count reductions added for the thread scaling (the position scan,
-    the engine call's first scan, the rebuild's bounding box) give on two threads the serial
-    result, bit for bit, also with a non-finite row (first, middle) and with one particle: a NaN
-    is skipped by min / max as the serial loop skips it, and counted as non-finite."""
-    from biaxcli.engine import kernels, neighbors
-    from biaxcli.stages import membranes
-
-    rng = np.random.default_rng(5)
-    base = rng.uniform(-1.0, 1.0, (1001, 2))
-    cases = [base, base[:1].copy()]
-    for row, value in ((0, np.nan), (500, np.nan), (999, np.inf)):
-        bad = base.copy()
-        bad[row, row % 2] = value
-        cases.append(bad)
-    mask = rng.random(1001) < 0.7
-    force = np.zeros_like(base)
-    force[700, 1] = 1e-3
-
-    def scans(pos):
-        n = pos.shape[0]
-        return (membranes.position_scan(pos, 0.5 * pos, mask[:n]), membranes.position_scan(pos, None, None),
-                kernels._call_scan(force[:n], pos), kernels._call_scan(0.0 * force[:n], pos),
-                neighbors._bounding_box(pos))
-
-    for pos in cases:
-        numba.set_num_threads(2)
-        try:
-            two = scans(pos)
-        finally:
-            numba.set_num_threads(1)
-        one = scans(pos)
-        assert repr(one) == repr(two)  # repr: NaN and the sign of a zero compared too
-        x = pos[:, 0][np.isfinite(pos[:, 0])]
-        assert one[1][2:] == (float(x.min()), float(x.max()))  # NaN rows skipped, as the serial loop does
-        assert one[2][0] == (pos.shape[0] > 700) and not one[3][0]
 
 
 # ------------------------------------------------------------------------------------------------

@@ -564,18 +564,6 @@ def gather_and_integrate(pos, vel, omega, theta, mass, inertia, force, acc, mome
     return damp_total, work_total, math.sqrt(max_disp2), math.sqrt(max_acc2)
 
 
-@njit(parallel=True, cache=True)
-def _call_scan(ext_force, acc):
-    """One parallel pass at the start of an engine call: (whether any particle carries an applied
-    force, e.g. the membrane's; the largest |acceleration|^2 of the last step, (m/s^2)^2)."""
-    forced = 0
-    a_max2 = 0.0
-    for p in prange(acc.shape[0]):
-        forced += (ext_force[p, 0] != 0.0) | (ext_force[p, 1] != 0.0)
-        a_max2 = max(a_max2, acc[p, 0] * acc[p, 0] + acc[p, 1] * acc[p, 1])
-    return forced > 0, a_max2
-
-
 @njit(cache=True)
 def run_steps(nsteps, particles, contacts, walls, par, energy, damp_frame, visc_ratio=None, shear=True,
               par_uniform=None, onset=True, arm_radius=None, hertz=None):
@@ -602,8 +590,12 @@ def run_steps(nsteps, particles, contacts, walls, par, energy, damp_frame, visc_
     w_point, w_vel, ref_wall = W.point, W.velocity, C.ref_wall_points
     gx, gy, dt, mu_r, kr_factor = par.gx, par.gy, par.dt, par.mu_r, par.kr_factor
     nw = w_point.shape[0]
-    forced, a_max2 = _call_scan(ext_force, acc)
-    loaded = gx != 0.0 or gy != 0.0 or forced
+    # one pass: any applied force (the membrane's, gravity)? the largest |acceleration| of the last step
+    loaded = gx != 0.0 or gy != 0.0
+    a_max2 = 0.0
+    for p in range(pos.shape[0]):
+        loaded = loaded or ext_force[p, 0] != 0.0 or ext_force[p, 1] != 0.0
+        a_max2 = max(a_max2, acc[p, 0] * acc[p, 0] + acc[p, 1] * acc[p, 1])
     a_max = math.sqrt(a_max2)
     for s in range(nsteps):
         # |a_n| <= 2 max|a| this step; the last step's maximum, doubled, stands in for it

@@ -35,40 +35,23 @@ def _buckets(keys, nbins):
     return ptr, items
 
 
-@njit(parallel=True, cache=True)
-def _cell_indices(pos, x0, y0, size, nx, ny, cell_of):
-    """Cell index of every particle into ``cell_of`` [n] (row-major, clamped to the grid)."""
-    for p in prange(pos.shape[0]):
-        cx = min(int((pos[p, 0] - x0) / size), nx - 1)
-        cy = min(int((pos[p, 1] - y0) / size), ny - 1)
-        cell_of[p] = cy * nx + cx
-
-
-@njit(parallel=True, cache=True)
-def _bounding_box(pos):
-    """(x0, x1, y0, y1) m of the positions [n, 2] (n > 0): a parallel min / max reduction."""
-    x0 = np.inf
-    x1 = -np.inf
-    y0 = np.inf
-    y1 = -np.inf
-    for p in prange(pos.shape[0]):
-        x0 = min(x0, pos[p, 0])
-        x1 = max(x1, pos[p, 0])
-        y0 = min(y0, pos[p, 1])
-        y1 = max(y1, pos[p, 1])
-    return x0, x1, y0, y1
-
-
 @njit(cache=True)
 def _cell_sort(pos, cell_size, max_cells):
     """Counting sort of particles into a grid of square cells.
 
     Returns (x0, y0, size, nx, ny, cell_start [nx*ny+1], cell_items [n]).  The cell side is
     enlarged when the bounding box would need more than ``max_cells`` cells (scattered particles).
-    The box and the cell indices are parallel passes; the counting sort is serial (stable).
     """
     n = pos.shape[0]
-    x0, x1, y0, y1 = _bounding_box(pos)
+    x0 = pos[0, 0]
+    x1 = x0
+    y0 = pos[0, 1]
+    y1 = y0
+    for p in range(n):
+        x0 = min(x0, pos[p, 0])
+        x1 = max(x1, pos[p, 0])
+        y0 = min(y0, pos[p, 1])
+        y1 = max(y1, pos[p, 1])
     size = cell_size
     while True:
         nx = int((x1 - x0) / size) + 1
@@ -77,7 +60,10 @@ def _cell_sort(pos, cell_size, max_cells):
             break
         size *= 1.5
     cell_of = np.empty(n, dtype=np.int64)
-    _cell_indices(pos, x0, y0, size, nx, ny, cell_of)
+    for p in range(n):
+        cx = min(int((pos[p, 0] - x0) / size), nx - 1)
+        cy = min(int((pos[p, 1] - y0) / size), ny - 1)
+        cell_of[p] = cy * nx + cx
     counts, items = _buckets(cell_of, nx * ny)
     return x0, y0, size, nx, ny, counts, items
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from ..engine import Simulation
 from ..engine.membrane import membrane, membrane_forces
@@ -96,21 +96,19 @@ def _max_displacement(pos, ref):
     return math.sqrt(worst)
 
 
-@njit(parallel=True, cache=True)
+@njit(cache=True)
 def position_scan(pos, ref, specimen):
     """What a control interval needs of the positions [n, 2] (m), in one pass: (all finite,
     largest |pos - ref| m as :func:`_max_displacement` (0 when ``ref`` is None), min x and max x,
     m, over the particles of ``specimen`` ([n] bool, or None for all)).  Right after the engine's
     steps the positions are out of cache, so each separate numpy pass paid ~20-80 us at 10k disks
-    (docs/engine.md, "Where the load stage's interval goes").  Parallel over the particles: each
-    thread reads the rows its share of the engine's last step wrote (min / max / count
-    reductions, so the result does not depend on the thread count)."""
-    bad = 0
+    (docs/engine.md, "Where the load stage's interval goes")."""
+    finite = True
     worst = 0.0
     lo, hi = math.inf, -math.inf
-    for p in prange(pos.shape[0]):
+    for p in range(pos.shape[0]):
         x, y = pos[p, 0], pos[p, 1]
-        bad += not (math.isfinite(x) and math.isfinite(y))
+        finite = finite and math.isfinite(x) and math.isfinite(y)
         if ref is not None:
             dx = x - ref[p, 0]
             dy = y - ref[p, 1]
@@ -118,7 +116,7 @@ def position_scan(pos, ref, specimen):
         if specimen is None or specimen[p]:
             lo = min(lo, x)
             hi = max(hi, x)
-    return bad == 0, math.sqrt(worst), lo, hi
+    return finite, math.sqrt(worst), lo, hi
 
 
 class Membranes:
