@@ -9,6 +9,8 @@ fresh process; 0 is ``OMP_WAIT_POLICY=PASSIVE``'s wait) it prints:
 1. the extra time per parallel region on two threads against one, with a serial gap of ~1, ~5,
    ~30 and ~300 us between regions (a tiny region, so the figure is the wake-up alone): a worker
    that has gone to sleep must be woken, which on a virtual machine costs tens of microseconds;
+   and how long an idle worker spins before it sleeps (CPU ms after one region, the main thread
+   asleep);
 2. with ``--run`` (a ``configs/shear-band.toml`` run, or any run whose stage before ``load`` has
    completed): N cycles of the load stage in memory on two threads, branched after that stage
    (wall and CPU seconds, and the process's voluntary and involuntary context switches: each sleep
@@ -63,6 +65,15 @@ for gap in (0, 4000, 30000, 300000):
             per[th].append((time.perf_counter() - t0) / 2000 * 1e6)
     t1, t2 = sorted(per[1])[1], sorted(per[2])[1]
     out.append(f"gap {t1:6.1f} us: +{t2 - t1:5.1f} us")
+# how long an idle worker spins before it sleeps: the process's CPU time over a region and a long
+# sleep, less the region (run with the count; the main thread sleeps, so the rest is the worker)
+numba.set_num_threads(2)
+time.sleep(0.2)
+c0 = time.process_time()
+for _ in range(20):
+    region(a)
+    time.sleep(0.1)
+out.append(f"idle worker's spin {(time.process_time() - c0) / 20 * 1e3:.2f} ms CPU")
 print("  ".join(out))
 """
 
